@@ -1,0 +1,1 @@
+"""The serial hardware rig and its robot emulator."""

@@ -1,0 +1,199 @@
+"""The one configuration object: every schedule and constant of a run.
+
+A :class:`Config` has three tables, each a dataclass with documented defaults:
+``learner`` (:class:`LearnerConfig`), ``task`` (:class:`icarl.task.TaskConfig`)
+and ``kinematic`` (:class:`sim.kinematic.KinematicConfig`). The learner
+defaults depend on the system (:func:`default_learner_config`): one set per
+system, never per size or case.
+
+A TOML file overrides any subset, e.g.::
+
+    [learner]
+    eligibility_decay = 0.95
+
+    [learner.sigma]
+    start = 0.5
+
+    [task]
+    goal_radius = 2.0
+
+Unknown keys and values of the wrong type are rejected with a
+:class:`ConfigError` that names the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from icarl.task import TaskConfig
+from sim.kinematic import KinematicConfig
+
+SYSTEMS = ("baseline", "direct", "indexed")
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used; the message names the problem."""
+
+
+@dataclass
+class Schedule:
+    """A value over trials T: ``end + (start - end) * exp(-T / tau)``."""
+
+    start: float
+    end: float
+    tau: float = 100.0
+    """Decay constant, trials; ``inf`` holds ``start`` for ever."""
+
+    def __call__(self, trial: int) -> float:
+        return self.end + (self.start - self.end) * math.exp(-trial / self.tau)
+
+
+@dataclass
+class LearnerConfig:
+    """Schedules and constants of the learners (spec section 2, all **[ours]**).
+
+    Input weights live in normalized input units: each input is divided by
+    the case's bound (``Case.input_bounds``), so the input space is [-1, 1]^2.
+    """
+
+    initial_input_weight: float = 1.0
+    """ICARL input weights start uniform in +-this (normalized units)."""
+    initial_output_weight: float = 0.1
+    """Output weights start uniform in +-this."""
+    eligibility_increment: float = 1.0
+    """I: added to a neuron's eligibility each time it fires."""
+    eligibility_decay: float = 0.98
+    """delta: every eligibility is multiplied by this every time step."""
+    sigma: Schedule = field(default_factory=lambda: Schedule(0.05, 0.005, 150.0))
+    """Output learning rate sigma(T)."""
+    alpha: Schedule = field(default_factory=lambda: Schedule(1.0, 0.05, 100.0))
+    """Partition learning rate alpha(T) (ICARL only)."""
+    gamma: float = 1.0
+    """gamma(t_final) = gamma / (number of logged inputs): every trial moves the
+    partition by the same total amount however long it lasted."""
+    input_neighborhood: Schedule = field(default_factory=lambda: Schedule(2.0, 0.0, 100.0))
+    """W(T) for partition learning (rounded to an integer)."""
+    output_neighborhood: Schedule = field(default_factory=lambda: Schedule(1.0, 1.0, 100.0))
+    """W(T) for cooperation (rounded to an integer)."""
+    beta: Schedule = field(default_factory=lambda: Schedule(0.9, 0.0, 100.0))
+    """Cooperation (smoothing) strength beta(T)."""
+    log_every: int = 1
+    """Keep every Nth input in the state log (1 in simulation; 5 on board)."""
+    log_length: int = 1000
+    """Entries of the state log; inputs beyond it are not replayed."""
+
+
+def default_learner_config(system: str) -> LearnerConfig:
+    """The documented default set for ``system`` (see docs/calibration.md)."""
+    if system not in SYSTEMS:
+        raise ConfigError(f"unknown system {system!r}: choose one of {', '.join(SYSTEMS)}")
+    return LearnerConfig()
+
+
+@dataclass
+class Config:
+    """Everything a run needs besides system, size, case and seed."""
+
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
+    kinematic: KinematicConfig = field(default_factory=KinematicConfig)
+
+    @classmethod
+    def defaults(cls, system: str) -> "Config":
+        return cls(learner=default_learner_config(system))
+
+    @classmethod
+    def load(cls, path: str | Path | None, system: str) -> "Config":
+        """System defaults, overridden by the TOML file at ``path`` if given."""
+        config = cls.defaults(system)
+        if path is None:
+            return config
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"config file not found: {path}") from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise ConfigError(f"cannot read config file {path}: {err}") from None
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"malformed config file {path}: {err}") from None
+        try:
+            apply_overrides(config, data)
+        except ConfigError as err:
+            raise ConfigError(f"{path}: {err}") from None
+        validate(config)
+        return config
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "Config":
+        config = cls()
+        apply_overrides(config, data)
+        return config
+
+
+def apply_overrides(obj: Any, data: dict[str, Any], prefix: str = "") -> None:
+    """Set the dataclass ``obj``'s fields from ``data``, recursively, checking
+    every key and type."""
+    hints = typing.get_type_hints(type(obj))
+    names = {f.name for f in dataclasses.fields(obj)}
+    for key, value in data.items():
+        where = f"{prefix}{key}"
+        if key not in names:
+            raise ConfigError(f"unknown key '{where}'")
+        kind = hints[key]
+        current = getattr(obj, key)
+        if dataclasses.is_dataclass(current):
+            if not isinstance(value, dict):
+                raise ConfigError(f"'{where}' must be a table, got {type(value).__name__}")
+            apply_overrides(current, value, where + ".")
+            continue
+        setattr(obj, key, _checked(value, kind, where))
+
+
+def _checked(value: Any, kind: Any, where: str) -> Any:
+    if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if kind is int and isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if kind is bool and isinstance(value, bool):
+        return value
+    if kind is str and isinstance(value, str):
+        return value
+    want = getattr(kind, "__name__", str(kind))
+    raise ConfigError(f"'{where}' must be {want}, got {type(value).__name__} {value!r}")
+
+
+def validate(config: Config) -> None:
+    """Reject values that type-check but make no sense."""
+    lc = config.learner
+    checks = [
+        (0.0 <= lc.eligibility_decay <= 1.0, "learner.eligibility_decay must be in [0, 1]"),
+        (lc.eligibility_increment > 0, "learner.eligibility_increment must be positive"),
+        (lc.initial_output_weight > 0, "learner.initial_output_weight must be positive"),
+        (lc.initial_input_weight > 0, "learner.initial_input_weight must be positive"),
+        (lc.log_every >= 1, "learner.log_every must be at least 1"),
+        (lc.log_length >= 1, "learner.log_length must be at least 1"),
+        (config.task.goal_radius > 0, "task.goal_radius must be positive"),
+        (config.task.start_distance > config.task.goal_radius, "task.start_distance must exceed task.goal_radius"),
+        (config.task.max_steps >= 1, "task.max_steps must be at least 1"),
+        (config.task.control_period > 0, "task.control_period must be positive"),
+        (0 < config.task.steering_angle_deg < 90, "task.steering_angle_deg must be in (0, 90)"),
+        (config.kinematic.substeps >= 1, "kinematic.substeps must be at least 1"),
+        (config.kinematic.wheelbase > 0 and config.kinematic.trailer_length > 0, "kinematic lengths must be positive"),
+    ]
+    for name in ("sigma", "alpha", "input_neighborhood", "output_neighborhood", "beta"):
+        sched = getattr(lc, name)
+        checks.append((sched.tau > 0, f"learner.{name}.tau must be positive"))
+        checks.append((sched.start >= 0 and sched.end >= 0, f"learner.{name} must be non-negative"))
+    for ok, message in checks:
+        if not ok:
+            raise ConfigError(message)

@@ -1,0 +1,92 @@
+"""The compiled fast path: whole runs on the kinematic rig in one loop.
+
+It calls the same kernels as the step-by-step interface path
+(``sim.kinematics`` for the rig, ``icarl.task.judge`` and
+``icarl.task.bang_bang`` for the task, ``icarl.learner.act``/``learn`` for
+the learner), so for the same seed and config the per-trial outcomes are
+identical (``tests/test_fast.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from sim.jit import kernel
+
+from icarl.learner import Learner, Params, act, learn
+from icarl.task import Task, bang_bang, judge
+from sim import kinematics
+from sim.kinematic import KinematicConfig
+
+_RUNNING = 0
+_SUCCESS = 1
+
+
+@kernel
+def run_trials(
+    p: Params,
+    w_hitch: np.ndarray,
+    w_goal: np.ndarray,
+    w_grid: np.ndarray,
+    v: np.ndarray,
+    e: np.ndarray,
+    e_time: np.ndarray,
+    log: np.ndarray,
+    first_trial: int,
+    initials: np.ndarray,
+    task_values: np.ndarray,
+    max_steps: int,
+    substeps: int,
+    outcomes: np.ndarray,
+    lengths: np.ndarray,
+) -> None:
+    """Run ``len(initials)`` trials; write each outcome code and length."""
+    (goal_radius, hitch_limit, goal_limit, start_distance, speed, period,
+     steering_angle, wheelbase, trailer_length) = (
+        task_values[0], task_values[1], task_values[2], task_values[3], task_values[4],
+        task_values[5], task_values[6], task_values[7], task_values[8])
+    state = np.zeros(4)
+    for k in range(initials.shape[0]):
+        goal_x, goal_y = kinematics.place(
+            state, initials[k, 0], initials[k, 1], start_distance, trailer_length
+        )
+        steps = 0
+        while True:
+            hitch, goal, distance = kinematics.sense(state, goal_x, goal_y, trailer_length)
+            outcome = judge(hitch, goal, distance, steps, goal_radius, hitch_limit, goal_limit, max_steps)
+            if outcome != _RUNNING:
+                break
+            output, _ = act(p, w_hitch, w_goal, w_grid, v, e, e_time, log, steps, hitch, goal)
+            kinematics.advance(
+                state, bang_bang(output, steering_angle), speed, period,
+                wheelbase, trailer_length, substeps,
+            )
+            steps += 1
+        learn(p, w_hitch, w_goal, w_grid, v, e, e_time, log, steps, outcome == _SUCCESS, first_trial + k)
+        outcomes[k] = outcome
+        lengths[k] = steps
+
+
+def run_fast(
+    learner: Learner,
+    task: Task,
+    initials: np.ndarray,
+    kinematic: KinematicConfig | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Train ``learner`` in place on the kinematic rig over the trials whose
+    initial (hitch, goal) angles are the rows of ``initials``. Returns the
+    outcome codes (``Outcome``) and lengths per trial."""
+    kc = kinematic or KinematicConfig()
+    tc = task.config
+    values = np.array([
+        tc.goal_radius, task.hitch_limit, task.goal_limit, tc.start_distance, tc.speed,
+        tc.control_period, task.steering_angle, kc.wheelbase, kc.trailer_length,
+    ])
+    n = initials.shape[0]
+    outcomes = np.zeros(n, dtype=np.int64)
+    lengths = np.zeros(n, dtype=np.int64)
+    run_trials(
+        learner.params, *learner.arrays(), learner.trial, np.ascontiguousarray(initials, dtype=np.float64),
+        values, tc.max_steps, kc.substeps, outcomes, lengths,
+    )
+    learner.trial += n
+    return outcomes, lengths

@@ -1,0 +1,290 @@
+"""The three learners: baseline, direct ICARL and indexed ICARL (spec section 2).
+
+All three share one state layout and two compiled kernels, :func:`act` (one
+time step) and :func:`learn` (the end of a trial), built from the equations in
+``icarl.network``:
+
+* **baseline**: two fixed 1-D maps whose weights are the centres of eta
+  equal-width boxes per input; the winners' coordinates index the eta x eta
+  output network. No state log, no partition learning, no cooperation.
+* **direct**: one eta x eta map with 2-vector weights; its winner's
+  coordinates pick the output neuron. Partition learning after failures,
+  cooperation after every trial.
+* **indexed**: two 1-D maps of eta scalar weights, winners' coordinates are
+  (row, column) of the output neuron. Partition learning after failures,
+  cooperation after every trial.
+
+Inputs are divided by the case's bounds so the input space is [-1, 1]^2.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+from sim.jit import kernel
+
+from icarl import network
+from icarl.config import SYSTEMS, Config, ConfigError
+from icarl.io import atomic_path
+
+BASELINE, DIRECT, INDEXED = 0, 1, 2
+SYSTEM_CODES = {name: code for code, name in enumerate(SYSTEMS)}
+
+
+class Params(NamedTuple):
+    """The learner's constants in a form the compiled kernels take."""
+
+    system: int
+    size: int
+    hitch_scale: float
+    goal_scale: float
+    increment: float
+    decay: float
+    gamma: float
+    log_every: int
+    sigma_start: float
+    sigma_end: float
+    sigma_tau: float
+    alpha_start: float
+    alpha_end: float
+    alpha_tau: float
+    win_start: float
+    win_end: float
+    win_tau: float
+    wout_start: float
+    wout_end: float
+    wout_tau: float
+    beta_start: float
+    beta_end: float
+    beta_tau: float
+
+
+@kernel
+def act(
+    p: Params,
+    w_hitch: np.ndarray,
+    w_goal: np.ndarray,
+    w_grid: np.ndarray,
+    v: np.ndarray,
+    e: np.ndarray,
+    e_time: np.ndarray,
+    log: np.ndarray,
+    t: int,
+    hitch_angle: float,
+    goal_angle: float,
+) -> tuple[float, int]:
+    """Step ``t`` of a trial: select, fire, log; return (output, neuron)."""
+    x0 = hitch_angle / p.hitch_scale
+    x1 = goal_angle / p.goal_scale
+    if p.system == DIRECT:
+        k = network.select_2d(w_grid, x0, x1)
+    else:
+        k = network.select_1d(w_hitch, x0) * p.size + network.select_1d(w_goal, x1)
+    network.fire(e, e_time, k, t, p.increment, p.decay)
+    if p.system != BASELINE and t % p.log_every == 0:
+        row = t // p.log_every
+        if row < log.shape[0]:
+            log[row, 0] = x0
+            log[row, 1] = x1
+    return v[k], k
+
+
+@kernel
+def learn(
+    p: Params,
+    w_hitch: np.ndarray,
+    w_goal: np.ndarray,
+    w_grid: np.ndarray,
+    v: np.ndarray,
+    e: np.ndarray,
+    e_time: np.ndarray,
+    log: np.ndarray,
+    steps: int,
+    success: bool,
+    trial: int,
+) -> None:
+    """End of trial ``trial`` (0-based) after ``steps`` steps: output update,
+    cooperation, partition learning; then clear the eligibilities."""
+    network.settle(e, e_time, steps, p.decay)
+    signal = 1.0 if success else -1.0
+    sigma = network.schedule(p.sigma_start, p.sigma_end, p.sigma_tau, trial)
+    network.output_update(v, e, sigma, signal)
+    if p.system != BASELINE:
+        beta = network.schedule(p.beta_start, p.beta_end, p.beta_tau, trial)
+        width = network.width_schedule(p.wout_start, p.wout_end, p.wout_tau, trial)
+        network.smooth(v, p.size, width, beta)
+        if not success:
+            count = min((steps + p.log_every - 1) // p.log_every, log.shape[0])
+            if count > 0:
+                alpha = network.schedule(p.alpha_start, p.alpha_end, p.alpha_tau, trial)
+                rate = alpha * p.gamma / count
+                win = network.width_schedule(p.win_start, p.win_end, p.win_tau, trial)
+                if p.system == DIRECT:
+                    network.partition_update_2d(w_grid, p.size, log, count, win, rate)
+                else:
+                    network.partition_update_1d(w_hitch, log[:, 0], count, win, rate)
+                    network.partition_update_1d(w_goal, log[:, 1], count, win, rate)
+    clear_trial(e, e_time)
+
+
+@kernel
+def clear_trial(e: np.ndarray, e_time: np.ndarray) -> None:
+    e[:] = 0.0
+    e_time[:] = 0
+
+
+_ARRAYS = ("w_hitch", "w_goal", "w_grid", "v", "e", "e_time", "log")
+
+
+class Learner:
+    """One learner (a run's state): input maps, output network, eligibilities,
+    state log, and the trial counter T that drives the schedules.
+
+    Use: :meth:`act` every step with the two readings; then
+    :meth:`end_trial` with the success signal, or :meth:`abort_trial` when the
+    trial could not be completed (no update).
+    """
+
+    def __init__(
+        self,
+        system: str,
+        size: int,
+        input_bounds: tuple[float, float],
+        config: Config,
+        rng: np.random.Generator,
+    ) -> None:
+        if system not in SYSTEMS:
+            raise ConfigError(f"unknown system {system!r}: choose one of {', '.join(SYSTEMS)}")
+        if size < 2:
+            raise ConfigError(f"size must be at least 2, got {size}")
+        self.system = system
+        self.size = size
+        self.input_bounds = (float(input_bounds[0]), float(input_bounds[1]))
+        self.config = config
+        self.trial = 0
+        self.t = 0
+        self.learning = True
+        lc = config.learner
+        n = size * size
+        code = SYSTEM_CODES[system]
+        empty = np.zeros(0)
+        if code == BASELINE:
+            centres = -1.0 + (2.0 * np.arange(size) + 1.0) / size
+            self.w_hitch, self.w_goal = centres.copy(), centres.copy()
+            self.w_grid = np.zeros((0, 2))
+        elif code == INDEXED:
+            r = lc.initial_input_weight
+            self.w_hitch = rng.uniform(-r, r, size)
+            self.w_goal = rng.uniform(-r, r, size)
+            self.w_grid = np.zeros((0, 2))
+        else:
+            r = lc.initial_input_weight
+            self.w_hitch, self.w_goal = empty.copy(), empty.copy()
+            self.w_grid = rng.uniform(-r, r, (n, 2))
+        v0 = lc.initial_output_weight
+        self.v = rng.uniform(-v0, v0, n)
+        self.v[self.v == 0.0] = v0  # sign(0) would freeze a weight
+        self.e = np.zeros(n)
+        self.e_time = np.zeros(n, dtype=np.int64)
+        log_rows = 0 if code == BASELINE else lc.log_length
+        self.log = np.zeros((log_rows, 2))
+        self.params = make_params(system, size, self.input_bounds, config)
+
+    # -- the step-by-step interface -------------------------------------
+
+    def act(self, hitch_angle: float, goal_angle: float) -> float:
+        """Select and fire for one step; return the output value."""
+        output, _ = act(self.params, *self.arrays(), self.t, hitch_angle, goal_angle)
+        self.t += 1
+        return float(output)
+
+    def end_trial(self, success: bool) -> None:
+        """Learn from the trial's signal (unless frozen) and start a new trial."""
+        if self.learning:
+            learn(self.params, *self.arrays(), self.t, bool(success), self.trial)
+            self.trial += 1
+        else:
+            clear_trial(self.e, self.e_time)
+        self.t = 0
+
+    def abort_trial(self) -> None:
+        """Drop the trial: no update, the trial counter does not advance."""
+        clear_trial(self.e, self.e_time)
+        self.t = 0
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        return tuple(getattr(self, name) for name in _ARRAYS)
+
+    # -- persistence ----------------------------------------------------
+
+    def save(self, path: str | Path) -> None:
+        """Write the whole state to ``path`` (.npz), atomically."""
+        meta = {
+            "system": self.system,
+            "size": self.size,
+            "input_bounds": self.input_bounds,
+            "trial": self.trial,
+            "t": self.t,
+            "learning": self.learning,
+            "config": self.config.to_dict(),
+        }
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, meta=np.array(json.dumps(meta)), **dict(zip(_ARRAYS, self.arrays())))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Learner":
+        """Read a state written by :meth:`save`; raises ``ValueError`` if the
+        file is missing pieces or not a learner state."""
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                arrays = {name: data[name] for name in _ARRAYS}
+        except FileNotFoundError:
+            raise
+        except (KeyError, ValueError, OSError, json.JSONDecodeError) as err:
+            raise ValueError(f"{path} is not a learner state: {err}") from None
+        config = Config.from_dict(meta["config"])
+        learner = cls.__new__(cls)
+        learner.system = meta["system"]
+        learner.size = int(meta["size"])
+        learner.input_bounds = tuple(meta["input_bounds"])
+        learner.config = config
+        learner.trial = int(meta["trial"])
+        learner.t = int(meta["t"])
+        learner.learning = bool(meta["learning"])
+        for name, value in arrays.items():
+            setattr(learner, name, value)
+        learner.params = make_params(learner.system, learner.size, learner.input_bounds, config)
+        return learner
+
+
+def make_params(system: str, size: int, input_bounds: tuple[float, float], config: Config) -> Params:
+    lc = config.learner
+    return Params(
+        system=SYSTEM_CODES[system],
+        size=size,
+        hitch_scale=float(input_bounds[0]),
+        goal_scale=float(input_bounds[1]),
+        increment=lc.eligibility_increment,
+        decay=lc.eligibility_decay,
+        gamma=lc.gamma,
+        log_every=lc.log_every,
+        sigma_start=lc.sigma.start,
+        sigma_end=lc.sigma.end,
+        sigma_tau=lc.sigma.tau,
+        alpha_start=lc.alpha.start,
+        alpha_end=lc.alpha.end,
+        alpha_tau=lc.alpha.tau,
+        win_start=lc.input_neighborhood.start,
+        win_end=lc.input_neighborhood.end,
+        win_tau=lc.input_neighborhood.tau,
+        wout_start=lc.output_neighborhood.start,
+        wout_end=lc.output_neighborhood.end,
+        wout_tau=lc.output_neighborhood.tau,
+        beta_start=lc.beta.start,
+        beta_end=lc.beta.end,
+        beta_tau=lc.beta.tau,
+    )

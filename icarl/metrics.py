@@ -1,0 +1,25 @@
+"""Run statistics named as in the spec."""
+
+from __future__ import annotations
+
+import numpy as np
+
+ULTIMATE_WINDOW = 50
+"""The ultimate success rate is the success rate over a run's last 50 trials."""
+
+
+def ultimate_success_rate(successes: np.ndarray, window: int = ULTIMATE_WINDOW) -> float:
+    """Success rate over the last ``window`` trials (all of them if fewer)."""
+    successes = np.asarray(successes, dtype=float)
+    if successes.size == 0:
+        return float("nan")
+    return float(successes[-window:].mean())
+
+
+def rolling_rate(successes: np.ndarray, window: int) -> np.ndarray:
+    """Trailing mean over up to ``window`` trials, one value per trial."""
+    successes = np.asarray(successes, dtype=float)
+    cum = np.concatenate([[0.0], np.cumsum(successes)])
+    idx = np.arange(1, successes.size + 1)
+    lo = np.maximum(idx - window, 0)
+    return (cum[idx] - cum[lo]) / (idx - lo)

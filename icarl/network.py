@@ -1,0 +1,166 @@
+"""Compiled kernels of the learning system (spec section 2).
+
+Each equation of the spec has exactly one implementation here. The
+:class:`icarl.learner.Learner` calls them step by step; the fast path
+(``icarl.fast``) calls the same functions inside one compiled loop.
+
+Topology: a neuron of a network of side ``size`` has integer coordinates; a
+2-D neuron with flat index ``k`` sits at (row, col) = (k // size, k % size).
+Distance is Chebyshev (max over dimensions of the coordinate difference) and
+the neighborhood of n is every neuron within distance W of it, n included.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from sim.jit import kernel
+
+
+@kernel
+def chebyshev(a: int, b: int, size: int) -> int:
+    """Chebyshev distance between flat indices ``a`` and ``b`` of a size x size grid."""
+    return max(abs(a // size - b // size), abs(a % size - b % size))
+
+
+@kernel
+def neighborhood_2d(center: int, size: int, width: int) -> np.ndarray:
+    """Flat indices of N_center = {u : D(center, u) <= width}, ascending."""
+    row, col = center // size, center % size
+    r0, r1 = max(row - width, 0), min(row + width, size - 1)
+    c0, c1 = max(col - width, 0), min(col + width, size - 1)
+    out = np.empty((r1 - r0 + 1) * (c1 - c0 + 1), dtype=np.int64)
+    n = 0
+    for r in range(r0, r1 + 1):
+        for c in range(c0, c1 + 1):
+            out[n] = r * size + c
+            n += 1
+    return out
+
+
+@kernel
+def select_1d(weights: np.ndarray, x: float) -> int:
+    """The neuron whose scalar weight is nearest ``x`` (absolute difference);
+    ties go to the lowest coordinate."""
+    best = 0
+    best_d = abs(weights[0] - x)
+    for i in range(1, weights.shape[0]):
+        d = abs(weights[i] - x)
+        if d < best_d:
+            best, best_d = i, d
+    return best
+
+
+@kernel
+def select_2d(weights: np.ndarray, x0: float, x1: float) -> int:
+    """The neuron whose 2-vector weight is nearest (x0, x1) in the Euclidean
+    norm; ties go to the lowest coordinate (row first, then column)."""
+    best = 0
+    best_d = (weights[0, 0] - x0) ** 2 + (weights[0, 1] - x1) ** 2
+    for i in range(1, weights.shape[0]):
+        d = (weights[i, 0] - x0) ** 2 + (weights[i, 1] - x1) ** 2
+        if d < best_d:
+            best, best_d = i, d
+    return best
+
+
+# Eligibility. The spec's rule is: a selected neuron fires (e <- e + I), and
+# every time step every eligibility decays (e <- delta e). Decaying all
+# eta^2 traces every step costs O(eta^2) per step; instead each trace keeps the
+# step it was last brought up to date and is decayed by delta^(elapsed steps)
+# when it is next touched. The firing at step t counts I * delta^(t_end - t)
+# at the end of a trial that ran t_end steps.
+
+
+@kernel
+def fire(eligibility: np.ndarray, updated: np.ndarray, k: int, t: int, increment: float, decay: float) -> None:
+    """Neuron ``k`` fires at step ``t``: decay its trace to ``t``, then add I."""
+    elapsed = t - updated[k]
+    if elapsed > 0:
+        eligibility[k] *= decay**elapsed
+    eligibility[k] += increment
+    updated[k] = t
+
+
+@kernel
+def settle(eligibility: np.ndarray, updated: np.ndarray, t: int, decay: float) -> None:
+    """Bring every trace up to date at time ``t`` (the trial's step count)."""
+    for k in range(eligibility.shape[0]):
+        elapsed = t - updated[k]
+        if elapsed > 0 and eligibility[k] != 0.0:
+            eligibility[k] *= decay**elapsed
+        updated[k] = t
+
+
+@kernel
+def output_update(weights: np.ndarray, eligibility: np.ndarray, sigma: float, signal: float) -> None:
+    """v <- sign(v) (|v| + e sigma f), f = +1 success, -1 failure.
+
+    A weight pushed past zero changes sign. A result of exactly zero keeps
+    the old sign at the smallest normal magnitude, so that sign(v) is never 0.
+    """
+    for k in range(weights.shape[0]):
+        if eligibility[k] == 0.0:
+            continue
+        v = weights[k]
+        new = math.copysign(1.0, v) * (abs(v) + eligibility[k] * sigma * signal)
+        if new == 0.0:
+            new = math.copysign(2.2250738585072014e-308, v)
+        weights[k] = new
+
+
+@kernel
+def smooth(weights: np.ndarray, size: int, width: int, beta: float) -> None:
+    """Cooperation: v_i <- (1 - beta) v_i + beta mean_{n in N_i} v_n, all i at
+    once (from the weights before smoothing), N_i the Chebyshev neighborhood
+    of width ``width`` on the size x size output grid (clipped at the edges)."""
+    if beta == 0.0 or width <= 0:
+        return
+    old = weights.copy()
+    for i in range(weights.shape[0]):
+        hood = neighborhood_2d(i, size, width)
+        total = 0.0
+        for n in hood:
+            total += old[n]
+        new = (1.0 - beta) * old[i] + beta * total / hood.shape[0]
+        if new == 0.0:
+            new = math.copysign(2.2250738585072014e-308, old[i])
+        weights[i] = new
+
+
+@kernel
+def partition_update_1d(weights: np.ndarray, inputs: np.ndarray, count: int, width: int, rate: float) -> None:
+    """Replay ``inputs[:count]``: each selects its winner n, and every neuron u
+    with |u - n| <= width moves toward it, w <- w + rate (x - w)."""
+    size = weights.shape[0]
+    for s in range(count):
+        x = inputs[s]
+        n = select_1d(weights, x)
+        for u in range(max(n - width, 0), min(n + width, size - 1) + 1):
+            weights[u] += rate * (x - weights[u])
+
+
+@kernel
+def partition_update_2d(
+    weights: np.ndarray, size: int, inputs: np.ndarray, count: int, width: int, rate: float
+) -> None:
+    """The 2-D form of :func:`partition_update_1d` with the Chebyshev neighborhood."""
+    for s in range(count):
+        x0, x1 = inputs[s, 0], inputs[s, 1]
+        n = select_2d(weights, x0, x1)
+        for u in neighborhood_2d(n, size, width):
+            weights[u, 0] += rate * (x0 - weights[u, 0])
+            weights[u, 1] += rate * (x1 - weights[u, 1])
+
+
+@kernel
+def schedule(start: float, end: float, tau: float, trial: int) -> float:
+    """Exponential schedule over trials: end + (start - end) exp(-trial / tau)."""
+    return end + (start - end) * math.exp(-trial / tau)
+
+
+@kernel
+def width_schedule(start: float, end: float, tau: float, trial: int) -> int:
+    """A neighborhood width: :func:`schedule` rounded half up to an integer."""
+    return int(math.floor(schedule(start, end, tau, trial) + 0.5))

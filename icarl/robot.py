@@ -1,0 +1,147 @@
+"""The common robot interface: the one contract every rig implements.
+
+A rig is a truck (wheelbase ``L0``) backing a one-axle trailer (hitch-to-axle
+length ``L1``) toward a point goal. The kinematic rig (``sim.kinematic``), the
+MuJoCo rig and the serial hardware rig all implement :class:`Rig`, and the
+trial loop (``icarl.trial``) closes the loop through it whatever the rig.
+
+**Units.** Lengths in inches, angles in radians, time in seconds, in every
+value that crosses this interface.
+
+**What the learner sees.** Only the two readings of an :class:`Observation`,
+``hitch_angle`` and ``goal_angle``, each step; and, when a trial ends, the
+outcome signal (success or failure). Readings may carry sensor noise.
+
+* ``hitch_angle`` h = wrap(th0 - th1): truck heading less trailer heading.
+* ``goal_angle`` g: the signed angle from the trailer's backward direction
+  (th1 + pi) to the direction from the trailer reference point (the trailer
+  axle midpoint) to the goal.
+
+Both are wrapped to (-pi, pi].
+
+**Ground truth.** :meth:`Rig.pose` reports the true :class:`Pose` (truck,
+trailer, goal) for logging and fidelity checks. The learner never reads it.
+
+**Episode rules.** The rig is built for one :class:`icarl.task.Task`, which
+holds the case rules (initial ranges, failure bounds, step cap, goal radius).
+The rig judges each observation from ground truth with
+:meth:`icarl.task.Task.judge`, as a real robot's goal detector and hitch limit
+switch would, and reports the result as ``Observation.outcome``:
+
+* :attr:`Outcome.SUCCESS`: trailer reference point within the goal radius.
+* :attr:`Outcome.FAILURE`: a failure bound was crossed or the step cap hit.
+* :attr:`Outcome.ABORTED`: the trial could not be completed (physics
+  divergence, a lost serial link). Neither success nor failure; the learner
+  must not be updated from it. ``Observation.message`` says why.
+* :attr:`Outcome.RUNNING`: none of these; the learner acts.
+
+**Start.** :meth:`Rig.reset` places the rig for one trial from
+:class:`InitialConditions`: the trailer reference point at the task's start
+distance from the goal, with the drawn hitch and goal angles, and returns the
+first observation (step 0).
+
+**Step.** :meth:`Rig.step` applies one steering angle (radians, positive
+turns the truck's heading counter-clockwise when driving forward) for one
+control period at the task's constant speed, and returns the next observation.
+Calling ``step`` after the trial has ended is an error.
+"""
+
+from __future__ import annotations
+
+import abc
+import enum
+import math
+from dataclasses import dataclass
+
+from sim.kinematics import wrap
+
+
+class Outcome(enum.IntEnum):
+    """How a trial stands after an observation. The integer codes are shared
+    with the compiled kernels (``icarl.task.judge``) and the serial protocol."""
+
+    RUNNING = 0
+    SUCCESS = 1
+    FAILURE = 2
+    ABORTED = 3
+
+    @property
+    def ended(self) -> bool:
+        return self is not Outcome.RUNNING
+
+
+@dataclass(frozen=True)
+class InitialConditions:
+    """The drawn start of one trial: hitch and goal angle, radians."""
+
+    hitch_angle: float
+    goal_angle: float
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the rig reports after reset and after each step."""
+
+    hitch_angle: float
+    goal_angle: float
+    step: int
+    outcome: Outcome = Outcome.RUNNING
+    message: str = ""
+
+
+@dataclass(frozen=True)
+class Pose:
+    """Ground truth: truck rear-axle midpoint (= hitch point) and heading,
+    trailer heading and reference point, goal; inches and radians."""
+
+    truck_x: float
+    truck_y: float
+    truck_heading: float
+    trailer_heading: float
+    trailer_x: float
+    trailer_y: float
+    goal_x: float
+    goal_y: float
+
+    @property
+    def hitch_angle(self) -> float:
+        return wrap_angle(self.truck_heading - self.trailer_heading)
+
+    @property
+    def goal_angle(self) -> float:
+        bearing = math.atan2(self.goal_y - self.trailer_y, self.goal_x - self.trailer_x)
+        return wrap_angle(bearing - self.trailer_heading - math.pi)
+
+    @property
+    def goal_distance(self) -> float:
+        return math.hypot(self.goal_x - self.trailer_x, self.goal_y - self.trailer_y)
+
+
+def wrap_angle(angle: float) -> float:
+    """Wrap an angle to (-pi, pi] (``sim.kinematics.wrap``, from Python)."""
+    return float(wrap(angle))
+
+
+class Rig(abc.ABC):
+    """A truck-and-trailer rig; see the module docstring for the contract."""
+
+    @abc.abstractmethod
+    def reset(self, initial: InitialConditions) -> Observation:
+        """Place the rig for a new trial and return the step-0 observation."""
+
+    @abc.abstractmethod
+    def step(self, steering_angle: float) -> Observation:
+        """Steer for one control period and return the next observation."""
+
+    @abc.abstractmethod
+    def pose(self) -> Pose:
+        """The current ground-truth pose."""
+
+    def close(self) -> None:
+        """Release whatever the rig holds (a port, a physics context)."""
+
+    def __enter__(self) -> "Rig":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

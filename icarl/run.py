@@ -1,0 +1,26 @@
+"""Setting up one run: task, learner and random streams from a seed.
+
+A run draws from two independent streams spawned from its seed: one for the
+learner's initial weights, one for the trials' initial conditions. So the
+initial conditions of trial k do not depend on the system or the rig, and the
+fast path and the interface path see the same draws.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from icarl.config import Config
+from icarl.learner import Learner
+from icarl.task import Task
+
+
+def setup(
+    system: str, size: int, case: int, config: Config, seed: int | np.random.SeedSequence
+) -> tuple[Task, Learner, np.random.Generator]:
+    """(task, fresh learner, generator of the trials' initial conditions)."""
+    sequence = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    learner_seq, task_seq = sequence.spawn(2)
+    task = Task.for_case(case, config.task)
+    learner = Learner(system, size, task.case.input_bounds, config, np.random.default_rng(learner_seq))
+    return task, learner, np.random.default_rng(task_seq)

@@ -1,0 +1,139 @@
+"""``icarl train``: one run of one learner on one rig.
+
+Trains a fresh learner for ``--trials`` trials through the robot interface,
+then writes a run directory:
+
+* ``summary.json``: system, size, case, rig, trials, seed,
+  ``ultimate_success_rate``, per-trial outcome and length, the full config;
+* ``learner.npz``: the final learner state (``icarl.learner.Learner.load``);
+* ``learning_curve.png``: rolling success rate and trial lengths.
+
+Every file is written atomically, ``summary.json`` last, so a run that is
+interrupted never leaves a summary that looks complete.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from icarl import __version__
+from icarl.config import SYSTEMS, Config
+from icarl.errors import UserError
+from icarl.io import ensure_writable_dir, write_json
+from icarl.metrics import ULTIMATE_WINDOW, rolling_rate, ultimate_success_rate
+from icarl.plots import learning_curve
+from icarl.rigs import make_rig
+from icarl.robot import Outcome
+from icarl.run import setup
+from icarl.trial import run_trial
+
+
+@dataclass
+class TrainArgs:
+    system: str = "indexed"
+    size: int = 8
+    case: int = 1
+    trials: int = 500
+    seed: int = 0
+    rig: str = "kinematic"
+    config: Path | None = None
+    out: Path | None = None
+    progress: bool = True
+
+    def run_dir(self) -> Path:
+        if self.out is not None:
+            return Path(self.out)
+        return Path("runs") / f"{self.system}-size{self.size}-case{self.case}-seed{self.seed}"
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    d = TrainArgs()
+    p = subparsers.add_parser("train", help="train one learner for one run", description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--system", default=d.system, help=f"one of {', '.join(SYSTEMS)} (default {d.system})")
+    p.add_argument("--size", type=int, default=d.size, help=f"units per input dimension, eta >= 2 (default {d.size})")
+    p.add_argument("--case", type=int, default=d.case, help=f"simulation case, 1 or 2 (default {d.case})")
+    p.add_argument("--trials", type=int, default=d.trials, help=f"trials in the run (default {d.trials})")
+    p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the run (default {d.seed})")
+    p.add_argument("--rig", default=d.rig, help=f"rig to train on (default {d.rig})")
+    p.add_argument("--config", type=Path, help="TOML file overriding the default config")
+    p.add_argument("--out", type=Path, help="run directory (default runs/SYSTEM-sizeN-caseN-seedN)")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    p.set_defaults(handler=lambda ns: run_command(TrainArgs(**_fields(ns))))
+
+
+def _fields(ns: argparse.Namespace) -> dict:
+    return {k: getattr(ns, k) for k in TrainArgs.__dataclass_fields__}
+
+
+def validate(args: TrainArgs) -> None:
+    if args.system not in SYSTEMS:
+        raise UserError(f"unknown system {args.system!r}: choose one of {', '.join(SYSTEMS)}")
+    if args.case not in (1, 2):
+        raise UserError(f"unknown case {args.case}: choose 1 or 2")
+    if args.size < 2:
+        raise UserError(f"--size must be at least 2, got {args.size}")
+    if args.trials < 1:
+        raise UserError(f"--trials must be at least 1, got {args.trials}")
+
+
+def train(args: TrainArgs) -> dict:
+    """Run the training described by ``args``; return the summary written."""
+    validate(args)
+    config = Config.load(args.config, args.system)
+    out = args.run_dir()
+    try:
+        ensure_writable_dir(out)
+    except OSError as err:
+        raise UserError(f"cannot write to output directory {out}: {err.strerror or err}") from None
+    task, learner, initial_rng = setup(args.system, args.size, args.case, config, args.seed)
+    rig = make_rig(args.rig, task, config)
+    outcomes: list[Outcome] = []
+    lengths: list[int] = []
+    started = time.perf_counter()
+    bar = tqdm(total=args.trials, unit="trial", disable=not args.progress, dynamic_ncols=True, mininterval=0.5,
+               desc=f"{args.system} size {args.size} case {args.case}")
+    with rig, bar:
+        for _ in range(args.trials):
+            result = run_trial(rig, learner, task, task.sample_initial(initial_rng))
+            outcomes.append(result.outcome)
+            lengths.append(result.steps)
+            successes = np.array([o is Outcome.SUCCESS for o in outcomes])
+            bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={rolling_rate(successes[-ULTIMATE_WINDOW:], ULTIMATE_WINDOW)[-1]:.2f}")
+            bar.update()
+    elapsed = time.perf_counter() - started
+    successes = np.array([o is Outcome.SUCCESS for o in outcomes], dtype=int)
+    learner.save(out / "learner.npz")
+    learning_curve(out / "learning_curve.png", successes, np.array(lengths),
+                   title=f"{args.system} ICARL size {args.size}, case {args.case}, seed {args.seed}"
+                   if args.system != "baseline" else f"baseline size {args.size}, case {args.case}, seed {args.seed}")
+    summary = {
+        "ultimate_success_rate": ultimate_success_rate(successes),
+        "system": args.system,
+        "size": args.size,
+        "case": args.case,
+        "trials": args.trials,
+        "seed": args.seed,
+        "rig": args.rig,
+        "outcomes": [o.name.lower() for o in outcomes],
+        "successes": successes.tolist(),
+        "lengths": lengths,
+        "elapsed_s": round(elapsed, 3),
+        "version": __version__,
+        "config": config.to_dict(),
+    }
+    write_json(out / "summary.json", summary)
+    return summary
+
+
+def run_command(args: TrainArgs) -> int:
+    summary = train(args)
+    print(f"ultimate success rate: {summary['ultimate_success_rate']:.3f} "
+          f"(last {min(ULTIMATE_WINDOW, args.trials)} of {args.trials} trials); run written to {args.run_dir()}")
+    return 0

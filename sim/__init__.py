@@ -1,0 +1,1 @@
+"""Rigs in simulation: the kinematic rig and the MuJoCo rig."""

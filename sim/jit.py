@@ -1,0 +1,36 @@
+"""The one way kernels are compiled: numba ``njit`` with the on-disk cache.
+
+numba's cache notices an edit to a function's own file but not to the
+kernels it calls from other files, so a stale cached caller would silently
+run old equations. The cache therefore lives in a folder named by a hash of
+every module of the ``sim`` and ``icarl`` packages: any edit compiles afresh.
+Set ``NUMBA_CACHE_DIR`` to choose the folder yourself.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+from numba import njit
+
+_ROOT = Path(__file__).resolve().parent.parent
+
+
+def _source_hash() -> str:
+    digest = hashlib.sha256(numba.__version__.encode())
+    for package in ("sim", "icarl"):
+        for path in sorted((_ROOT / package).glob("*.py")):
+            digest.update(path.name.encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+if "NUMBA_CACHE_DIR" not in os.environ:
+    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    numba.config.CACHE_DIR = str(base / "icarl-testbed" / "numba" / _source_hash())
+
+kernel = njit(cache=True)
+"""Decorator for every compiled kernel of the project."""

@@ -1,0 +1,81 @@
+"""The kinematic rig: spec section 1's equations behind the robot interface.
+
+Dynamics: ``sim.kinematics`` (exact truck arc, RK4 trailer). Readings are the
+true hitch and goal angles (no noise). Start, action and termination follow
+the :class:`icarl.task.Task` the rig is built for; see ``icarl.robot`` for the
+contract.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from icarl.robot import InitialConditions, Observation, Outcome, Pose, Rig
+from icarl.task import Task
+from sim import kinematics
+
+
+@dataclass
+class KinematicConfig:
+    """Geometry and integration of the kinematic rig (inches)."""
+
+    wheelbase: float = 7.0
+    """L0: truck front axle to rear axle."""
+    trailer_length: float = 11.0
+    """L1: hitch (on the truck's rear axle) to trailer axle."""
+    substeps: int = 1
+    """RK4 sub-periods per control period (see ``sim.kinematics``)."""
+
+
+class KinematicRig(Rig):
+    """Noise-free kinematic truck and trailer. See ``icarl.robot``."""
+
+    def __init__(self, task: Task, config: KinematicConfig | None = None) -> None:
+        self.task = task
+        self.config = config or KinematicConfig()
+        if self.config.substeps < 1:
+            raise ValueError("substeps must be at least 1")
+        self.state = np.zeros(4)
+        self.goal = (0.0, 0.0)
+        self._steps = 0
+        self._outcome = Outcome.ABORTED  # no trial yet: stepping is an error
+
+    def reset(self, initial: InitialConditions) -> Observation:
+        self.goal = kinematics.place(
+            self.state,
+            initial.hitch_angle,
+            initial.goal_angle,
+            self.task.config.start_distance,
+            self.config.trailer_length,
+        )
+        self._steps = 0
+        return self._observe()
+
+    def step(self, steering_angle: float) -> Observation:
+        if self._outcome.ended:
+            raise RuntimeError("step() after the trial ended; call reset() first")
+        kinematics.advance(
+            self.state,
+            steering_angle,
+            self.task.config.speed,
+            self.task.config.control_period,
+            self.config.wheelbase,
+            self.config.trailer_length,
+            self.config.substeps,
+        )
+        self._steps += 1
+        return self._observe()
+
+    def _observe(self) -> Observation:
+        hitch, goal, distance = kinematics.sense(
+            self.state, self.goal[0], self.goal[1], self.config.trailer_length
+        )
+        self._outcome = self.task.judge(hitch, goal, distance, self._steps)
+        return Observation(hitch, goal, self._steps, self._outcome)
+
+    def pose(self) -> Pose:
+        rx, ry = kinematics.trailer_point(self.state, self.config.trailer_length)
+        x, y, th0, th1 = (float(v) for v in self.state)
+        return Pose(x, y, th0, th1, float(rx), float(ry), float(self.goal[0]), float(self.goal[1]))
