@@ -1,0 +1,113 @@
+"""``icarl train`` end to end: outputs, determinism, bad input."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from icarl.cli import main
+from icarl.learner import Learner
+
+
+def icarl(*args, cwd=None, **kw):
+    return subprocess.run([sys.executable, "-m", "icarl.cli", *args], capture_output=True, text=True,
+                          cwd=cwd, **kw)
+
+
+def test_train_writes_a_complete_run_directory(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "--system", "baseline", "--size", "4", "--trials", "30", "--seed", "3",
+                 "--out", str(out), "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("ultimate_success_rate", "system", "size", "case", "trials", "seed", "outcomes", "lengths"):
+        assert key in summary
+    assert (summary["system"], summary["size"], summary["case"], summary["trials"], summary["seed"]) == \
+        ("baseline", 4, 1, 30, 3)
+    assert len(summary["outcomes"]) == len(summary["lengths"]) == 30
+    assert summary["ultimate_success_rate"] == pytest.approx(np.mean(summary["successes"][-50:]))
+    assert set(summary["outcomes"]) <= {"success", "failure"}
+    learner = Learner.load(out / "learner.npz")
+    assert learner.trial == 30 and learner.system == "baseline"
+    assert (out / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(out.glob("*.tmp")) and not list(out.glob(".*.tmp"))
+    printed = capsys.readouterr().out
+    assert f"ultimate success rate: {summary['ultimate_success_rate']:.3f}" in printed
+
+
+def test_same_seed_same_outcomes_different_seed_different(tmp_path):
+    def outcomes(seed, name):
+        out = tmp_path / name
+        main(["train", "--size", "6", "--trials", "80", "--seed", str(seed), "--out", str(out), "--no-progress"])
+        s = json.loads((out / "summary.json").read_text())
+        return s["outcomes"], s["lengths"]
+
+    a, b, c = outcomes(5, "a"), outcomes(5, "b"), outcomes(6, "c")
+    assert a == b
+    assert a != c
+
+
+def test_default_run_learns_baseline(tmp_path):
+    """The issue's check: baseline, size 8, case 1, 500 trials, seed 0 -> >= 0.85."""
+    out = tmp_path / "base"
+    assert main(["train", "--system", "baseline", "--out", str(out), "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["trials"] == 500 and summary["size"] == 8 and summary["case"] == 1
+    assert summary["ultimate_success_rate"] >= 0.85
+
+
+@pytest.mark.parametrize("args,match", [
+    (["--system", "fancy"], "unknown system 'fancy'"),
+    (["--case", "3"], "unknown case 3"),
+    (["--rig", "warp"], "unknown rig 'warp'"),
+    (["--size", "1"], "--size must be at least 2"),
+    (["--trials", "0"], "--trials must be at least 1"),
+    (["--trials", "-4"], "--trials must be at least 1"),
+    (["--size", "many"], "invalid int value"),
+    (["--bogus"], "unrecognized arguments"),
+])
+def test_bad_input_one_line_exit_2(tmp_path, args, match):
+    r = icarl("train", "--trials", "2", "--out", str(tmp_path / "x"), "--no-progress", *args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and match in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_unwritable_output_path(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    r = icarl("train", "--trials", "2", "--out", str(blocker / "run"), "--no-progress")
+    assert r.returncode == 2 and "cannot write to output directory" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("text,match", [
+    ("[learner]\nnope = 1\n", "unknown key 'learner.nope'"),
+    ("[learner\n", "malformed config file"),
+])
+def test_bad_config_file(tmp_path, text, match):
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    r = icarl("train", "--trials", "2", "--config", str(path), "--out", str(tmp_path / "x"), "--no-progress")
+    assert r.returncode == 2 and match in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_interrupted_run_leaves_no_summary(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "train", "--trials", "1000000",
+                             "--out", str(out)], stderr=subprocess.PIPE, text=True)
+    # Wait until trials are running (the progress bar has counted some).
+    deadline = time.monotonic() + 120
+    seen = ""
+    while time.monotonic() < deadline and "trial/s" not in seen:
+        seen += proc.stderr.read(200)
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=60)
+    assert proc.returncode == 130
+    assert not (out / "summary.json").exists()

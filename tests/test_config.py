@@ -1,0 +1,60 @@
+"""Config defaults and strict TOML loading."""
+
+import pytest
+
+from icarl.config import Config, ConfigError, LearnerConfig, default_learner_config
+
+
+def write(tmp_path, text):
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    return path
+
+
+def test_defaults_per_system_and_overrides(tmp_path):
+    base = Config.load(None, "indexed")
+    assert base.learner == default_learner_config("indexed")
+    path = write(tmp_path, """
+[learner]
+eligibility_decay = 0.9
+log_every = 5
+
+[learner.sigma]
+start = 0.5
+
+[task]
+goal_radius = 2
+""")
+    c = Config.load(path, "indexed")
+    assert c.learner.eligibility_decay == 0.9
+    assert c.learner.log_every == 5
+    assert c.learner.sigma.start == 0.5
+    assert c.learner.sigma.end == LearnerConfig().sigma.end  # untouched
+    assert c.task.goal_radius == 2.0 and isinstance(c.task.goal_radius, float)
+
+
+def test_round_trip_through_dict():
+    c = Config.defaults("direct")
+    c.learner.beta.tau = 7.0
+    assert Config.from_dict(c.to_dict()) == c
+
+
+@pytest.mark.parametrize("text,match", [
+    ("[learner]\nfoo = 1\n", "unknown key 'learner.foo'"),
+    ("[learnr]\n", "unknown key 'learnr'"),
+    ("[learner.sigma]\nstart = 1\nmid = 2\n", "unknown key 'learner.sigma.mid'"),
+    ("[learner]\neligibility_decay = 'high'\n", "'learner.eligibility_decay' must be float"),
+    ("[learner]\nlog_every = 2.5\n", "'learner.log_every' must be int"),
+    ("[learner]\nlog_every = true\n", "'learner.log_every' must be int"),
+    ("[learner]\nsigma = 3\n", "'learner.sigma' must be a table"),
+    ("[learner]\neligibility_decay = 1.5\n", "eligibility_decay must be in"),
+    ("[learner\n", "malformed config file"),
+])
+def test_bad_files_are_rejected_with_the_key_named(tmp_path, text, match):
+    with pytest.raises(ConfigError, match=match):
+        Config.load(write(tmp_path, text), "indexed")
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        Config.load(tmp_path / "nope.toml", "indexed")

@@ -1,0 +1,39 @@
+"""The compiled fast path and the step-by-step interface path agree exactly."""
+
+import numpy as np
+import pytest
+
+from icarl.config import Config
+from icarl.fast import run_fast
+from icarl.robot import Outcome
+from icarl.run import setup
+from icarl.trial import run_trial
+from sim.kinematic import KinematicRig
+
+
+@pytest.mark.parametrize("system,case", [("baseline", 1), ("direct", 1), ("indexed", 1), ("indexed", 2)])
+def test_fast_path_matches_interface_path(system, case):
+    config = Config.defaults(system)
+    trials = 60
+    task, slow, rng = setup(system, 6, case, config, 4)
+    rig = KinematicRig(task, config.kinematic)
+    slow_results = [run_trial(rig, slow, task, task.sample_initial(rng)) for _ in range(trials)]
+    task, fast, rng = setup(system, 6, case, config, 4)
+    outcomes, lengths = run_fast(fast, task, task.sample_initials(rng, trials), config.kinematic)
+    assert [r.outcome.value for r in slow_results] == outcomes.tolist()
+    assert [r.steps for r in slow_results] == lengths.tolist()
+    assert fast.trial == slow.trial == trials
+    for x, y in zip(slow.arrays(), fast.arrays()):
+        np.testing.assert_array_equal(x, y)
+    assert {Outcome(o) for o in outcomes} <= {Outcome.SUCCESS, Outcome.FAILURE}
+
+
+def test_fast_path_continues_a_run_in_chunks():
+    config = Config.defaults("direct")
+    task, a, rng = setup("direct", 5, 1, config, 2)
+    whole, _ = run_fast(a, task, task.sample_initials(rng, 80))
+    task, b, rng = setup("direct", 5, 1, config, 2)
+    initials = task.sample_initials(rng, 80)
+    first, _ = run_fast(b, task, initials[:30])
+    second, _ = run_fast(b, task, initials[30:])
+    assert whole.tolist() == first.tolist() + second.tolist()

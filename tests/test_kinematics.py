@@ -1,0 +1,157 @@
+"""The kinematic rig against independent facts of the spec's model."""
+
+import math
+
+import numpy as np
+import pytest
+
+from icarl.robot import InitialConditions, Outcome
+from icarl.task import Task
+from sim import kinematics
+from sim.kinematic import KinematicConfig, KinematicRig
+
+L0, L1 = 7.0, 11.0
+
+
+def test_straight_backing_reaches_goal_in_expected_steps():
+    task = Task.for_case(1)
+    rig = KinematicRig(task)
+    obs = rig.reset(InitialConditions(0.0, 0.0))
+    while obs.outcome is Outcome.RUNNING:
+        obs = rig.step(0.0)
+        pose = rig.pose()
+        assert abs(pose.truck_y) < 1e-12 and abs(pose.trailer_y) < 1e-12
+        assert obs.hitch_angle == 0.0 and abs(obs.goal_angle) < 1e-12
+    # 72 in less the 3 in radius at 5 in/s * 0.05 s = 0.25 in per step.
+    assert obs.outcome is Outcome.SUCCESS
+    assert obs.step == round((72.0 - 3.0) / 0.25) == 276
+    assert rig.pose().goal_distance == pytest.approx(3.0, abs=1e-9)
+
+
+def _hitch_after(hitch0: float, phi: float, speed: float, seconds: float) -> float:
+    state = np.array([L1, 0.0, hitch0, 0.0])
+    for _ in range(round(seconds / 0.05)):
+        kinematics.advance(state, phi, speed, 0.05, L0, L1, 1)
+    return kinematics.wrap(state[2] - state[3])
+
+
+def test_forward_hitch_converges_to_on_axle_steady_state():
+    phi = math.radians(20)
+    steady = math.asin(L1 * math.tan(phi) / L0)
+    assert math.degrees(steady) == pytest.approx(34.9, abs=0.1)
+    for start in (0.0, math.radians(-30), math.radians(80)):
+        assert _hitch_after(start, phi, +5.0, 60.0) == pytest.approx(steady, abs=1e-6)
+
+
+def test_backing_diverges_from_the_steady_state():
+    phi = math.radians(20)
+    steady = math.asin(L1 * math.tan(phi) / L0)
+    # The steady state is an equilibrium both ways...
+    assert _hitch_after(steady, phi, -5.0, 1.0) == pytest.approx(steady, abs=1e-9)
+    # ...but backing, a small offset grows instead of dying out.
+    for offset in (+0.01, -0.01):
+        # Linearized, the offset grows as exp((|v| / L1) cos(h*) t): x4.4 in 4 s.
+        dev = [abs(_hitch_after(steady + offset, phi, -5.0, t) - steady) for t in (1.0, 2.0, 4.0, 8.0)]
+        assert abs(offset) < dev[0] < dev[1] < dev[2] < dev[3]
+        assert dev[2] > 4 * abs(offset) and dev[3] > 0.1
+        forward = abs(_hitch_after(steady + offset, phi, +5.0, 4.0) - steady)
+        assert forward < abs(offset) / 4
+
+
+def test_integration_error_against_a_much_finer_step():
+    rng = np.random.default_rng(0)
+    phis = rng.choice([-1.0, 1.0], 1000) * math.radians(45)
+
+    def trajectory(substeps):
+        state = np.array([L1, 0.0, 0.1, 0.0])
+        points = []
+        for phi in phis:
+            kinematics.advance(state, phi, -5.0, 0.05, L0, L1, substeps)
+            points.append(kinematics.trailer_point(state, L1) + (state[3],))
+        return np.array(points)
+
+    coarse, fine = trajectory(1), trajectory(256)
+    # The bound stated in sim/kinematics.py: below 1e-6 in after 1000 steps.
+    assert np.abs(coarse[:, :2] - fine[:, :2]).max() < 1e-6
+    assert np.abs(coarse[:, 2] - fine[:, 2]).max() < 1e-7
+
+
+def test_exact_arc_matches_the_differential_equations():
+    """The closed-form truck arc agrees with RK4 on all four equations."""
+    state = np.array([L1, 0.0, 0.3, -0.2])
+    kinematics.advance(state, math.radians(45), -5.0, 0.05, L0, L1, 1)
+
+    def f(s, phi=math.radians(45), v=-5.0):
+        return np.array([v * math.cos(s[2]), v * math.sin(s[2]), v / L0 * math.tan(phi),
+                         v / L1 * math.sin(s[2] - s[3])])
+
+    s = np.array([L1, 0.0, 0.3, -0.2])
+    h = 0.05 / 1000
+    for _ in range(1000):
+        k1 = f(s); k2 = f(s + h / 2 * k1); k3 = f(s + h / 2 * k2); k4 = f(s + h * k3)
+        s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    np.testing.assert_allclose(state, s, atol=1e-10)
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_initial_placement_is_exact(case):
+    task = Task.for_case(case)
+    rig = KinematicRig(task)
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        initial = task.sample_initial(rng)
+        obs = rig.reset(initial)
+        pose = rig.pose()
+        assert pose.goal_distance == pytest.approx(72.0, abs=1e-12)
+        assert obs.hitch_angle == pytest.approx(initial.hitch_angle, abs=1e-12)
+        assert obs.goal_angle == pytest.approx(initial.goal_angle, abs=1e-12)
+        assert math.hypot(pose.truck_x - pose.trailer_x, pose.truck_y - pose.trailer_y) == pytest.approx(L1)
+        assert obs.step == 0
+
+
+def test_wrap_at_plus_minus_180():
+    pi = math.pi
+    assert kinematics.wrap(pi) == pi
+    assert kinematics.wrap(-pi) == pi
+    assert kinematics.wrap(3 * pi) == pytest.approx(pi)
+    assert kinematics.wrap(0.0) == 0.0
+    assert kinematics.wrap(pi + 0.1) == pytest.approx(-pi + 0.1)
+    assert kinematics.wrap(-pi - 0.1) == pytest.approx(pi - 0.1)
+    assert kinematics.wrap(2 * pi) == pytest.approx(0.0, abs=1e-15)
+    for a in np.linspace(-20, 20, 401):
+        w = kinematics.wrap(a)
+        assert -pi < w <= pi
+        assert math.cos(w) == pytest.approx(math.cos(a)) and math.sin(w) == pytest.approx(math.sin(a))
+
+
+def test_goal_angle_wraps_behind_the_trailer():
+    """Case 2 draws goal angles up to +-180 deg: +180 and -180 are the same place."""
+    rig = KinematicRig(Task.for_case(2))
+    a = rig.reset(InitialConditions(0.0, math.pi))
+    goal_a = rig.pose().goal_x, rig.pose().goal_y
+    b = rig.reset(InitialConditions(0.0, -math.pi))
+    goal_b = rig.pose().goal_x, rig.pose().goal_y
+    assert a.goal_angle == b.goal_angle == pytest.approx(math.pi)
+    np.testing.assert_allclose(goal_a, goal_b, atol=1e-12)
+    assert goal_a[0] == pytest.approx(72.0)  # straight ahead of the trailer
+
+
+def test_step_after_end_is_an_error():
+    rig = KinematicRig(Task.for_case(1))
+    with pytest.raises(RuntimeError):
+        rig.step(0.0)
+    obs = rig.reset(InitialConditions(0.0, 0.0))
+    while not obs.outcome.ended:
+        obs = rig.step(0.0)
+    with pytest.raises(RuntimeError):
+        rig.step(0.0)
+
+
+def test_substeps_config_changes_nothing_visible():
+    task = Task.for_case(1)
+    a, b = KinematicRig(task), KinematicRig(task, KinematicConfig(substeps=8))
+    for rig in (a, b):
+        rig.reset(InitialConditions(0.1, -0.2))
+        for k in range(100):
+            rig.step(math.radians(45) * (1 if k % 10 < 5 else -1))
+    assert a.pose().trailer_x == pytest.approx(b.pose().trailer_x, abs=1e-7)

@@ -1,0 +1,144 @@
+"""The learners as wholes: which updates run when, persistence, determinism."""
+
+import numpy as np
+import pytest
+
+from icarl.config import Config, ConfigError
+from icarl.learner import Learner
+from icarl.run import setup
+from icarl.task import Task
+
+
+def make(system, size=4, seed=0, config=None):
+    task = Task.for_case(1)
+    config = config or Config.defaults(system)
+    return Learner(system, size, task.case.input_bounds, config, np.random.default_rng(seed))
+
+
+def drive(learner, steps=20, seed=5):
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        learner.act(*rng.uniform(-1.0, 1.0, 2))
+
+
+@pytest.mark.parametrize("system", ["direct", "indexed"])
+def test_partition_learns_after_failure_not_after_success(system):
+    a = make(system)
+    before = [x.copy() for x in (a.w_hitch, a.w_goal, a.w_grid)]
+    drive(a)
+    a.end_trial(success=True)
+    for old, new in zip(before, (a.w_hitch, a.w_goal, a.w_grid)):
+        np.testing.assert_array_equal(old, new)
+    drive(a)
+    a.end_trial(success=False)
+    changed = [not np.array_equal(old, new) for old, new in zip(before, (a.w_hitch, a.w_goal, a.w_grid))]
+    assert any(changed)
+
+
+def test_baseline_partition_is_fixed_equal_width_boxes():
+    b = make("baseline", size=4)
+    np.testing.assert_allclose(b.w_hitch, [-0.75, -0.25, 0.25, 0.75])
+    np.testing.assert_array_equal(b.w_goal, b.w_hitch)
+    assert b.log.shape[0] == 0 and b.w_grid.shape[0] == 0
+    for success in (False, True, False):
+        drive(b)
+        b.end_trial(success)
+    np.testing.assert_allclose(b.w_hitch, [-0.75, -0.25, 0.25, 0.75])
+
+
+def test_baseline_output_neurons_learn_alone():
+    """No cooperation: a failure changes only the neurons that fired."""
+    b = make("baseline", size=4)
+    v0 = b.v.copy()
+    b.act(0.0, 0.0)  # one neuron fires
+    b.end_trial(False)
+    assert np.count_nonzero(b.v != v0) == 1
+    i = make("indexed", size=4)
+    v0 = i.v.copy()
+    i.act(0.0, 0.0)
+    i.end_trial(False)
+    assert np.count_nonzero(i.v != v0) > 1  # cooperation spreads the change
+
+
+def test_selected_output_index_is_row_hitch_column_goal():
+    b = make("baseline", size=4)
+    b.v[:] = np.arange(1, 17)
+    bounds = Task.for_case(1).case.input_bounds
+    # hitch in the lowest box, goal in the highest: row 0, column 3.
+    assert b.act(-0.9 * bounds[0], 0.9 * bounds[1]) == 4.0
+    assert b.act(0.9 * bounds[0], -0.9 * bounds[1]) == 13.0
+
+
+def test_abort_changes_nothing_and_keeps_the_trial_counter():
+    a = make("indexed")
+    snapshot = [x.copy() for x in a.arrays()]
+    drive(a)
+    a.abort_trial()
+    assert a.trial == 0 and a.t == 0
+    for old, new in zip(snapshot, a.arrays()):
+        if old.ndim == 2 and old.shape[0] == a.config.learner.log_length:
+            continue  # the log's stale rows are never replayed
+        np.testing.assert_array_equal(old, new)
+
+
+def test_frozen_learner_does_not_learn():
+    a = make("direct")
+    a.learning = False
+    snapshot = [x.copy() for x in (a.w_grid, a.v)]
+    drive(a)
+    a.end_trial(False)
+    for old, new in zip(snapshot, (a.w_grid, a.v)):
+        np.testing.assert_array_equal(old, new)
+    assert a.trial == 0
+
+
+@pytest.mark.parametrize("system", ["baseline", "direct", "indexed"])
+def test_save_load_round_trip_is_exact(tmp_path, system):
+    a = make(system, size=5, seed=3)
+    for success in (False, True, False):
+        drive(a, seed=success + 1)
+        a.end_trial(success)
+    drive(a, steps=7)  # mid-trial state too
+    a.save(tmp_path / "learner.npz")
+    b = Learner.load(tmp_path / "learner.npz")
+    assert (b.system, b.size, b.trial, b.t, b.input_bounds) == (a.system, a.size, a.trial, a.t, a.input_bounds)
+    assert b.params == a.params
+    for x, y in zip(a.arrays(), b.arrays()):
+        assert x.dtype == y.dtype
+        np.testing.assert_array_equal(x, y)
+    # And they go on identically.
+    rng_a, rng_b = np.random.default_rng(9), np.random.default_rng(9)
+    outs = [(a.act(*rng_a.uniform(-1, 1, 2)), b.act(*rng_b.uniform(-1, 1, 2))) for _ in range(30)]
+    assert all(x == y for x, y in outs)
+
+
+def test_load_rejects_a_file_that_is_not_a_learner(tmp_path):
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, x=np.zeros(3))
+    with pytest.raises(ValueError, match="not a learner state"):
+        Learner.load(bad)
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="not a learner state"):
+        Learner.load(junk)
+
+
+def test_invalid_system_and_size():
+    with pytest.raises(ConfigError, match="unknown system"):
+        make("fancy")
+    with pytest.raises(ConfigError, match="at least 2"):
+        make("indexed", size=1)
+
+
+def test_setup_is_deterministic_and_seed_dependent():
+    config = Config.defaults("indexed")
+    _, a, ra = setup("indexed", 6, 1, config, 11)
+    _, b, rb = setup("indexed", 6, 1, config, 11)
+    _, c, rc = setup("indexed", 6, 1, config, 12)
+    np.testing.assert_array_equal(a.w_hitch, b.w_hitch)
+    np.testing.assert_array_equal(a.v, b.v)
+    assert ra.uniform() == rb.uniform()
+    assert not np.array_equal(a.w_hitch, c.w_hitch)
+    # The trials' initial conditions do not depend on the system.
+    _, _, r_base = setup("baseline", 6, 1, Config.defaults("baseline"), 11)
+    assert setup("indexed", 6, 1, config, 11)[2].uniform() == r_base.uniform()

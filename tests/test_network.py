@@ -1,0 +1,133 @@
+"""Each equation of spec section 2, one kernel at a time."""
+
+import math
+
+import numpy as np
+import pytest
+
+from icarl import network
+
+
+def test_chebyshev_distance_and_neighborhood():
+    size = 5
+    assert network.chebyshev(0, 24, size) == 4
+    assert network.chebyshev(12, 18, size) == 1  # (2,2) to (3,3): diagonal is 1
+    assert network.chebyshev(12, 14, size) == 2
+    hood = network.neighborhood_2d(12, size, 1)
+    assert sorted(hood) == [6, 7, 8, 11, 12, 13, 16, 17, 18]
+    assert list(network.neighborhood_2d(0, size, 1)) == [0, 1, 5, 6]  # clipped at the corner
+    assert list(network.neighborhood_2d(7, size, 0)) == [7]
+    for center in range(size * size):
+        for width in range(4):
+            got = set(network.neighborhood_2d(center, size, width))
+            want = {u for u in range(size * size) if network.chebyshev(center, u, size) <= width}
+            assert got == want
+
+
+def test_select_1d_nearest_with_lowest_tie_break():
+    w = np.array([-0.5, 0.0, 0.5, 0.0])
+    assert network.select_1d(w, 0.1) == 1
+    assert network.select_1d(w, 0.0) == 1  # units 1 and 3 tie exactly: lowest wins
+    assert network.select_1d(w, 0.25) == 1  # equidistant from 0.0 and 0.5: lowest
+    assert network.select_1d(w, 0.26) == 2
+    assert network.select_1d(w, -9.0) == 0
+
+
+def test_select_2d_nearest_with_lowest_tie_break():
+    w = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    assert network.select_2d(w, 0.9, 0.1) == 1
+    assert network.select_2d(w, 0.5, 0.5) == 0  # all four tie
+    assert network.select_2d(w, 0.5, 0.9) == 2  # 2 and 3 tie
+    assert network.select_2d(w, 2.0, 2.0) == 3
+
+
+def test_eligibility_fire_and_decay_match_the_per_step_rule():
+    rng = np.random.default_rng(1)
+    n, steps, inc, delta = 6, 300, 1.0, 0.97
+    fired = rng.integers(0, n, steps)
+    lazy, stamp = np.zeros(n), np.zeros(n, dtype=np.int64)
+    eager = np.zeros(n)
+    for t, k in enumerate(fired):
+        network.fire(lazy, stamp, int(k), t, inc, delta)
+        eager[k] += inc  # fire ...
+        eager *= delta  # ... then every trace decays at the end of the step
+    network.settle(lazy, stamp, steps, delta)
+    np.testing.assert_allclose(lazy, eager, rtol=1e-12)
+    # One firing at the last step counts I * delta; none decays to zero trace.
+    e, s = np.zeros(2), np.zeros(2, dtype=np.int64)
+    network.fire(e, s, 0, 9, 2.0, 0.5)
+    network.settle(e, s, 10, 0.5)
+    assert list(e) == [1.0, 0.0]
+
+
+def test_no_decay_counts_firings():
+    e, s = np.zeros(3), np.zeros(3, dtype=np.int64)
+    for t, k in enumerate([0, 0, 2, 0]):
+        network.fire(e, s, k, t, 1.0, 1.0)
+    network.settle(e, s, 4, 1.0)
+    assert list(e) == [3.0, 0.0, 1.0]
+
+
+def test_output_update_preserves_sign_and_flips_past_zero():
+    v = np.array([0.5, -0.5, 0.1, -0.1, 0.3])
+    e = np.array([1.0, 1.0, 1.0, 1.0, 0.0])
+    network.output_update(v, e, 0.2, +1.0)  # success: magnitudes grow
+    np.testing.assert_allclose(v, [0.7, -0.7, 0.3, -0.3, 0.3])
+    network.output_update(v, e, 0.5, -1.0)  # failure: shrink by e*sigma, past zero flips
+    np.testing.assert_allclose(v, [0.2, -0.2, -0.2, 0.2, 0.3])
+
+
+def test_output_update_never_makes_an_exact_zero():
+    v = np.array([0.25, -0.25])
+    network.output_update(v, np.array([1.0, 1.0]), 0.25, -1.0)
+    assert np.all(v != 0.0)
+    assert v[0] > 0 and v[1] < 0  # exactly at zero keeps its old sign
+    assert np.all(np.abs(v) < 1e-300)
+
+
+def test_smoothing_with_neighborhood_mean():
+    size = 3
+    v = np.arange(1.0, 10.0)  # 3x3 grid, 1..9
+    out = v.copy()
+    network.smooth(out, size, 1, 0.5)
+    for i in range(9):
+        hood = [u for u in range(9) if network.chebyshev(i, u, size) <= 1]
+        want = 0.5 * v[i] + 0.5 * v[hood].mean()
+        assert out[i] == pytest.approx(want)
+    same = v.copy()
+    network.smooth(same, size, 1, 0.0)
+    np.testing.assert_array_equal(same, v)
+    full = v.copy()
+    network.smooth(full, size, 2, 1.0)
+    np.testing.assert_allclose(full, np.full(9, 5.0))
+
+
+def test_partition_update_1d_moves_winner_and_neighbors():
+    w = np.array([-1.0, 0.0, 1.0, 2.0])
+    network.partition_update_1d(w, np.array([0.2]), 1, 1, 0.5)
+    # winner is unit 1; units 0..2 move half way toward 0.2; unit 3 stays.
+    np.testing.assert_allclose(w, [-0.4, 0.1, 0.6, 2.0])
+    w2 = np.array([-1.0, 0.0, 1.0])
+    network.partition_update_1d(w2, np.array([0.2, 5.0]), 1, 0, 1.0)  # count=1: only first input
+    np.testing.assert_allclose(w2, [-1.0, 0.2, 1.0])
+
+
+def test_partition_update_2d_uses_chebyshev_neighborhood():
+    size = 3
+    w = np.zeros((9, 2))
+    w[:, 0] = np.repeat([-1.0, 0.0, 1.0], 3)
+    w[:, 1] = np.tile([-1.0, 0.0, 1.0], 3)
+    before = w.copy()
+    network.partition_update_2d(w, size, np.array([[-1.0, -1.0]]), 1, 1, 0.5)
+    moved = {u for u in range(9) if not np.allclose(w[u], before[u])}
+    assert moved == {1, 3, 4}  # unit 0 is already at the input; 1, 3, 4 are its neighbors
+    np.testing.assert_allclose(w[4], [-0.5, -0.5])
+
+
+def test_schedules():
+    assert network.schedule(1.0, 0.1, 100.0, 0) == 1.0
+    assert network.schedule(1.0, 0.1, 100.0, 100) == pytest.approx(0.1 + 0.9 / math.e)
+    assert network.schedule(1.0, 0.1, 100.0, 10**6) == pytest.approx(0.1)
+    assert network.width_schedule(3.0, 0.0, 10.0, 0) == 3
+    assert network.width_schedule(3.0, 0.0, 10.0, 1000) == 0
+    assert network.width_schedule(2.5, 2.5, 10.0, 5) == 3  # half rounds up
