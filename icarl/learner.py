@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from sim.jit import kernel
+from sim.jit import kernel, step_kernel
 
 from icarl import network
 from icarl.config import SYSTEMS, Config, ConfigError
@@ -62,7 +62,7 @@ class Params(NamedTuple):
     beta_tau: float
 
 
-@kernel
+@step_kernel
 def act(
     p: Params,
     w_hitch: np.ndarray,
@@ -130,7 +130,7 @@ def learn(
     clear_trial(e, e_time)
 
 
-@kernel
+@step_kernel
 def clear_trial(e: np.ndarray, e_time: np.ndarray) -> None:
     e[:] = 0.0
     e_time[:] = 0

@@ -15,10 +15,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from sim.jit import kernel
+from sim.jit import kernel, step_kernel
 
 
-@kernel
+@step_kernel
 def chebyshev(a: int, b: int, size: int) -> int:
     """Chebyshev distance between flat indices ``a`` and ``b`` of a size x size grid."""
     return max(abs(a // size - b // size), abs(a % size - b % size))
@@ -39,7 +39,7 @@ def neighborhood_2d(center: int, size: int, width: int) -> np.ndarray:
     return out
 
 
-@kernel
+@step_kernel
 def select_1d(weights: np.ndarray, x: float) -> int:
     """The neuron whose scalar weight is nearest ``x`` (absolute difference);
     ties go to the lowest coordinate."""
@@ -52,7 +52,7 @@ def select_1d(weights: np.ndarray, x: float) -> int:
     return best
 
 
-@kernel
+@step_kernel
 def select_2d(weights: np.ndarray, x0: float, x1: float) -> int:
     """The neuron whose 2-vector weight is nearest (x0, x1) in the Euclidean
     norm; ties go to the lowest coordinate (row first, then column)."""
@@ -73,17 +73,19 @@ def select_2d(weights: np.ndarray, x0: float, x1: float) -> int:
 # at the end of a trial that ran t_end steps.
 
 
-@kernel
+@step_kernel
 def fire(eligibility: np.ndarray, updated: np.ndarray, k: int, t: int, increment: float, decay: float) -> None:
     """Neuron ``k`` fires at step ``t``: decay its trace to ``t``, then add I."""
     elapsed = t - updated[k]
-    if elapsed > 0:
+    if elapsed == 1:  # the common case: the same neuron as last step
+        eligibility[k] *= decay
+    elif elapsed > 1:
         eligibility[k] *= decay**elapsed
     eligibility[k] += increment
     updated[k] = t
 
 
-@kernel
+@step_kernel
 def settle(eligibility: np.ndarray, updated: np.ndarray, t: int, decay: float) -> None:
     """Bring every trace up to date at time ``t`` (the trial's step count)."""
     for k in range(eligibility.shape[0]):
@@ -93,7 +95,7 @@ def settle(eligibility: np.ndarray, updated: np.ndarray, t: int, decay: float) -
         updated[k] = t
 
 
-@kernel
+@step_kernel
 def output_update(weights: np.ndarray, eligibility: np.ndarray, sigma: float, signal: float) -> None:
     """v <- sign(v) (|v| + e sigma f), f = +1 success, -1 failure.
 
@@ -129,7 +131,7 @@ def smooth(weights: np.ndarray, size: int, width: int, beta: float) -> None:
         weights[i] = new
 
 
-@kernel
+@step_kernel
 def partition_update_1d(weights: np.ndarray, inputs: np.ndarray, count: int, width: int, rate: float) -> None:
     """Replay ``inputs[:count]``: each selects its winner n, and every neuron u
     with |u - n| <= width moves toward it, w <- w + rate (x - w)."""
@@ -154,13 +156,13 @@ def partition_update_2d(
             weights[u, 1] += rate * (x1 - weights[u, 1])
 
 
-@kernel
+@step_kernel
 def schedule(start: float, end: float, tau: float, trial: int) -> float:
     """Exponential schedule over trials: end + (start - end) exp(-trial / tau)."""
     return end + (start - end) * math.exp(-trial / tau)
 
 
-@kernel
+@step_kernel
 def width_schedule(start: float, end: float, tau: float, trial: int) -> int:
     """A neighborhood width: :func:`schedule` rounded half up to an integer."""
     return int(math.floor(schedule(start, end, tau, trial) + 0.5))

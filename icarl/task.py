@@ -35,7 +35,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from sim.jit import kernel
+from sim.jit import step_kernel
 
 from icarl.robot import InitialConditions, Outcome
 
@@ -88,7 +88,7 @@ class TaskConfig:
     """Bang-bang steering magnitude, degrees."""
 
 
-@kernel
+@step_kernel
 def judge(
     hitch_angle: float,
     goal_angle: float,
@@ -109,7 +109,7 @@ def judge(
     return _RUNNING
 
 
-@kernel
+@step_kernel
 def bang_bang(output: float, steering_angle: float) -> float:
     """Threshold a learner output at zero: >= 0 steers +angle, < 0 steers -angle."""
     return steering_angle if output >= 0.0 else -steering_angle

@@ -34,3 +34,10 @@ if "NUMBA_CACHE_DIR" not in os.environ:
 
 kernel = njit(cache=True)
 """Decorator for every compiled kernel of the project."""
+
+step_kernel = njit(cache=True, _nrt=False)
+"""For the small kernels that run every time step and allocate nothing.
+Compiled without numba's reference counting: with it, passing the learner's
+arrays costs each call about 50-75 ns of atomic increments and decrements,
+three times the arithmetic (measured with a loop of ``icarl.learner.act``:
+85 ns with, 20 ns without)."""

@@ -1,6 +1,6 @@
 """The kinematic rig: spec section 1's equations behind the robot interface.
 
-Dynamics: ``sim.kinematics`` (exact truck arc, RK4 trailer). Readings are the
+Dynamics: ``sim.kinematics`` (exact truck arc, Taylor series for the hitch). Readings are the
 true hitch and goal angles (no noise). Start, action and termination follow
 the :class:`icarl.task.Task` the rig is built for; see ``icarl.robot`` for the
 contract.
@@ -56,14 +56,10 @@ class KinematicRig(Rig):
     def step(self, steering_angle: float) -> Observation:
         if self._outcome.ended:
             raise RuntimeError("step() after the trial ended; call reset() first")
-        kinematics.advance(
-            self.state,
-            steering_angle,
-            self.task.config.speed,
-            self.task.config.control_period,
-            self.config.wheelbase,
-            self.config.trailer_length,
-            self.config.substeps,
+        tc, kc = self.task.config, self.config
+        kinematics.drive(
+            self.state, steering_angle, tc.speed, tc.control_period,
+            kc.wheelbase, kc.trailer_length, kc.substeps,
         )
         self._steps += 1
         return self._observe()

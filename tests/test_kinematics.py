@@ -31,7 +31,7 @@ def test_straight_backing_reaches_goal_in_expected_steps():
 def _hitch_after(hitch0: float, phi: float, speed: float, seconds: float) -> float:
     state = np.array([L1, 0.0, hitch0, 0.0])
     for _ in range(round(seconds / 0.05)):
-        kinematics.advance(state, phi, speed, 0.05, L0, L1, 1)
+        kinematics.drive(state, phi, speed, 0.05, L0, L1, 1)
     return kinematics.wrap(state[2] - state[3])
 
 
@@ -66,7 +66,7 @@ def test_integration_error_against_a_much_finer_step():
         state = np.array([L1, 0.0, 0.1, 0.0])
         points = []
         for phi in phis:
-            kinematics.advance(state, phi, -5.0, 0.05, L0, L1, substeps)
+            kinematics.drive(state, phi, -5.0, 0.05, L0, L1, substeps)
             points.append(kinematics.trailer_point(state, L1) + (state[3],))
         return np.array(points)
 
@@ -79,7 +79,7 @@ def test_integration_error_against_a_much_finer_step():
 def test_exact_arc_matches_the_differential_equations():
     """The closed-form truck arc agrees with RK4 on all four equations."""
     state = np.array([L1, 0.0, 0.3, -0.2])
-    kinematics.advance(state, math.radians(45), -5.0, 0.05, L0, L1, 1)
+    kinematics.drive(state, math.radians(45), -5.0, 0.05, L0, L1, 1)
 
     def f(s, phi=math.radians(45), v=-5.0):
         return np.array([v * math.cos(s[2]), v * math.sin(s[2]), v / L0 * math.tan(phi),

@@ -1,0 +1,142 @@
+"""``icarl reproduce``: the paper's sweep (spec section 4), fast and resumable.
+
+Every (case, system, size) cell runs ``--runs`` fresh learners of
+``--trials`` trials each on the compiled fast path, spread over ``--workers``
+processes. Finished cells are saved atomically under ``DIR/cells/``; rerun
+the same command with the same ``--out`` after an interruption and only the
+missing cells are computed, with results identical to an uninterrupted sweep.
+Then ``DIR`` gets ``results.csv``, ``results.md`` and the learning-curve
+figures (``icarl.report``). ``--from DIR`` remakes those from disk alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from icarl.config import SYSTEMS, Config
+from icarl.errors import UserError
+from icarl.report import write_report
+from icarl.sweep import Cell, Settings, SweepStore, default_workers, sweep
+
+MAX_SIZE = 100
+
+
+@dataclass
+class ReproduceArgs:
+    cases: list[int] = field(default_factory=lambda: [1, 2])
+    systems: list[str] = field(default_factory=lambda: list(SYSTEMS))
+    sizes: list[int] = field(default_factory=lambda: list(range(2, 11)))
+    runs: int = 100
+    trials: int = 500
+    seed: int = 0
+    workers: int = field(default_factory=default_workers)
+    config: Path | None = None
+    out: Path = Path("results")
+    source: Path | None = None
+    progress: bool = True
+
+    def cells(self) -> list[Cell]:
+        return [Cell(c, s, n) for c in self.cases for s in self.systems for n in self.sizes]
+
+
+def parse_sizes(text: str) -> list[int]:
+    """``2-10``, ``5,8`` or a mix such as ``2-4,8``."""
+    sizes: list[int] = []
+    try:
+        for part in text.split(","):
+            if "-" in part:
+                lo, hi = (int(x) for x in part.split("-", 1))
+                if hi < lo:
+                    raise ValueError
+                sizes.extend(range(lo, hi + 1))
+            else:
+                sizes.append(int(part))
+    except ValueError:
+        raise UserError(f"--sizes must look like 2-10 or 5,8, got {text!r}") from None
+    bad = [s for s in sizes if not 2 <= s <= MAX_SIZE]
+    if bad:
+        raise UserError(f"--sizes must lie in 2..{MAX_SIZE}, got {bad[0]}")
+    return sorted(set(sizes))
+
+
+def parse_systems(text: str) -> list[str]:
+    systems = [s.strip() for s in text.split(",") if s.strip()]
+    for s in systems:
+        if s not in SYSTEMS:
+            raise UserError(f"unknown system {s!r}: choose from {', '.join(SYSTEMS)}")
+    if not systems:
+        raise UserError("--systems is empty")
+    return [s for s in SYSTEMS if s in systems]
+
+
+def parse_cases(text: str) -> list[int]:
+    cases = []
+    for part in text.split(","):
+        if part.strip() not in ("1", "2"):
+            raise UserError(f"unknown case {part.strip()!r}: choose 1, 2 or 1,2")
+        cases.append(int(part))
+    return sorted(set(cases))
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    d = ReproduceArgs()
+    p = subparsers.add_parser("reproduce", help="run the paper's sweep", description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--cases", default="1,2", help="cases, e.g. 1 or 1,2 (default 1,2)")
+    p.add_argument("--systems", default=",".join(SYSTEMS), help="systems, comma-separated (default all three)")
+    p.add_argument("--sizes", default="2-10", help="sizes, e.g. 2-10 or 5,8 (default 2-10)")
+    p.add_argument("--runs", type=int, default=d.runs, help=f"runs per cell (default {d.runs})")
+    p.add_argument("--trials", type=int, default=d.trials, help=f"trials per run (default {d.trials})")
+    p.add_argument("--seed", type=int, default=d.seed, help=f"root seed (default {d.seed})")
+    p.add_argument("--workers", type=int, default=d.workers, help=f"worker processes (default: all cores, {d.workers})")
+    p.add_argument("--config", type=Path, help="TOML overrides applied to every system's defaults")
+    p.add_argument("--out", type=Path, default=d.out, help=f"sweep directory (default {d.out})")
+    p.add_argument("--from", dest="source", type=Path, help="remake the report from this sweep directory; run nothing")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    p.set_defaults(handler=_handle)
+
+
+def _handle(ns: argparse.Namespace) -> int:
+    if ns.source is not None:
+        return report_only(ns.source)
+    args = ReproduceArgs(
+        cases=parse_cases(ns.cases), systems=parse_systems(ns.systems), sizes=parse_sizes(ns.sizes),
+        runs=ns.runs, trials=ns.trials, seed=ns.seed, workers=ns.workers, config=ns.config,
+        out=ns.out, progress=ns.progress,
+    )
+    reproduce(args)
+    return 0
+
+
+def settings_for(args: ReproduceArgs) -> Settings:
+    if args.runs < 1:
+        raise UserError(f"--runs must be at least 1, got {args.runs}")
+    if args.trials < 1:
+        raise UserError(f"--trials must be at least 1, got {args.trials}")
+    if args.workers < 1:
+        raise UserError(f"--workers must be at least 1, got {args.workers}")
+    return Settings(args.runs, args.trials, args.seed,
+                    {s: Config.load(args.config, s) for s in args.systems})
+
+
+def reproduce(args: ReproduceArgs) -> list[Path]:
+    settings = settings_for(args)
+    store = SweepStore(args.out)
+    started = time.perf_counter()
+    results = sweep(store, args.cells(), settings, args.workers, args.progress, desc="reproduce")
+    elapsed = time.perf_counter() - started
+    written = write_report(args.out, [store.load(c) for c in store.stored_cells()])
+    print(f"{len(results)} cells in {elapsed:.1f} s; wrote " + ", ".join(str(p) for p in written))
+    return written
+
+
+def report_only(source: Path) -> int:
+    store = SweepStore(source)
+    if store.load_settings() is None or not store.stored_cells():
+        raise UserError(f"{source} holds no sweep (no sweep.json or no cells)")
+    written = write_report(source, [store.load(c) for c in store.stored_cells()])
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0

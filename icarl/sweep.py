@@ -1,0 +1,246 @@
+"""The sweep machinery: many runs of (case, system, size) cells, spread over
+worker processes, saved cell by cell so that a killed sweep resumes.
+
+A *cell* is every run of one (case, system, size). Run ``r`` of a cell draws
+its seed from ``SeedSequence([seed, case, system code, size, r])``, so its
+result does not depend on which worker ran it, in what order, or whether the
+sweep was interrupted. Each finished cell is written atomically to
+``DIR/cells/``; a cell whose file exists is not run again.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Iterator
+
+import numpy as np
+from tqdm import tqdm
+
+from icarl.config import Config
+from icarl.errors import UserError
+from icarl.fast import run_fast
+from icarl.io import atomic_path, write_json
+from icarl.learner import SYSTEM_CODES
+from icarl.metrics import ULTIMATE_WINDOW
+from icarl.robot import Outcome
+from icarl.run import setup
+
+RUNS_PER_JOB = 5
+"""Runs handed to a worker at a time: small enough to balance two cores."""
+
+
+@dataclass(frozen=True)
+class Cell:
+    case: int
+    system: str
+    size: int
+
+    @property
+    def name(self) -> str:
+        return f"case{self.case}-{self.system}-size{self.size:02d}"
+
+
+@dataclass
+class Settings:
+    """What makes two sweeps comparable: same trials, runs, seed and configs."""
+
+    runs: int
+    trials: int
+    seed: int
+    configs: dict[str, Config] = field(default_factory=dict)
+
+    def config_hash(self, system: str) -> str:
+        text = json.dumps(self.configs[system].to_dict(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclass
+class CellResult:
+    """Per-run, per-trial results of one cell."""
+
+    cell: Cell
+    successes: np.ndarray  # (runs, trials) uint8, 1 = success
+    lengths: np.ndarray  # (runs, trials) int16, steps
+
+    def ultimate_success_rates(self) -> np.ndarray:
+        """Per run: the success rate over its last 50 trials."""
+        return self.successes[:, -ULTIMATE_WINDOW:].mean(axis=1)
+
+
+def run_seed(seed: int, cell: Cell, run: int) -> np.random.SeedSequence:
+    return np.random.SeedSequence([seed, cell.case, SYSTEM_CODES[cell.system], cell.size, run])
+
+
+def run_one(cell: Cell, config: Config, trials: int, seed: int, run: int) -> tuple[np.ndarray, np.ndarray]:
+    """One run on the compiled fast path: (successes, lengths) per trial."""
+    task, learner, initial_rng = setup(cell.system, cell.size, cell.case, config, run_seed(seed, cell, run))
+    outcomes, lengths = run_fast(learner, task, task.sample_initials(initial_rng, trials), config.kinematic)
+    return (outcomes == Outcome.SUCCESS).astype(np.uint8), lengths.astype(np.int16)
+
+
+def _job(args: tuple) -> tuple[Cell, int, np.ndarray, np.ndarray]:
+    cell, config, trials, seed, first, count = args
+    results = [run_one(cell, config, trials, seed, run) for run in range(first, first + count)]
+    return cell, first, np.stack([r[0] for r in results]), np.stack([r[1] for r in results])
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) every kernel before workers fork, so
+    no worker pays for compilation."""
+    for system in SYSTEM_CODES:
+        for cell in (Cell(1, system, 2),):
+            run_one(cell, Config.defaults(system), 1, 0, 0)
+
+
+def run_cells(
+    cells: list[Cell],
+    settings: Settings,
+    workers: int,
+    on_cell: Callable[[CellResult], None],
+    progress: bool = True,
+    desc: str = "sweep",
+) -> None:
+    """Run every run of ``cells``; call ``on_cell`` as each cell completes."""
+    if not cells:
+        return
+    warm_up()
+    jobs = [
+        (cell, settings.configs[cell.system], settings.trials, settings.seed, first,
+         min(RUNS_PER_JOB, settings.runs - first))
+        for cell in cells
+        for first in range(0, settings.runs, RUNS_PER_JOB)
+    ]
+    pending = {cell: {} for cell in cells}
+    with _pool(workers) as pool, tqdm(total=len(cells) * settings.runs, unit="run", desc=desc,
+                                      disable=not progress, dynamic_ncols=True, mininterval=0.5) as bar:
+        for cell, first, successes, lengths in pool(jobs):
+            pending[cell][first] = (successes, lengths)
+            bar.update(successes.shape[0])
+            if sum(s.shape[0] for s, _ in pending[cell].values()) == settings.runs:
+                chunks = pending.pop(cell)
+                ordered = [chunks[k] for k in sorted(chunks)]
+                on_cell(CellResult(cell, np.concatenate([s for s, _ in ordered]),
+                                   np.concatenate([l for _, l in ordered])))
+
+
+class _pool:
+    """``imap_unordered`` over a fork pool, or in-process for one worker."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self.pool = None
+
+    def __enter__(self) -> Callable[[list], Iterator]:
+        if self.workers <= 1:
+            return lambda jobs: map(_job, jobs)
+        self.pool = multiprocessing.get_context("fork").Pool(self.workers)
+        return lambda jobs: self.pool.imap_unordered(_job, jobs)
+
+    def __exit__(self, *exc: object) -> None:
+        if self.pool is not None:
+            self.pool.terminate()
+            self.pool.join()
+
+
+# -- storage ----------------------------------------------------------------
+
+
+class SweepStore:
+    """A sweep directory: ``sweep.json`` (the settings) and ``cells/*.npz``."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+        self.cells_dir = self.root / "cells"
+
+    def prepare(self, settings: Settings) -> None:
+        """Create the directory, or check that what it holds was made with the
+        same settings; refuse to mix sweeps."""
+        try:
+            self.cells_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise UserError(f"cannot write to output directory {self.root}: {err.strerror or err}") from None
+        stored = self.load_settings()
+        if stored is not None:
+            for name in ("runs", "trials", "seed"):
+                if getattr(stored, name) != getattr(settings, name):
+                    raise UserError(
+                        f"{self.root} holds a sweep with {name}={getattr(stored, name)}, not "
+                        f"{getattr(settings, name)}: use another --out rather than mix sweeps")
+            for system, config in settings.configs.items():
+                if system in stored.configs and stored.configs[system] != config:
+                    raise UserError(f"{self.root} holds a sweep with a different {system} config: "
+                                    "use another --out rather than mix sweeps")
+            settings = Settings(settings.runs, settings.trials, settings.seed,
+                                {**stored.configs, **settings.configs})
+        try:
+            write_json(self.root / "sweep.json", {
+                "runs": settings.runs, "trials": settings.trials, "seed": settings.seed,
+                "configs": {s: c.to_dict() for s, c in sorted(settings.configs.items())},
+            })
+        except OSError as err:
+            raise UserError(f"cannot write to output directory {self.root}: {err.strerror or err}") from None
+
+    def load_settings(self) -> Settings | None:
+        path = self.root / "sweep.json"
+        if not path.exists():
+            return None
+        try:
+            data = json.loads(path.read_text())
+            return Settings(int(data["runs"]), int(data["trials"]), int(data["seed"]),
+                            {s: Config.from_dict(c) for s, c in data["configs"].items()})
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise UserError(f"{path} is not a sweep description: {err}") from None
+
+    def path(self, cell: Cell) -> Path:
+        return self.cells_dir / f"{cell.name}.npz"
+
+    def has(self, cell: Cell) -> bool:
+        return self.path(cell).exists()
+
+    def save(self, result: CellResult, settings: Settings) -> None:
+        with atomic_path(self.path(result.cell)) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(
+                fh, successes=result.successes, lengths=result.lengths,
+                config_hash=np.array(settings.config_hash(result.cell.system)),
+            )
+
+    def load(self, cell: Cell) -> CellResult:
+        path = self.path(cell)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                return CellResult(cell, data["successes"], data["lengths"])
+        except (OSError, ValueError, KeyError) as err:
+            raise UserError(f"corrupt cell file {path} ({err}): delete it to recompute that cell") from None
+
+    def stored_cells(self) -> list[Cell]:
+        cells = []
+        for path in sorted(self.cells_dir.glob("case*-*-size*.npz")):
+            case, system, size = path.stem.split("-")
+            cells.append(Cell(int(case[4:]), system, int(size[4:])))
+        return cells
+
+
+def sweep(
+    store: SweepStore,
+    cells: Iterable[Cell],
+    settings: Settings,
+    workers: int,
+    progress: bool = True,
+    desc: str = "sweep",
+) -> list[CellResult]:
+    """Run the cells ``store`` lacks, save each as it finishes, and return
+    the results of all of ``cells``."""
+    cells = list(cells)
+    store.prepare(settings)
+    missing = [c for c in cells if not store.has(c)]
+    run_cells(missing, settings, workers, lambda r: store.save(r, settings), progress, desc)
+    return [store.load(c) for c in cells]
+
+
+def default_workers() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
