@@ -12,7 +12,7 @@ from icarl import __version__
 from icarl.config import ConfigError
 from icarl.errors import UserError
 
-COMMANDS = ("icarl.train", "icarl.reproduce")
+COMMANDS = ("icarl.train", "icarl.reproduce", "icarl.calibrate")
 
 
 class _Parser(argparse.ArgumentParser):

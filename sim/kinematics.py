@@ -34,13 +34,17 @@ import numpy as np
 from sim.jit import step_kernel
 
 TWO_PI = 2.0 * math.pi
+_INV_TWO_PI = 1.0 / TWO_PI
+# Reciprocals for the Taylor recurrences: a product is several times cheaper
+# than a division on the critical path.
+_INV = (0.0, 1.0, 1.0 / 2.0, 1.0 / 3.0, 1.0 / 4.0, 1.0 / 5.0, 1.0 / 6.0)
 
 
 @step_kernel
 def wrap(angle: float) -> float:
     """Wrap to (-pi, pi]: pi stays pi and -pi becomes pi."""
     shifted = math.pi - angle
-    return math.pi - (shifted - TWO_PI * math.floor(shifted / TWO_PI))
+    return math.pi - (shifted - TWO_PI * math.floor(shifted * _INV_TWO_PI))
 
 
 @step_kernel
@@ -71,18 +75,18 @@ def hitch_increment(hitch: float, turn_rate: float, trailer_rate: float, h: floa
     s0, c0 = math.sin(hitch), math.cos(hitch)
     p1 = turn_rate - a * s0
     s1, c1 = p1 * c0, -p1 * s0
-    p2 = -a * s1 / 2.0
-    s2 = (p1 * c1 + 2.0 * p2 * c0) / 2.0
-    c2 = -(p1 * s1 + 2.0 * p2 * s0) / 2.0
-    p3 = -a * s2 / 3.0
-    s3 = (p1 * c2 + 2.0 * p2 * c1 + 3.0 * p3 * c0) / 3.0
-    c3 = -(p1 * s2 + 2.0 * p2 * s1 + 3.0 * p3 * s0) / 3.0
-    p4 = -a * s3 / 4.0
-    s4 = (p1 * c3 + 2.0 * p2 * c2 + 3.0 * p3 * c1 + 4.0 * p4 * c0) / 4.0
-    c4 = -(p1 * s3 + 2.0 * p2 * s2 + 3.0 * p3 * s1 + 4.0 * p4 * s0) / 4.0
-    p5 = -a * s4 / 5.0
-    s5 = (p1 * c4 + 2.0 * p2 * c3 + 3.0 * p3 * c2 + 4.0 * p4 * c1 + 5.0 * p5 * c0) / 5.0
-    p6 = -a * s5 / 6.0
+    p2 = -a * s1 * _INV[2]
+    s2 = (p1 * c1 + 2.0 * p2 * c0) * _INV[2]
+    c2 = -(p1 * s1 + 2.0 * p2 * s0) * _INV[2]
+    p3 = -a * s2 * _INV[3]
+    s3 = (p1 * c2 + 2.0 * p2 * c1 + 3.0 * p3 * c0) * _INV[3]
+    c3 = -(p1 * s2 + 2.0 * p2 * s1 + 3.0 * p3 * s0) * _INV[3]
+    p4 = -a * s3 * _INV[4]
+    s4 = (p1 * c3 + 2.0 * p2 * c2 + 3.0 * p3 * c1 + 4.0 * p4 * c0) * _INV[4]
+    c4 = -(p1 * s3 + 2.0 * p2 * s2 + 3.0 * p3 * s1 + 4.0 * p4 * s0) * _INV[4]
+    p5 = -a * s4 * _INV[5]
+    s5 = (p1 * c4 + 2.0 * p2 * c3 + 3.0 * p3 * c2 + 4.0 * p4 * c1 + 5.0 * p5 * c0) * _INV[5]
+    p6 = -a * s5 * _INV[6]
     return h * (p1 + h * (p2 + h * (p3 + h * (p4 + h * (p5 + h * p6)))))
 
 

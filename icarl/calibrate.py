@@ -1,0 +1,249 @@
+"""``icarl calibrate``: choose each system's default schedules on case 1.
+
+The spec leaves the schedules and constants open. This searches them with
+the sweep machinery of ``icarl reproduce``, **on case 1 only** and with **one
+parameter set per system for all sizes**:
+
+1. *Search.* ``--candidates`` parameter sets per system: the current
+   defaults, then random draws from :data:`SPACE`. Each runs case 1 at every
+   size in ``--sizes`` for ``--runs`` runs and is scored by the root mean
+   square difference, in percentage points, between its ultimate success
+   rates and the paper's Table 1 column for that system.
+2. *Confirm.* The ``--confirm`` best of the search are rerun with
+   ``--confirm-runs`` runs each (on seeds the search did not use), and the
+   best of those is the system's choice.
+
+Every evaluation is a resumable sweep under ``DIR/sweeps/``, so a killed
+calibration picks up where it stopped. ``DIR`` gets ``candidates.csv`` (every
+candidate's parameters, per-size rates and score), ``best-SYSTEM.toml`` (the
+chosen set as a config file) and ``calibration.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from icarl.config import SYSTEMS, Config, apply_overrides, validate
+from icarl.errors import UserError
+from icarl.io import atomic_path
+from icarl.report import PAPER_CASE1
+from icarl.reproduce import parse_sizes, parse_systems
+from icarl.sweep import Cell, Settings, SweepStore, default_workers, sweep
+
+CASE = 1
+"""Calibration uses case 1 alone; case 2 is the held-out check."""
+
+# Each entry: dotted config key -> the values drawn from (uniformly).
+COMMON: dict[str, list[Any]] = {
+    "learner.eligibility_decay": [0.9, 0.95, 0.97, 0.98, 0.99, 0.995],
+    "learner.sigma.start": [0.003, 0.01, 0.03, 0.1, 0.3],
+    "learner.sigma.end_fraction": [0.01, 0.1, 0.3, 1.0],
+    "learner.sigma.tau": [30.0, 100.0, 300.0, 1000.0],
+    "learner.initial_output_weight": [0.01, 0.1, 1.0],
+}
+ICARL: dict[str, list[Any]] = {
+    "learner.initial_input_weight": [0.1, 0.5, 1.0],
+    "learner.alpha.start": [0.3, 0.6, 1.0],
+    "learner.alpha.end": [0.0, 0.02, 0.1],
+    "learner.alpha.tau": [30.0, 100.0, 300.0],
+    "learner.gamma": [0.5, 1.0, 2.0],
+    "learner.input_neighborhood.start": [0.0, 1.0, 2.0, 3.0],
+    "learner.input_neighborhood.tau": [30.0, 100.0, 300.0],
+    "learner.output_neighborhood.start": [0.0, 1.0, 2.0],
+    "learner.output_neighborhood.end": [0.0, 1.0],
+    "learner.output_neighborhood.tau": [30.0, 100.0, 300.0],
+    "learner.beta.start": [0.1, 0.3, 0.6, 0.9],
+    "learner.beta.end": [0.0, 0.05],
+    "learner.beta.tau": [30.0, 100.0, 300.0],
+}
+SPACE = {"baseline": COMMON, "direct": {**COMMON, **ICARL}, "indexed": {**COMMON, **ICARL}}
+"""The search space per system. ``sigma.end_fraction`` sets sigma.end as a
+fraction of sigma.start."""
+
+
+@dataclass
+class CalibrateArgs:
+    systems: list[str] = field(default_factory=lambda: list(SYSTEMS))
+    sizes: list[int] = field(default_factory=lambda: list(range(2, 11)))
+    candidates: int = 40
+    runs: int = 20
+    confirm: int = 4
+    confirm_runs: int = 100
+    trials: int = 500
+    seed: int = 0
+    workers: int = field(default_factory=default_workers)
+    out: Path = Path("calibration")
+    progress: bool = True
+
+
+def draw(system: str, rng: np.random.Generator) -> dict[str, Any]:
+    return {key: values[rng.integers(len(values))] for key, values in SPACE[system].items()}
+
+
+def to_config(system: str, params: dict[str, Any]) -> Config:
+    """The system's defaults with ``params`` (dotted keys) applied."""
+    config = Config.defaults(system)
+    params = dict(params)
+    fraction = params.pop("learner.sigma.end_fraction", None)
+    nested: dict[str, Any] = {}
+    for key, value in params.items():
+        node = nested
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    apply_overrides(config, nested)
+    if fraction is not None:
+        config.learner.sigma.end = config.learner.sigma.start * fraction
+    validate(config)
+    return config
+
+
+def current_params(system: str) -> dict[str, Any]:
+    config = Config.defaults(system)
+    params: dict[str, Any] = {}
+    for key in SPACE[system]:
+        if key == "learner.sigma.end_fraction":
+            params[key] = config.learner.sigma.end / config.learner.sigma.start
+            continue
+        value: Any = config
+        for part in key.split("."):
+            value = getattr(value, part)
+        params[key] = value
+    return params
+
+
+def score(rates: dict[int, float], system: str) -> float:
+    """RMS difference from the paper's case-1 column, percentage points."""
+    col = SYSTEMS.index(system)
+    diffs = [100 * rate - PAPER_CASE1[size][col] for size, rate in rates.items()]
+    return math.sqrt(sum(d * d for d in diffs) / len(diffs))
+
+
+@dataclass
+class Evaluation:
+    system: str
+    index: int
+    stage: str
+    params: dict[str, Any]
+    rates: dict[int, float]
+    score: float
+
+
+def evaluate(args: CalibrateArgs, system: str, index: int, stage: str, params: dict[str, Any],
+             runs: int, seed: int) -> Evaluation:
+    config = to_config(system, params)
+    store = SweepStore(args.out / "sweeps" / f"{stage}-{system}-{index:03d}")
+    settings = Settings(runs, args.trials, seed, {system: config})
+    results = sweep(store, [Cell(CASE, system, n) for n in args.sizes], settings, args.workers,
+                    args.progress, desc=f"{stage} {system} #{index}")
+    rates = {r.cell.size: float(r.ultimate_success_rates().mean()) for r in results}
+    return Evaluation(system, index, stage, params, rates, score(rates, system))
+
+
+def calibrate(args: CalibrateArgs) -> dict[str, Evaluation]:
+    if min(args.candidates, args.runs, args.confirm, args.confirm_runs, args.trials) < 1:
+        raise UserError("--candidates, --runs, --confirm, --confirm-runs and --trials must be at least 1")
+    bad = [n for n in args.sizes if n not in PAPER_CASE1]
+    if bad:
+        raise UserError(f"the paper's table has sizes 2..10 only, not {bad[0]}")
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UserError(f"cannot write to output directory {args.out}: {err.strerror or err}") from None
+    everything: list[Evaluation] = []
+    chosen: dict[str, Evaluation] = {}
+    for system in args.systems:
+        rng = np.random.default_rng(np.random.SeedSequence([args.seed, SYSTEMS.index(system)]))
+        candidates = [current_params(system)] + [draw(system, rng) for _ in range(args.candidates - 1)]
+        search = [evaluate(args, system, k, "search", p, args.runs, args.seed) for k, p in enumerate(candidates)]
+        best = sorted(search, key=lambda e: e.score)[: args.confirm]
+        # Fresh seeds for confirmation, so the choice is not fitted to the search's noise.
+        confirmed = [evaluate(args, system, e.index, "confirm", e.params, args.confirm_runs, args.seed + 1)
+                     for e in best]
+        chosen[system] = min(confirmed, key=lambda e: e.score)
+        everything += search + confirmed
+        _write_best(args.out / f"best-{system}.toml", system, chosen[system])
+        _write_table(args, everything, chosen)
+    return chosen
+
+
+def _write_best(path: Path, system: str, chosen: Evaluation) -> None:
+    config = to_config(system, chosen.params)
+    lines = [f"# icarl calibrate: chosen {system} set (candidate {chosen.index}, "
+             f"RMS {chosen.score:.2f} pp from the paper's case-1 column)"]
+    _toml(lines, "learner", config.to_dict()["learner"])
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+
+
+def _toml(lines: list[str], table: str, data: dict[str, Any]) -> None:
+    lines.append(f"\n[{table}]")
+    nested = {k: v for k, v in data.items() if isinstance(v, dict)}
+    for key, value in data.items():
+        if not isinstance(value, dict):
+            lines.append(f"{key} = {value!r}")
+    for key, value in nested.items():
+        _toml(lines, f"{table}.{key}", value)
+
+
+def _write_table(args: CalibrateArgs, evaluations: list[Evaluation], chosen: dict[str, Evaluation]) -> None:
+    keys = sorted({k for e in evaluations for k in e.params})
+    with atomic_path(args.out / "candidates.csv") as tmp, open(tmp, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["system", "candidate", "stage", "runs", "score_rms_pp", "chosen"] + keys
+                        + [f"rate_size{n}" for n in args.sizes])
+        for e in evaluations:
+            is_chosen = chosen.get(e.system) is e
+            runs = args.runs if e.stage == "search" else args.confirm_runs
+            writer.writerow([e.system, e.index, e.stage, runs, f"{e.score:.3f}", int(is_chosen)]
+                            + [e.params.get(k, "") for k in keys]
+                            + [f"{e.rates.get(n, float('nan')):.4f}" for n in args.sizes])
+    lines = ["# Calibration result (case 1)", ""]
+    for system, e in chosen.items():
+        col = SYSTEMS.index(system)
+        lines += [f"## {system}: candidate {e.index}, RMS {e.score:.2f} pp", "",
+                  "| size | ours % | paper % |", "|---|---|---|"]
+        lines += [f"| {n} | {100 * r:.2f} | {PAPER_CASE1[n][col]:.2f} |" for n, r in sorted(e.rates.items())]
+        lines += ["", "| parameter | value |", "|---|---|"]
+        lines += [f"| `{k}` | {v} |" for k, v in sorted(e.params.items())]
+        lines.append("")
+    with atomic_path(args.out / "calibration.md") as tmp:
+        tmp.write_text("\n".join(lines))
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    d = CalibrateArgs()
+    p = subparsers.add_parser("calibrate", help="search the default schedules on case 1", description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--systems", default=",".join(SYSTEMS), help="systems to calibrate (default all three)")
+    p.add_argument("--sizes", default="2-10", help="sizes scored (default 2-10)")
+    p.add_argument("--candidates", type=int, default=d.candidates, help=f"parameter sets searched per system (default {d.candidates})")
+    p.add_argument("--runs", type=int, default=d.runs, help=f"runs per size in the search (default {d.runs})")
+    p.add_argument("--confirm", type=int, default=d.confirm, help=f"best candidates rerun to confirm (default {d.confirm})")
+    p.add_argument("--confirm-runs", type=int, default=d.confirm_runs, help=f"runs per size when confirming (default {d.confirm_runs})")
+    p.add_argument("--trials", type=int, default=d.trials, help=f"trials per run (default {d.trials})")
+    p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the search and its runs (default {d.seed})")
+    p.add_argument("--workers", type=int, default=d.workers, help=f"worker processes (default {d.workers})")
+    p.add_argument("--out", type=Path, default=d.out, help=f"output directory (default {d.out})")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
+    p.set_defaults(handler=_handle)
+
+
+def _handle(ns: argparse.Namespace) -> int:
+    args = CalibrateArgs(
+        systems=parse_systems(ns.systems), sizes=parse_sizes(ns.sizes), candidates=ns.candidates,
+        runs=ns.runs, confirm=ns.confirm, confirm_runs=ns.confirm_runs, trials=ns.trials, seed=ns.seed,
+        workers=ns.workers, out=ns.out, progress=ns.progress,
+    )
+    chosen = calibrate(args)
+    for system, e in chosen.items():
+        print(f"{system}: candidate {e.index}, RMS {e.score:.2f} pp; written {args.out / f'best-{system}.toml'}")
+    return 0
