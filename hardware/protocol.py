@@ -21,13 +21,13 @@ frame whose CRC does not match.
 
 from __future__ import annotations
 
+import binascii
 import dataclasses
 import enum
 import struct
 from dataclasses import dataclass
 from typing import ClassVar
 
-import crc
 
 VERSION = 1
 """Protocol version; both ends must speak the same one (HELLO handshake)."""
@@ -39,13 +39,11 @@ TRAILER = struct.Struct("<H")  # crc
 MAX_FRAME = HEADER.size + MAX_PAYLOAD + TRAILER.size
 SEQ_MODULUS = 1 << 16
 
-_CRC = crc.Calculator(crc.Crc16.IBM_3740, optimized=True)  # = CRC-16/CCITT-FALSE
-
-
 def crc16(data: bytes) -> int:
     """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final
-    xor); ``crc16(b"123456789") == 0x29B1``."""
-    return _CRC.checksum(bytes(data))
+    xor); ``crc16(b"123456789") == 0x29B1``. The standard library's
+    ``binascii.crc_hqx`` computes exactly this CRC from initial value 0xFFFF."""
+    return binascii.crc_hqx(data, 0xFFFF)
 
 
 class ProtocolError(ValueError):

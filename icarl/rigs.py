@@ -1,4 +1,5 @@
-"""Build a rig from its command-line name: ``kinematic`` (more in time)."""
+"""Build a rig from its command-line name: ``kinematic``, or
+``serial:PORT[?options]`` for a robot on a serial line (``hardware.serial_rig``)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from icarl.errors import UserError
 from icarl.robot import Rig
 from icarl.task import Task
 
-RIG_NAMES = ("kinematic",)
+RIG_NAMES = ("kinematic", "serial:PORT")
 
 
 def make_rig(name: str, task: Task, config: Config) -> Rig:
@@ -16,4 +17,9 @@ def make_rig(name: str, task: Task, config: Config) -> Rig:
         from sim.kinematic import KinematicRig
 
         return KinematicRig(task, config.kinematic)
+    if name.startswith("serial:"):
+        from hardware.serial_rig import SerialRig, parse_rig_name
+
+        port, options = parse_rig_name(name)
+        return SerialRig(task, port, options)
     raise UserError(f"unknown rig {name!r}: choose one of {', '.join(RIG_NAMES)}")

@@ -122,6 +122,12 @@ def wrap_angle(angle: float) -> float:
     return float(wrap(angle))
 
 
+class RigDisconnected(Exception):
+    """The rig cannot go on (a serial link lost, a robot that no longer
+    answers). Unlike an aborted trial this ends the run: the trainer saves the
+    learner and the finished trials so that the same command resumes it."""
+
+
 class Rig(abc.ABC):
     """A truck-and-trailer rig; see the module docstring for the contract."""
 

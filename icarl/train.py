@@ -10,11 +10,19 @@ then writes a run directory:
 
 Every file is written atomically, ``summary.json`` last, so a run that is
 interrupted never leaves a summary that looks complete.
+
+**Resuming.** While it runs, the run directory holds a checkpoint
+(``icarl.checkpoint``: learner, finished trials, generator state), written
+every trial on a serial rig and every 50 trials otherwise, and on a lost link
+(``icarl.robot.RigDisconnected``) or Ctrl-C. Running the same command again
+resumes from it; the outcomes are those of an uninterrupted run. The
+checkpoint is removed once ``summary.json`` is written.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,16 +30,19 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from icarl import __version__
+from icarl import __version__, checkpoint
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
 from icarl.io import ensure_writable_dir, write_json
 from icarl.metrics import ULTIMATE_WINDOW, rolling_rate, ultimate_success_rate
 from icarl.plots import learning_curve
 from icarl.rigs import make_rig
-from icarl.robot import Outcome
+from icarl.robot import Outcome, RigDisconnected
 from icarl.run import setup
 from icarl.trial import run_trial
+
+CHECKPOINT_EVERY = 50
+"""Trials between checkpoints on a simulated rig (every trial on a serial one)."""
 
 
 @dataclass
@@ -93,20 +104,50 @@ def train(args: TrainArgs) -> dict:
     except OSError as err:
         raise UserError(f"cannot write to output directory {out}: {err.strerror or err}") from None
     task, learner, initial_rng = setup(args.system, args.size, args.case, config, args.seed)
+    identity = run_identity(args, config)
+    try:
+        resumed = checkpoint.load(out, identity)
+    except ValueError as err:
+        raise UserError(str(err)) from None
+    progress = checkpoint.Progress()
+    if resumed is not None:
+        learner, progress = resumed
+        progress.resumes += 1
+        initial_rng.bit_generator.state = progress.rng_state
+        print(f"icarl train: resuming {out} after {len(progress.outcomes)} of {args.trials} trials", file=sys.stderr)
+    outcomes, lengths = progress.outcomes, progress.lengths
+    every = 1 if args.rig.startswith("serial:") else CHECKPOINT_EVERY
     rig = make_rig(args.rig, task, config)
-    outcomes: list[Outcome] = []
-    lengths: list[int] = []
-    started = time.perf_counter()
-    bar = tqdm(total=args.trials, unit="trial", disable=not args.progress, dynamic_ncols=True, mininterval=0.5,
-               desc=f"{args.system} size {args.size} case {args.case}")
-    with rig, bar:
-        for _ in range(args.trials):
-            result = run_trial(rig, learner, task, task.sample_initial(initial_rng))
-            outcomes.append(result.outcome)
-            lengths.append(result.steps)
-            successes = np.array([o is Outcome.SUCCESS for o in outcomes])
-            bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={rolling_rate(successes[-ULTIMATE_WINDOW:], ULTIMATE_WINDOW)[-1]:.2f}")
-            bar.update()
+    started = time.perf_counter() - progress.elapsed_s
+    bar = tqdm(total=args.trials, initial=len(outcomes), unit="trial", disable=not args.progress, dynamic_ncols=True,
+               mininterval=0.5, desc=f"{args.system} size {args.size} case {args.case}")
+
+    def save_checkpoint(rng_state: dict) -> None:
+        progress.rng_state = rng_state
+        progress.elapsed_s = time.perf_counter() - started
+        checkpoint.save(out, identity, learner, progress)
+
+    try:
+        with rig, bar:
+            for _ in range(len(outcomes), args.trials):
+                before = initial_rng.bit_generator.state
+                try:
+                    result = run_trial(rig, learner, task, task.sample_initial(initial_rng))
+                except BaseException:
+                    # the unfinished trial is dropped (no update) and redrawn on resume
+                    learner.abort_trial()
+                    save_checkpoint(before)
+                    raise
+                outcomes.append(result.outcome)
+                lengths.append(result.steps)
+                if len(outcomes) % every == 0 and len(outcomes) < args.trials:
+                    save_checkpoint(initial_rng.bit_generator.state)
+                successes = np.array([o is Outcome.SUCCESS for o in outcomes])
+                bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={rolling_rate(successes[-ULTIMATE_WINDOW:], ULTIMATE_WINDOW)[-1]:.2f}")
+                bar.update()
+    except RigDisconnected as err:
+        raise UserError(f"{err}; {len(outcomes)} finished trials and the learner saved in {out}; "
+                        "rerun the same command to resume") from None
     elapsed = time.perf_counter() - started
     successes = np.array([o is Outcome.SUCCESS for o in outcomes], dtype=int)
     learner.save(out / "learner.npz")
@@ -128,8 +169,18 @@ def train(args: TrainArgs) -> dict:
         "version": __version__,
         "config": config.to_dict(),
     }
+    if progress.resumes:
+        summary["resumes"] = progress.resumes
     write_json(out / "summary.json", summary)
+    checkpoint.remove(out)
     return summary
+
+
+def run_identity(args: TrainArgs, config: Config) -> dict:
+    """What a checkpoint must agree on to be resumed by this command (the
+    rig's kind, not its port: a robot may come back on another device)."""
+    return {"system": args.system, "size": args.size, "case": args.case, "seed": args.seed,
+            "trials": args.trials, "rig": args.rig.split(":", 1)[0], "config": config.to_dict()}
 
 
 def run_command(args: TrainArgs) -> int:

@@ -1,0 +1,267 @@
+"""``SerialRig``: the robot interface over a serial line (pyserial).
+
+Speaks ``docs/hardware-protocol.md`` as the host: HELLO on open, RESET per
+trial, one STEER per step, STOP on close. Each request is retransmitted with
+the same sequence number after a timeout, up to ``retries`` times; if no valid
+reply came the trial is returned as :attr:`Outcome.ABORTED` (the trial loop
+then leaves the learner untouched). Replies are accepted only with the SEQ of
+the request awaited, so stale and duplicate frames are dropped; frames with a
+bad CRC or length never get past :class:`hardware.protocol.FrameDecoder`.
+
+An I/O error on the port, or ``abort_limit`` aborted trials in a row, raises
+:class:`icarl.robot.RigDisconnected`: the run is saved and can be resumed.
+
+The rig name is ``serial:PORT[?key=value&...]`` with keys ``timeout``
+(seconds, default 0.25), ``reset_timeout`` (10), ``retries`` (3), ``baud``
+(115200), ``abort_limit`` (3) and ``self_position`` (0 or 1).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import urllib.parse
+from dataclasses import dataclass, field, fields
+
+import serial
+
+from hardware import protocol as P
+from icarl.errors import UserError
+from icarl.robot import InitialConditions, Observation, Outcome, Pose, Rig, RigDisconnected
+from icarl.task import Task
+
+_STATUS_OUTCOME = {
+    P.TrialStatus.RUNNING: Outcome.RUNNING,
+    P.TrialStatus.SUCCESS: Outcome.SUCCESS,
+    P.TrialStatus.FAILURE: Outcome.FAILURE,
+}
+
+
+@dataclass
+class SerialOptions:
+    """Host-side link settings (``docs/hardware-protocol.md`` section 5)."""
+
+    timeout: float = 0.25
+    reset_timeout: float = 10.0
+    retries: int = 3
+    baud: int = 115200
+    abort_limit: int = 3
+    self_position: bool = False
+
+
+@dataclass
+class LinkStats:
+    """What the host saw on the line."""
+
+    requests: int = 0
+    retransmissions: int = 0
+    replies_accepted: int = 0
+    stale_or_duplicate: int = 0
+    protocol_errors: int = 0
+    aborted_trials: int = 0
+    decoder: P.FrameDecoder = field(default_factory=P.FrameDecoder, repr=False)
+
+    def as_dict(self) -> dict[str, int]:
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "decoder"}
+        d.update(crc_errors=self.decoder.crc_errors, too_long=self.decoder.too_long,
+                 skipped_bytes=self.decoder.skipped_bytes)
+        return d
+
+
+def parse_rig_name(name: str) -> tuple[str, SerialOptions]:
+    """Split ``serial:PORT?key=value`` into the port and the options."""
+    if not name.startswith("serial:") or len(name) <= len("serial:"):
+        raise UserError(f"serial rig must be named serial:PORT (e.g. serial:/dev/ttyUSB0), got {name!r}")
+    port, _, query = name[len("serial:"):].partition("?")
+    options = SerialOptions()
+    for key, values in urllib.parse.parse_qs(query, keep_blank_values=True, strict_parsing=bool(query)).items():
+        if key not in SerialOptions.__dataclass_fields__:
+            raise UserError(f"unknown serial option {key!r}: choose from {', '.join(SerialOptions.__dataclass_fields__)}")
+        kind = type(getattr(options, key))
+        try:
+            value = float(values[-1]) if kind is float else int(values[-1])
+        except ValueError:
+            raise UserError(f"serial option {key} must be a number, got {values[-1]!r}") from None
+        if kind is bool:
+            value = bool(value)
+        setattr(options, key, value)
+    if options.timeout <= 0 or options.reset_timeout <= 0:
+        raise UserError("serial timeouts must be positive")
+    if options.retries < 0 or options.abort_limit < 1:
+        raise UserError("serial retries must be >= 0 and abort_limit >= 1")
+    return port, options
+
+
+class SerialRig(Rig):
+    """A robot on a serial port; see the module docstring."""
+
+    def __init__(self, task: Task, port: str, options: SerialOptions | None = None) -> None:
+        self.task = task
+        self.port_name = port
+        self.options = options or SerialOptions()
+        self.stats = LinkStats()
+        self._seq = 0
+        self._step = 0
+        self._aborts_in_a_row = 0
+        self._ended = True
+        try:
+            self._port = serial.Serial(port, self.options.baud, timeout=0.02, write_timeout=1.0, exclusive=True)
+        except serial.SerialException as err:
+            raise UserError(f"cannot open serial device {port}: {_reason(err)}") from None
+        except ValueError as err:
+            raise UserError(f"bad serial settings for {port}: {err}") from None
+        try:
+            self._handshake()
+        except BaseException:
+            self._port.close()
+            raise
+
+    # -- the robot interface ---------------------------------------------
+
+    def reset(self, initial: InitialConditions) -> Observation:
+        mode = P.ResetMode.SELF_POSITION if self.options.self_position else P.ResetMode.PLACE
+        hitch, goal = (0.0, 0.0) if self.options.self_position else (initial.hitch_angle, initial.goal_angle)
+        self._step = 0
+        self._ended = False
+        reply = self._request(P.Reset(mode, hitch, goal), (P.Reading, P.Status), self.options.reset_timeout)
+        return self._observe(reply, "reset")
+
+    def step(self, steering_angle: float) -> Observation:
+        if self._ended:
+            raise RuntimeError("step() after the trial ended; call reset() first")
+        reply = self._request(P.Steer(float(steering_angle)), (P.Reading, P.Status), self.options.timeout)
+        self._step += 1
+        return self._observe(reply, "steer")
+
+    def pose(self) -> Pose:
+        raise NotImplementedError("the serial robot reports no ground-truth pose (protocol v1)")
+
+    def ping(self, nonce: int = 0) -> int:
+        """Round trip a PING; return the robot's timestamp (ms)."""
+        reply = self._request(P.Ping(nonce), (P.Pong,), self.options.timeout)
+        if reply is None:
+            raise RigDisconnected(f"robot on {self.port_name} does not answer PING")
+        if reply.nonce != nonce:
+            raise RigDisconnected(f"robot on {self.port_name} answered PING with the wrong nonce")
+        return reply.timestamp_ms
+
+    def close(self) -> None:
+        if not self._port.is_open:
+            return
+        try:
+            self._request(P.Stop(), (P.Status,), self.options.timeout, tries=1)
+        except RigDisconnected:
+            pass
+        finally:
+            self._port.close()
+
+    # -- internals --------------------------------------------------------
+
+    def _handshake(self) -> None:
+        reply = self._request(P.Hello(P.VERSION), (P.HelloReply,), self.options.timeout)
+        if reply is None:
+            raise UserError(f"no robot answers on {self.port_name} (no HELLO reply after "
+                            f"{self.options.retries + 1} tries of {self.options.timeout} s)")
+        if reply.version != P.VERSION:
+            raise UserError(f"robot on {self.port_name} speaks protocol version {reply.version}, "
+                            f"this host speaks version {P.VERSION}")
+        period_us = round(self.task.config.control_period * 1e6)
+        if reply.control_period_us != period_us:
+            raise UserError(f"robot on {self.port_name} has a control period of {reply.control_period_us} us, "
+                            f"the task's is {period_us} us")
+        self.robot_max_steps = reply.max_steps
+
+    def _observe(self, reply: P.Message | None, what: str) -> Observation:
+        if reply is None:
+            return self._abort(f"no valid reply to {what} after {self.options.retries + 1} tries "
+                               f"(timeout {self._timeout_for(what)} s; {self._rejections()})")
+        if isinstance(reply, P.Status):
+            name = P.FaultCode(reply.fault).name if reply.fault in P.FaultCode._value2member_map_ else str(reply.fault)
+            return self._abort(f"robot reported {P.TrialStatus(reply.status).name if reply.status in P.TrialStatus._value2member_map_ else reply.status} "
+                               f"with fault {name} on {what}")
+        if reply.step != self._step:
+            return self._abort(f"robot reported step {reply.step} on {what}, expected {self._step}")
+        if reply.status not in _STATUS_OUTCOME or not (math.isfinite(reply.hitch_angle) and math.isfinite(reply.goal_angle)):
+            return self._abort(f"robot sent an unusable reading (status {reply.status}) on {what}")
+        outcome = _STATUS_OUTCOME[P.TrialStatus(reply.status)]
+        self._aborts_in_a_row = 0
+        self._ended = outcome.ended
+        return Observation(reply.hitch_angle, reply.goal_angle, reply.step, outcome)
+
+    def _abort(self, message: str) -> Observation:
+        self.stats.aborted_trials += 1
+        self._aborts_in_a_row += 1
+        self._ended = True
+        if self._aborts_in_a_row >= self.options.abort_limit:
+            raise RigDisconnected(f"robot on {self.port_name} lost: {self._aborts_in_a_row} trials in a row "
+                                  f"aborted, last: {message}")
+        return Observation(math.nan, math.nan, self._step, Outcome.ABORTED, message)
+
+    def _timeout_for(self, what: str) -> float:
+        return self.options.reset_timeout if what == "reset" else self.options.timeout
+
+    def _rejections(self) -> str:
+        d = self.stats.decoder
+        return (f"{d.crc_errors} CRC errors, {d.too_long} over-long frames, "
+                f"{self.stats.stale_or_duplicate} stale/duplicate so far")
+
+    def _request(self, msg: P.Message, expect: tuple[type[P.Message], ...], timeout: float,
+                 tries: int | None = None) -> P.Message | None:
+        """Send ``msg`` and wait for its reply, retransmitting after each
+        timeout; ``None`` when every try timed out."""
+        seq = self._seq
+        self._seq = (self._seq + 1) % P.SEQ_MODULUS
+        frame = msg.encode(seq)
+        self.stats.requests += 1
+        for attempt in range((self.options.retries + 1) if tries is None else tries):
+            if attempt:
+                self.stats.retransmissions += 1
+            self._write(frame)
+            reply = self._await(seq, expect, time.monotonic() + timeout)
+            if reply is not None:
+                self.stats.replies_accepted += 1
+                return reply
+        return None
+
+    def _await(self, seq: int, expect: tuple[type[P.Message], ...], deadline: float) -> P.Message | None:
+        # the port's read timeout (20 ms) bounds how late a deadline is noticed
+        while True:
+            if time.monotonic() >= deadline:
+                return None
+            for frame in self.stats.decoder.feed(self._read()):
+                if frame.seq != seq:
+                    self.stats.stale_or_duplicate += 1
+                    continue
+                try:
+                    reply = P.decode_message(frame)
+                except P.ProtocolError:
+                    self.stats.protocol_errors += 1
+                    continue
+                if not isinstance(reply, expect):
+                    self.stats.protocol_errors += 1
+                    continue
+                # the first valid reply wins; later copies of this SEQ are stale
+                return reply
+
+    def _read(self) -> bytes:
+        try:
+            waiting = self._port.in_waiting
+            return self._port.read(max(1, waiting))
+        except (serial.SerialException, OSError) as err:
+            raise RigDisconnected(f"serial link to {self.port_name} lost: {_reason(err)}") from None
+
+    def _write(self, frame: bytes) -> None:
+        try:
+            self._port.write(frame)
+            self._port.flush()
+        except (serial.SerialException, OSError) as err:
+            raise RigDisconnected(f"serial link to {self.port_name} lost: {_reason(err)}") from None
+
+
+def _reason(err: Exception) -> str:
+    text = str(err)
+    if "could not exclusively lock" in text.lower() or "resource temporarily unavailable" in text.lower():
+        return "device is busy (another program has it open)"
+    if "No such file" in text:
+        return "no such device"
+    return text
