@@ -18,6 +18,7 @@ The rig name is ``serial:PORT[?key=value&...]`` with keys ``timeout``
 
 from __future__ import annotations
 
+import collections
 import math
 import time
 import urllib.parse
@@ -104,6 +105,7 @@ class SerialRig(Rig):
         self._step = 0
         self._aborts_in_a_row = 0
         self._ended = True
+        self._pending: collections.deque[P.Frame] = collections.deque()
         try:
             self._port = serial.Serial(port, self.options.baud, timeout=0.02, write_timeout=1.0, exclusive=True)
         except serial.SerialException as err:
@@ -226,9 +228,8 @@ class SerialRig(Rig):
     def _await(self, seq: int, expect: tuple[type[P.Message], ...], deadline: float) -> P.Message | None:
         # the port's read timeout (20 ms) bounds how late a deadline is noticed
         while True:
-            if time.monotonic() >= deadline:
-                return None
-            for frame in self.stats.decoder.feed(self._read()):
+            while self._pending:
+                frame = self._pending.popleft()
                 if frame.seq != seq:
                     self.stats.stale_or_duplicate += 1
                     continue
@@ -242,6 +243,9 @@ class SerialRig(Rig):
                     continue
                 # the first valid reply wins; later copies of this SEQ are stale
                 return reply
+            if time.monotonic() >= deadline:
+                return None
+            self._pending.extend(self.stats.decoder.feed(self._read()))
 
     def _read(self) -> bytes:
         try:

@@ -1,0 +1,229 @@
+"""End to end over a real pseudo-terminal: SerialRig + the emulator.
+
+Each test serves a simulated kinematic robot on a pty (``os.openpty``) from a
+thread and drives it with ``SerialRig`` through pyserial, exactly as
+``icarl train --rig serial:PORT`` does with ``icarl emulate``.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hardware import protocol as P
+from hardware.emulator import Emulator, EmulatorThread, Faults, build
+from hardware.serial_rig import SerialOptions, SerialRig, parse_rig_name
+from icarl.cli import main
+from icarl.config import Config
+from icarl.errors import UserError
+from icarl.robot import Outcome, RigDisconnected
+from icarl.run import setup
+from icarl.train import TrainArgs, train
+from icarl.trial import run_trial
+from sim.kinematic import KinematicRig
+
+SYSTEM, SIZE, CASE, SEED = "indexed", 8, 1, 3
+
+
+def emulator(faults=None, **kw):
+    rig, task = build("kinematic", CASE, None)
+    return EmulatorThread(Emulator(rig, task, faults, **kw))
+
+
+def run_trials(rig, trials, seed=SEED):
+    """Outcomes, every observation, and the final learner of a short run."""
+    task, learner, rng = setup(SYSTEM, SIZE, CASE, Config.defaults(SYSTEM), seed)
+    seen, results = [], []
+    for _ in range(trials):
+        results.append(run_trial(rig, learner, task, task.sample_initial(rng), on_step=seen.append))
+    return results, seen, learner
+
+
+def direct(trials, seed=SEED):
+    task, _, _ = setup(SYSTEM, SIZE, CASE, Config.defaults(SYSTEM), seed)
+    return run_trials(KinematicRig(task), trials, seed)
+
+
+def serial_rig(device, **options):
+    task, _, _ = setup(SYSTEM, SIZE, CASE, Config.defaults(SYSTEM), SEED)
+    return SerialRig(task, device, SerialOptions(**options))
+
+
+def same_learner(a, b):
+    return all(np.array_equal(x, y) for x, y in zip(a.arrays(), b.arrays())) and a.trial == b.trial
+
+
+def test_no_faults_same_as_direct_rig():
+    with emulator() as em, serial_rig(em.device, timeout=1.0) as rig:
+        results, seen, learner = run_trials(rig, 4)
+    want_results, want_seen, want_learner = direct(4)
+    assert [r.outcome for r in results] == [r.outcome for r in want_results]
+    assert [r.steps for r in results] == [r.steps for r in want_results]
+    assert [(o.hitch_angle, o.goal_angle, o.step, o.outcome) for o in seen] == \
+           [(o.hitch_angle, o.goal_angle, o.step, o.outcome) for o in want_seen]
+    assert same_learner(learner, want_learner)
+
+
+def test_faults_never_let_a_bad_frame_through():
+    # corrupted, dropped, duplicated, late, over-long and garbage-led replies:
+    # with enough retries every step still gets its one true reading
+    faults = Faults(drop=0.04, corrupt=0.1, duplicate=0.1, garbage=0.05, oversize=0.03,
+                    latency=0.12, latency_prob=0.005, seed=11)
+    with emulator(faults) as em, serial_rig(em.device, timeout=0.05, retries=10) as rig:
+        results, seen, learner = run_trials(rig, 3)
+        stats = rig.stats.as_dict()
+        emu = em.emulator.stats
+    want_results, want_seen, want_learner = direct(3)
+    assert [(o.hitch_angle, o.goal_angle, o.step, o.outcome) for o in seen] == \
+           [(o.hitch_angle, o.goal_angle, o.step, o.outcome) for o in want_seen]
+    assert [r.outcome for r in results] == [r.outcome for r in want_results]
+    assert same_learner(learner, want_learner)
+    # each kind of fault happened and was caught by the host
+    assert emu.replies_corrupted > 0 and stats["crc_errors"] > 0
+    assert emu.oversize_frames > 0 and stats["too_long"] == emu.oversize_frames
+    assert emu.replies_duplicated > 0 and stats["stale_or_duplicate"] > 0
+    assert emu.requests_dropped + emu.replies_dropped > 0 and stats["retransmissions"] > 0
+    assert emu.repeats_served > 0  # retransmitted STEERs were not driven twice
+    assert stats["skipped_bytes"] > 0 and stats["aborted_trials"] == 0
+
+
+def test_silent_robot_aborts_after_bounded_retries_without_learning():
+    # the line goes dead 30 requests in (mid-trial): 1 + 2 retries, then the
+    # trial is aborted and the learner is left as it was
+    faults = Faults(drop=1.0, faults_after=30)
+    with emulator(faults) as em, serial_rig(em.device, timeout=0.03, reset_timeout=0.03, retries=2, abort_limit=2) as rig:
+        task, learner, rng = setup(SYSTEM, SIZE, CASE, Config.defaults(SYSTEM), SEED)
+        before = [a.copy() for a in learner.arrays()]
+        result = run_trial(rig, learner, task, task.sample_initial(rng))
+        assert result.outcome is Outcome.ABORTED
+        assert "no valid reply to steer after 3 tries" in result.message
+        assert em.emulator.stats.requests == 30 + 3
+        assert learner.trial == 0
+        assert all(np.array_equal(a, b) for a, b in zip(learner.arrays()[:4], before[:4]))  # maps, v
+        assert not learner.e.any()
+        # the next trial's RESET is tried as often, then the robot counts as lost
+        with pytest.raises(RigDisconnected, match="2 trials in a row aborted"):
+            run_trial(rig, learner, task, task.sample_initial(rng))
+        assert em.emulator.stats.requests == 30 + 6
+
+
+def test_disconnect_saves_and_same_command_resumes(tmp_path):
+    want = train(TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=5, seed=SEED, progress=False,
+                           out=tmp_path / "direct"))
+    # pull the line halfway through trial 3: HELLO, then a RESET and the STEERs of each trial
+    lengths = want["lengths"]
+    pull_at = 1 + (lengths[0] + 1) + (lengths[1] + 1) + 1 + lengths[2] // 2
+    link = tmp_path / "robot"
+    args = TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=5, seed=SEED, progress=False,
+                     rig=f"serial:{link}?timeout=0.5", out=tmp_path / "run")
+    with emulator(Faults(disconnect_after=pull_at)) as em:
+        em.emulator.link(link)
+        with pytest.raises(UserError, match="rerun the same command to resume") as err:
+            train(args)
+    assert "serial link to" in str(err.value) and "2 finished trials and the learner saved" in str(err.value)
+    saved = json.loads((tmp_path / "run" / "checkpoint.json").read_text())
+    assert saved["trials_done"] == 2
+    assert saved["outcomes"] == want["outcomes"][:2]
+    assert not (tmp_path / "run" / "summary.json").exists()
+    with emulator() as em:  # the robot is back, on a new pty behind the same name
+        em.emulator.link(link)
+        summary = train(args)
+    assert summary["outcomes"] == want["outcomes"]
+    assert summary["lengths"] == want["lengths"]
+    assert summary["resumes"] == 1
+    assert not (tmp_path / "run" / "checkpoint.json").exists()
+    a = np.load(tmp_path / "run" / "learner.npz")
+    b = np.load(tmp_path / "direct" / "learner.npz")
+    assert all(np.array_equal(a[k], b[k]) for k in ("w_hitch", "w_goal", "v"))
+
+
+def test_missing_busy_and_wrong_version_devices():
+    with pytest.raises(UserError, match="cannot open serial device /dev/no-such-tty: no such device"):
+        serial_rig("/dev/no-such-tty")
+    with emulator() as em, serial_rig(em.device):
+        with pytest.raises(UserError, match=f"cannot open serial device {em.device}: device is busy"):
+            serial_rig(em.device)
+    with emulator(version=2) as em:
+        with pytest.raises(UserError, match="speaks protocol version 2, this host speaks version 1"):
+            serial_rig(em.device)
+    with pytest.raises(UserError, match="unknown serial option 'speed'"):
+        parse_rig_name("serial:/dev/ttyUSB0?speed=9")
+    assert parse_rig_name("serial:/dev/ttyUSB0?timeout=0.1&retries=5") == \
+        ("/dev/ttyUSB0", SerialOptions(timeout=0.1, retries=5))
+
+
+def _crc_from_the_document(data: bytes) -> int:
+    # CRC-16/CCITT-FALSE as docs/hardware-protocol.md defines it, bit by bit
+    crc = 0xFFFF
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else crc << 1
+            crc &= 0xFFFF
+    return crc
+
+
+def _frame_from_the_document(seq: int, type_: int, payload: bytes) -> bytes:
+    body = bytes([len(payload)]) + seq.to_bytes(2, "little") + bytes([type_]) + payload
+    return b"\xa5\x5a" + body + _crc_from_the_document(body).to_bytes(2, "little")
+
+
+def test_hand_built_frames_are_understood():
+    # a "firmware author's" frames, built from the document without hardware.protocol
+    import struct
+    import termios
+    import tty
+
+    with emulator() as em:
+        fd = os.open(em.device, os.O_RDWR | os.O_NOCTTY)
+        try:
+            tty.setraw(fd)
+            termios.tcflush(fd, termios.TCIOFLUSH)
+            os.write(fd, b"\x00\x13garbage" + _frame_from_the_document(7, 0x01, b"\x01"))
+            os.write(fd, _frame_from_the_document(8, 0x10, struct.pack("<Bdd", 0, 0.1, 0.2)))
+            os.write(fd, _frame_from_the_document(9, 0x13, struct.pack("<I", 0xDEADBEEF)))
+            data = b""
+            decoder = P.FrameDecoder()
+            frames = []
+            while len(frames) < 3:
+                frames += decoder.feed(os.read(fd, 256))
+        finally:
+            os.close(fd)
+    hello, reading, pong = frames
+    assert (hello.seq, hello.type) == (7, 0x81)
+    assert struct.unpack("<BIH", hello.payload) == (1, 50000, 1000)
+    assert (reading.seq, reading.type) == (8, 0x90)
+    step, _, hitch, goal, status = struct.unpack("<HIddB", reading.payload)
+    assert (step, status) == (0, 0)
+    assert abs(hitch - 0.1) < 1e-12 and abs(goal - 0.2) < 1e-12
+    assert (pong.seq, pong.type, pong.payload[:4]) == (9, 0x93, struct.pack("<I", 0xDEADBEEF))
+
+
+def test_robot_faults_abort_the_trial():
+    with emulator() as em, serial_rig(em.device, timeout=0.5) as rig:
+        # STEER before any RESET: the robot refuses with NO_TRIAL
+        rig._ended = False
+        obs = rig.step(0.5)
+        assert obs.outcome is Outcome.ABORTED and "fault NO_TRIAL" in obs.message
+
+
+def test_cli_emulate_and_train(tmp_path):
+    link = tmp_path / "robot"
+    proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "emulate", "--rig", "kinematic", "--case", "1",
+                             "--link", str(link)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("icarl emulate: kinematic robot, case 1, on ") and "/dev/pts/" in line
+        code = main(["train", "--rig", f"serial:{link}", "--trials", "2", "--seed", str(SEED),
+                     "--out", str(tmp_path / "run"), "--no-progress"])
+        assert code == 0
+        assert json.loads((tmp_path / "run" / "summary.json").read_text())["rig"] == f"serial:{link}"
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=10)
+    assert "stopped;" in err and proc.returncode == 0
+    assert not link.exists()
