@@ -91,7 +91,7 @@ class Emulator:
     """A robot on a pty; see the module docstring."""
 
     def __init__(self, rig: Rig, task: Task, faults: Faults | None = None, *, seed: int = 0,
-                 version: int = P.VERSION, realtime: bool = False) -> None:
+                 version: int = P.VERSION, realtime: bool = False, record: bool = False) -> None:
         self.rig = rig
         self.task = task
         self.faults = faults or Faults()
@@ -99,6 +99,8 @@ class Emulator:
         self.version = version
         self.realtime = realtime
         self.stats = EmulatorStats()
+        self.sent: dict[int, bytes] | None = {} if record else None
+        """With ``record``: the clean reply frame last made for each SEQ (soak checks)."""
         self._fault_rng = np.random.default_rng(self.faults.seed)
         self._position_rng = np.random.default_rng(seed)  # RESET mode 1 draws
         self._decoder = P.FrameDecoder()
@@ -178,6 +180,8 @@ class Emulator:
             return
         reply = self.handle(frame)
         self._last_seq, self._last_reply = frame.seq, reply
+        if self.sent is not None:
+            self.sent[frame.seq] = reply
         self._send(reply, f)
 
     def handle(self, frame: P.Frame) -> bytes:

@@ -105,6 +105,8 @@ class SerialRig(Rig):
         self._step = 0
         self._aborts_in_a_row = 0
         self._ended = True
+        self.last_frame: P.Frame | None = None
+        """The last reply frame accepted (for soak checks)."""
         self._pending: collections.deque[P.Frame] = collections.deque()
         try:
             self._port = serial.Serial(port, self.options.baud, timeout=0.02, write_timeout=1.0, exclusive=True)
@@ -242,6 +244,7 @@ class SerialRig(Rig):
                     self.stats.protocol_errors += 1
                     continue
                 # the first valid reply wins; later copies of this SEQ are stale
+                self.last_frame = frame
                 return reply
             if time.monotonic() >= deadline:
                 return None
