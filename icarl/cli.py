@@ -12,7 +12,7 @@ from icarl import __version__
 from icarl.config import ConfigError
 from icarl.errors import UserError
 
-COMMANDS = ("icarl.train", "hardware.emulator")
+COMMANDS = ("icarl.train", "hardware.emulator", "hardware.budget")
 
 
 class _Parser(argparse.ArgumentParser):

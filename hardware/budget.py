@@ -1,0 +1,187 @@
+"""``icarl budget``: the on-board resources of each learner (spec section 3).
+
+For each system and size it builds the real :class:`icarl.learner.Learner`
+and reads its arrays: bytes of input weights, output weights, eligibilities
+and the state log, and the operations of one step and one trial, counted from
+the same structures and schedules the kernels use. With ``--embedded`` the
+learner is configured as the paper's robot had it: a state log of every 5th
+state, 200 entries (``LearnerConfig.log_every = 5``, ``log_length = 200``),
+and compact numbers (``--number float32`` or ``int16`` fixed point).
+
+Operation counts (``d`` = 2 inputs, ``eta`` = size, ``W`` = a neighborhood
+width at trial 0, where the schedules are widest, ``L`` = log entries):
+
+* classify, per step: distance evaluations, ``d eta`` (baseline, indexed) or
+  ``eta^d`` 2-vector distances (direct);
+* partition update, per failed trial with a full log: for each of the ``L``
+  logged inputs, selection plus the neighborhood's weight moves;
+* cooperation, per trial: the neighborhood terms summed over all ``eta^d``
+  output neurons, ``sum_i |N_i|`` (about ``eta^d (2W+1)^d``, fewer at edges);
+* output update, per trial: ``eta^d`` weights (plus bringing ``eta^d``
+  eligibilities up to date).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from icarl import network
+from icarl.config import SYSTEMS, Config
+from icarl.errors import UserError
+from icarl.learner import Learner
+from icarl.task import Task
+
+INPUTS = 2
+"""d_I: the learner's input dimensions (hitch angle, goal angle)."""
+NUMBERS = {"float64": 8, "float32": 4, "int16": 2}
+"""Bytes of one stored number per representation."""
+EMBEDDED_LOG_EVERY = 5
+EMBEDDED_LOG_LENGTH = 200
+
+
+def embedded_config(config: Config) -> Config:
+    """``config`` with the robot's state log: every 5th state, 200 entries."""
+    config = Config.from_dict(config.to_dict())
+    config.learner.log_every = EMBEDDED_LOG_EVERY
+    config.learner.log_length = EMBEDDED_LOG_LENGTH
+    return config
+
+
+@dataclass
+class Budget:
+    system: str
+    size: int
+    number: str
+    log_every: int
+    input_weights_bytes: int
+    output_weights_bytes: int
+    eligibilities_bytes: int
+    eligibility_stamps_bytes: int
+    state_log_bytes: int
+    total_bytes: int
+    classify_ops_per_step: int
+    partition_ops_per_trial: int
+    cooperation_ops_per_trial: int
+    output_update_ops_per_trial: int
+
+
+def budget(system: str, size: int, config: Config, number: str = "float64") -> Budget:
+    """The resources of a fresh ``system`` learner of ``size`` under ``config``,
+    counting ``number`` bytes per stored value. The eligibility step stamps
+    (the step each trace was last decayed to, which saves decaying all eta^2
+    traces every step) are int64 here and a u16 in a compact build: a trial
+    never exceeds 65535 steps."""
+    if number not in NUMBERS:
+        raise UserError(f"unknown number format {number!r}: choose one of {', '.join(NUMBERS)}")
+    learner = Learner(system, size, Task.for_case(1).case.input_bounds, config, np.random.default_rng(0))
+    item = NUMBERS[number]
+    lc = config.learner
+    input_values = learner.w_hitch.size + learner.w_goal.size + learner.w_grid.size
+    output_values = learner.v.size
+    log_values = learner.log.size
+    direct = system == "direct"
+    classify = learner.w_grid.shape[0] if direct else learner.w_hitch.size + learner.w_goal.size
+
+    partition = 0
+    if system != "baseline":
+        w_in = network.width_schedule(lc.input_neighborhood.start, lc.input_neighborhood.end,
+                                      lc.input_neighborhood.tau, 0)
+        entries = learner.log.shape[0]
+        if direct:
+            # worst case: the winner's full (clipped) neighborhood
+            hood = max(network.neighborhood_2d(k, size, w_in).shape[0] for k in range(size * size))
+            partition = entries * (learner.w_grid.shape[0] + hood)
+        else:
+            hood = min(2 * w_in + 1, size)
+            partition = entries * (learner.w_hitch.size + learner.w_goal.size + 2 * hood)
+
+    cooperation = 0
+    if system != "baseline":
+        w_out = network.width_schedule(lc.output_neighborhood.start, lc.output_neighborhood.end,
+                                       lc.output_neighborhood.tau, 0)
+        if w_out > 0:
+            cooperation = sum(network.neighborhood_2d(k, size, w_out).shape[0] for k in range(output_values))
+
+    parts = dict(
+        input_weights_bytes=input_values * item,
+        output_weights_bytes=output_values * item,
+        eligibilities_bytes=learner.e.size * item,
+        eligibility_stamps_bytes=learner.e_time.nbytes if number == "float64" else learner.e_time.size * 2,
+        state_log_bytes=log_values * item,
+    )
+    return Budget(system=system, size=size, number=number, log_every=lc.log_every, **parts,
+                  total_bytes=sum(parts.values()), classify_ops_per_step=int(classify),
+                  partition_ops_per_trial=int(partition), cooperation_ops_per_trial=int(cooperation),
+                  output_update_ops_per_trial=2 * output_values)
+
+
+COLUMNS = [
+    ("system", "system"), ("size", "eta"), ("input_weights_bytes", "input weights B"),
+    ("output_weights_bytes", "output weights B"), ("eligibilities_bytes", "eligibilities B"),
+    ("eligibility_stamps_bytes", "elig. stamps B"), ("state_log_bytes", "state log B"),
+    ("total_bytes", "total B"), ("classify_ops_per_step", "classify ops/step"),
+    ("partition_ops_per_trial", "partition ops/trial"), ("cooperation_ops_per_trial", "cooperation ops/trial"),
+    ("output_update_ops_per_trial", "output update ops/trial"),
+]
+
+
+def markdown(rows: list[Budget]) -> str:
+    lines = ["| " + " | ".join(title for _, title in COLUMNS) + " |",
+             "|" + "|".join("---" if key == "system" else "---:" for key, _ in COLUMNS) + "|"]
+    for row in rows:
+        lines.append("| " + " | ".join(str(getattr(row, key)) for key, _ in COLUMNS) + " |")
+    return "\n".join(lines)
+
+
+def _sizes(text: str) -> list[int]:
+    try:
+        if "-" in text:
+            lo, hi = (int(v) for v in text.split("-", 1))
+            sizes = list(range(lo, hi + 1))
+        else:
+            sizes = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"sizes must look like 2-10 or 5,8, got {text!r}") from None
+    if not sizes or min(sizes) < 2:
+        raise argparse.ArgumentTypeError("sizes must be at least 2")
+    return sizes
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("budget", help="on-board memory and operations per system and size",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--systems", default=",".join(SYSTEMS), help="comma-separated systems (default all)")
+    p.add_argument("--sizes", type=_sizes, default=list(range(2, 11)), help="e.g. 2-10 (default) or 5,8")
+    p.add_argument("--embedded", action="store_true",
+                   help="the robot's configuration: log every 5th state, 200 entries, float32 numbers")
+    p.add_argument("--number", choices=tuple(NUMBERS), help="bytes per stored number (default float64; "
+                   "float32 with --embedded)")
+    p.add_argument("--config", help="TOML config (its learner table is used)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a Markdown table")
+    p.set_defaults(handler=run_command)
+
+
+def run_command(ns: argparse.Namespace) -> int:
+    systems = [s for s in ns.systems.split(",") if s]
+    for system in systems:
+        if system not in SYSTEMS:
+            raise UserError(f"unknown system {system!r}: choose from {', '.join(SYSTEMS)}")
+    number = ns.number or ("float32" if ns.embedded else "float64")
+    rows = []
+    for system in systems:
+        config = Config.load(ns.config, system)
+        if ns.embedded:
+            config = embedded_config(config)
+        rows += [budget(system, size, config, number) for size in ns.sizes]
+    if ns.json:
+        print(json.dumps([dataclasses.asdict(r) for r in rows], indent=2))
+    else:
+        what = "embedded (log every 5th state, 200 entries)" if ns.embedded else "full (log every state, 1000 entries)"
+        print(f"Resources per learner, {what}, {number} numbers; ops at trial 0 (widest neighborhoods).\n")
+        print(markdown(rows))
+    return 0

@@ -1,0 +1,55 @@
+"""icarl budget: bytes from the real learner arrays match spec section 3."""
+
+import json
+
+import pytest
+
+from hardware.budget import NUMBERS, budget, embedded_config
+from icarl.cli import main
+from icarl.config import Config
+
+D = 2  # d_I
+
+
+@pytest.mark.parametrize("number", ["float64", "float32", "int16"])
+@pytest.mark.parametrize("embedded", [False, True])
+@pytest.mark.parametrize("system", ["baseline", "direct", "indexed"])
+def test_bytes_match_spec_formulas(system, embedded, number):
+    config = Config.defaults(system)
+    if embedded:
+        config = embedded_config(config)
+    item = NUMBERS[number]
+    log_entries = 200 if embedded else 1000
+    for eta in range(2, 11):
+        b = budget(system, eta, config, number)
+        inputs = {"baseline": D * eta, "direct": eta**D * D, "indexed": D * eta}[system]
+        assert b.input_weights_bytes == inputs * item
+        assert b.output_weights_bytes == eta**D * item
+        assert b.eligibilities_bytes == eta**D * item
+        assert b.state_log_bytes == (0 if system == "baseline" else log_entries * D * item)
+        classify = eta**D if system == "direct" else D * eta
+        assert b.classify_ops_per_step == classify
+
+
+def test_operation_counts():
+    config = Config.defaults("indexed")  # W_in(0) = 2, W_out(0) = 1
+    b = budget("indexed", 8, config)
+    assert b.partition_ops_per_trial == 1000 * (2 * 8 + 2 * 5)
+    # cooperation: 3x3 neighborhoods, clipped at the edges of the 8x8 grid
+    assert b.cooperation_ops_per_trial == sum(
+        (min(r + 1, 7) - max(r - 1, 0) + 1) * (min(c + 1, 7) - max(c - 1, 0) + 1) for r in range(8) for c in range(8))
+    assert budget("baseline", 8, Config.defaults("baseline")).cooperation_ops_per_trial == 0
+    direct = budget("direct", 8, embedded_config(Config.defaults("direct")))
+    assert direct.partition_ops_per_trial == 200 * (64 + 25)
+
+
+def test_cli_markdown_and_json(capsys):
+    assert main(["budget", "--sizes", "5,8"]) == 0
+    out = capsys.readouterr().out
+    assert "| system | eta | input weights B |" in out
+    assert "| indexed | 8 | 128 | 512 | 512 |" in out
+    assert main(["budget", "--sizes", "8", "--systems", "indexed", "--embedded", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert rows[0]["state_log_bytes"] == 200 * 2 * 4 and rows[0]["number"] == "float32"
+    assert main(["budget", "--systems", "nope"]) == 2
+    assert "unknown system 'nope'" in capsys.readouterr().err
