@@ -116,6 +116,9 @@ class SerialRig(Rig):
             raise UserError(f"bad serial settings for {port}: {err}") from None
         try:
             self._handshake()
+        except RigDisconnected as err:
+            self._port.close()
+            raise UserError(str(err)) from None
         except BaseException:
             self._port.close()
             raise

@@ -1,0 +1,113 @@
+"""Success-rate cost of the embedded configuration (issue 6, docs/results.md).
+
+Compares, on one case and size (default case 1, size 8), ``--runs`` runs of
+500 trials per system under four configurations:
+
+* ``full``: the default learner (float64, state log of every state, 1000 entries);
+* ``log5``: the robot's state log, every 5th state, 200 entries
+  (``LearnerConfig.log_every = 5``, ``log_length = 200``);
+* ``log5+float32``: that log, and the weights stored as float32;
+* ``log5+int16``: that log, and the weights stored as 16-bit fixed point:
+  input weights Q1.14 (step 2^-14, range +-2: they live in [-1, 1]) and
+  output weights Q8.7 (step 2^-7, range +-256: baseline weights reach ~140).
+
+Compact weights are emulated, not built into the kernels: after every trial
+the learner's input and output weights are rounded to the format (fixed point
+saturates, and a weight rounded to 0 keeps its sign at one step, as the
+learner never lets a weight be exactly 0). Eligibilities and the arithmetic
+inside a trial stay float64. Trials run on the compiled fast path
+(``icarl.fast.run_fast``), one trial per call so the state can be rounded.
+
+    python scripts/embedded_cost.py --runs 20 --json docs/embedded_cost.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from hardware.budget import embedded_config
+from icarl.config import SYSTEMS, Config
+from icarl.fast import run_fast
+from icarl.io import write_json
+from icarl.metrics import ultimate_success_rate
+from icarl.robot import Outcome
+from icarl.run import setup
+
+CONFIGS = ("full", "log5", "log5+float32", "log5+int16")
+INPUT_STEP, INPUT_LIMIT = 2.0**-14, 2.0
+OUTPUT_STEP, OUTPUT_LIMIT = 2.0**-7, 256.0
+
+
+def to_float32(a: np.ndarray) -> None:
+    a[...] = a.astype(np.float32)
+
+
+def to_fixed(a: np.ndarray, step: float, limit: float) -> None:
+    q = np.clip(np.round(a / step), -limit / step, limit / step - 1)
+    q = np.where((q == 0) & (a != 0), np.sign(a), q)  # keep the sign
+    a[...] = q * step
+
+
+def quantize(learner, kind: str) -> None:
+    inputs = (learner.w_hitch, learner.w_goal, learner.w_grid)
+    if kind == "log5+float32":
+        for a in (*inputs, learner.v):
+            to_float32(a)
+    elif kind == "log5+int16":
+        for a in inputs:
+            to_fixed(a, INPUT_STEP, INPUT_LIMIT)
+        to_fixed(learner.v, OUTPUT_STEP, OUTPUT_LIMIT)
+
+
+def one_run(system: str, size: int, case: int, seed: int, kind: str, trials: int) -> float:
+    config = Config.defaults(system)
+    if kind != "full":
+        config = embedded_config(config)
+    task, learner, rng = setup(system, size, case, config, seed)
+    initials = task.sample_initials(rng, trials)
+    quantize(learner, kind)
+    successes = np.zeros(trials, dtype=int)
+    for k in range(trials):
+        outcomes, _ = run_fast(learner, task, initials[k:k + 1], config.kinematic)
+        successes[k] = outcomes[0] == Outcome.SUCCESS
+        quantize(learner, kind)
+    return ultimate_success_rate(successes)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--systems", default="baseline,indexed")
+    p.add_argument("--size", type=int, default=8)
+    p.add_argument("--case", type=int, default=1)
+    p.add_argument("--runs", type=int, default=20)
+    p.add_argument("--trials", type=int, default=500)
+    p.add_argument("--json", help="also write the figures to this file")
+    ns = p.parse_args()
+    systems = ns.systems.split(",")
+    assert all(s in SYSTEMS for s in systems), systems
+    figures = {"size": ns.size, "case": ns.case, "runs": ns.runs, "trials": ns.trials, "results": {}}
+    print(f"case {ns.case}, size {ns.size}, {ns.runs} runs (seeds 0..{ns.runs - 1}) of {ns.trials} trials; "
+          "ultimate success rate (last 50 trials), mean +- standard error\n")
+    print("| system | " + " | ".join(CONFIGS) + " |")
+    print("|---|" + "---:|" * len(CONFIGS))
+    for system in systems:
+        cells, figures["results"][system] = [], {}
+        for kind in CONFIGS:
+            started = time.perf_counter()
+            rates = np.array([one_run(system, ns.size, ns.case, seed, kind, ns.trials) for seed in range(ns.runs)])
+            mean, se = float(rates.mean()), float(rates.std(ddof=1) / np.sqrt(len(rates)))
+            figures["results"][system][kind] = {"mean": mean, "se": se, "rates": rates.tolist(),
+                                                "wall_s": round(time.perf_counter() - started, 1)}
+            cells.append(f"{mean:.3f} +- {se:.3f}")
+        print(f"| {system} | " + " | ".join(cells) + " |", flush=True)
+    if ns.json:
+        write_json(ns.json, figures)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
