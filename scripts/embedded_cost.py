@@ -104,6 +104,19 @@ def main() -> int:
                                                 "wall_s": round(time.perf_counter() - started, 1)}
             cells.append(f"{mean:.3f} +- {se:.3f}")
         print(f"| {system} | " + " | ".join(cells) + " |", flush=True)
+    print("\npaired by seed, difference from full (same initial weights and initial conditions):\n")
+    print("| system | " + " | ".join(CONFIGS[1:]) + " |")
+    print("|---|" + "---:|" * (len(CONFIGS) - 1))
+    for system in systems:
+        full = np.array(figures["results"][system]["full"]["rates"])
+        cells = []
+        for kind in CONFIGS[1:]:
+            diff = np.array(figures["results"][system][kind]["rates"]) - full
+            se = float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else 0.0
+            figures["results"][system][kind]["paired_diff"] = {"mean": float(diff.mean()), "se": se,
+                                                              "identical_runs": int((diff == 0).sum())}
+            cells.append(f"{diff.mean():+.3f} +- {se:.3f} ({int((diff == 0).sum())} same)")
+        print(f"| {system} | " + " | ".join(cells) + " |")
     if ns.json:
         write_json(ns.json, figures)
     return 0
