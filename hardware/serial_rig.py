@@ -26,10 +26,17 @@ from dataclasses import dataclass, field, fields
 
 import serial
 
+try:  # termios.error (tcdrain on a hung-up tty) is not an OSError
+    from termios import error as _TermiosError
+except ImportError:  # not POSIX
+    _TermiosError = OSError
+
 from hardware import protocol as P
 from icarl.errors import UserError
 from icarl.robot import InitialConditions, Observation, Outcome, Pose, Rig, RigDisconnected
 from icarl.task import Task
+
+_LINK_ERRORS = (serial.SerialException, OSError, _TermiosError)
 
 _STATUS_OUTCOME = {
     P.TrialStatus.RUNNING: Outcome.RUNNING,
@@ -257,14 +264,14 @@ class SerialRig(Rig):
         try:
             waiting = self._port.in_waiting
             return self._port.read(max(1, waiting))
-        except (serial.SerialException, OSError) as err:
+        except _LINK_ERRORS as err:
             raise RigDisconnected(f"serial link to {self.port_name} lost: {_reason(err)}") from None
 
     def _write(self, frame: bytes) -> None:
         try:
             self._port.write(frame)
             self._port.flush()
-        except (serial.SerialException, OSError) as err:
+        except _LINK_ERRORS as err:
             raise RigDisconnected(f"serial link to {self.port_name} lost: {_reason(err)}") from None
 
 

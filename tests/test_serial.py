@@ -227,3 +227,15 @@ def test_cli_emulate_and_train(tmp_path):
         _, err = proc.communicate(timeout=10)
     assert "stopped;" in err and proc.returncode == 0
     assert not link.exists()
+
+
+def test_pulled_line_while_writing_is_a_lost_link():
+    em = emulator()
+    rig = serial_rig(em.device, timeout=0.2)
+    try:
+        assert rig.ping(5) >= 0
+        em.close()  # the line goes: the pty is hung up under the host
+        with pytest.raises(RigDisconnected, match="serial link to .* lost"):
+            rig.ping(6)
+    finally:
+        rig.close()  # a STOP on a dead line must not raise
