@@ -202,7 +202,10 @@ class Emulator:
         if isinstance(msg, P.Reset):
             if msg.mode == P.ResetMode.SELF_POSITION:
                 initial = self.task.sample_initial(self._position_rng)
-            elif msg.mode == P.ResetMode.PLACE and math.isfinite(msg.hitch_angle) and math.isfinite(msg.goal_angle):
+            elif msg.mode != P.ResetMode.PLACE:
+                self._running = False
+                return self._status(P.TrialStatus.FAULT, P.FaultCode.BAD_REQUEST).encode(frame.seq)
+            elif math.isfinite(msg.hitch_angle) and math.isfinite(msg.goal_angle):
                 initial = InitialConditions(msg.hitch_angle, msg.goal_angle)
             else:
                 self._running = False

@@ -183,7 +183,9 @@ class SerialRig(Rig):
         if reply.control_period_us != period_us:
             raise UserError(f"robot on {self.port_name} has a control period of {reply.control_period_us} us, "
                             f"the task's is {period_us} us")
-        self.robot_max_steps = reply.max_steps
+        if reply.max_steps != self.task.config.max_steps:
+            raise UserError(f"robot on {self.port_name} caps trials at {reply.max_steps} steps, "
+                            f"the task at {self.task.config.max_steps}")
 
     def _observe(self, reply: P.Message | None, what: str) -> Observation:
         if reply is None:

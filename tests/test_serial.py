@@ -239,3 +239,18 @@ def test_pulled_line_while_writing_is_a_lost_link():
             rig.ping(6)
     finally:
         rig.close()  # a STOP on a dead line must not raise
+
+
+def test_reset_faults_and_bad_requests_from_the_robot():
+    with emulator() as em, serial_rig(em.device, timeout=0.5) as rig:
+        # a non-finite start cannot be placed: POSITIONING_FAILED, trial aborted
+        from icarl.robot import InitialConditions
+        obs = rig.reset(InitialConditions(float("nan"), 0.0))
+        assert obs.outcome is Outcome.ABORTED and "fault POSITIONING_FAILED on reset" in obs.message
+        # a frame of a robot-to-host type sent to the robot is refused with BAD_REQUEST
+        reply = rig._request(P.Pong(1, 2), (P.Status,), 0.5)
+        assert reply == P.Status(P.TrialStatus.FAULT, P.FaultCode.BAD_REQUEST, 0)
+        # self-positioning: the robot picks the start and reports it
+        rig.options.self_position = True
+        obs = rig.reset(InitialConditions(0.0, 0.0))
+        assert obs.outcome is Outcome.RUNNING and obs.step == 0 and abs(obs.goal_angle) <= np.radians(45)
