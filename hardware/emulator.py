@@ -20,6 +20,7 @@ import argparse
 import math
 import os
 import select
+import signal
 import sys
 import threading
 import time
@@ -120,6 +121,8 @@ class Emulator:
         """Make ``path`` a symlink to the device (replaced atomically), so a
         restarted emulator keeps the name the host was given."""
         path = Path(path)
+        if path.exists() and not path.is_symlink():
+            raise FileExistsError(f"{path} exists and is not a symlink; not replacing it")
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         tmp.unlink(missing_ok=True)
         tmp.symlink_to(self.device)
@@ -357,6 +360,8 @@ def run_command(ns: argparse.Namespace) -> int:
         except OSError as err:
             emulator.close()
             raise UserError(f"cannot create link {ns.link}: {err.strerror or err}") from None
+    # SIGTERM stops serving like Ctrl-C does, so the link is removed
+    signal.signal(signal.SIGTERM, lambda *_: emulator.stop())
         name = f"{ns.link} -> {emulator.device}"
     print(f"icarl emulate: {ns.rig} robot, case {ns.case}, on {name}", flush=True)
     try:

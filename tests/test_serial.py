@@ -254,3 +254,11 @@ def test_reset_faults_and_bad_requests_from_the_robot():
         rig.options.self_position = True
         obs = rig.reset(InitialConditions(0.0, 0.0))
         assert obs.outcome is Outcome.RUNNING and obs.step == 0 and abs(obs.goal_angle) <= np.radians(45)
+
+
+def test_link_never_replaces_a_real_file(tmp_path, capsys):
+    precious = tmp_path / "notes.txt"
+    precious.write_text("keep me")
+    assert main(["emulate", "--link", str(precious)]) == 2
+    assert "is not a symlink" in capsys.readouterr().err
+    assert precious.read_text() == "keep me"
