@@ -360,9 +360,9 @@ def run_command(ns: argparse.Namespace) -> int:
         except OSError as err:
             emulator.close()
             raise UserError(f"cannot create link {ns.link}: {err.strerror or err}") from None
+        name = f"{ns.link} -> {emulator.device}"
     # SIGTERM stops serving like Ctrl-C does, so the link is removed
     signal.signal(signal.SIGTERM, lambda *_: emulator.stop())
-        name = f"{ns.link} -> {emulator.device}"
     print(f"icarl emulate: {ns.rig} robot, case {ns.case}, on {name}", flush=True)
     try:
         emulator.serve()
