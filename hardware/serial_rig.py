@@ -19,6 +19,7 @@ The rig name is ``serial:PORT[?key=value&...]`` with keys ``timeout``
 from __future__ import annotations
 
 import collections
+import enum
 import math
 import time
 import urllib.parse
@@ -192,9 +193,8 @@ class SerialRig(Rig):
             return self._abort(f"no valid reply to {what} after {self.options.retries + 1} tries "
                                f"(timeout {self._timeout_for(what)} s; {self._rejections()})")
         if isinstance(reply, P.Status):
-            name = P.FaultCode(reply.fault).name if reply.fault in P.FaultCode._value2member_map_ else str(reply.fault)
-            return self._abort(f"robot reported {P.TrialStatus(reply.status).name if reply.status in P.TrialStatus._value2member_map_ else reply.status} "
-                               f"with fault {name} on {what}")
+            return self._abort(f"robot reported {_name(P.TrialStatus, reply.status)} "
+                               f"with fault {_name(P.FaultCode, reply.fault)} on {what}")
         if reply.step != self._step:
             return self._abort(f"robot reported step {reply.step} on {what}, expected {self._step}")
         if reply.status not in _STATUS_OUTCOME or not (math.isfinite(reply.hitch_angle) and math.isfinite(reply.goal_angle)):
@@ -275,6 +275,14 @@ class SerialRig(Rig):
             self._port.flush()
         except _LINK_ERRORS as err:
             raise RigDisconnected(f"serial link to {self.port_name} lost: {_reason(err)}") from None
+
+
+def _name(codes: type[enum.IntEnum], value: int) -> str:
+    """A code's name, or the number if this host does not know it."""
+    try:
+        return codes(value).name
+    except ValueError:
+        return str(value)
 
 
 def _reason(err: Exception) -> str:
