@@ -25,7 +25,7 @@ import sys
 import threading
 import time
 import tty
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np

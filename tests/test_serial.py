@@ -186,7 +186,6 @@ def test_hand_built_frames_are_understood():
             os.write(fd, b"\x00\x13garbage" + _frame_from_the_document(7, 0x01, b"\x01"))
             os.write(fd, _frame_from_the_document(8, 0x10, struct.pack("<Bdd", 0, 0.1, 0.2)))
             os.write(fd, _frame_from_the_document(9, 0x13, struct.pack("<I", 0xDEADBEEF)))
-            data = b""
             decoder = P.FrameDecoder()
             frames = []
             while len(frames) < 3:
