@@ -6,9 +6,11 @@ parameter set per system for all sizes**:
 
 1. *Search.* ``--candidates`` parameter sets per system: the current
    defaults, then random draws from :data:`SPACE`. Each runs case 1 at every
-   size in ``--sizes`` for ``--runs`` runs and is scored by the root mean
-   square difference, in percentage points, between its ultimate success
-   rates and the paper's Table 1 column for that system.
+   size in ``--sizes`` for ``--runs`` runs and is scored by the mean
+   absolute difference, in percentage points, between its ultimate success
+   rates and the paper's Table 1 column for that system. (Not the RMS: it is
+   ruled by the few sizes no candidate comes near, such as the baseline's
+   0.06% at size 3, and ranks the rest by noise.)
 2. *Confirm.* The ``--confirm`` best of the search are rerun with
    ``--confirm-runs`` runs each (on seeds the search did not use), and the
    best of those is the system's choice.
@@ -23,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -121,10 +122,9 @@ def current_params(system: str) -> dict[str, Any]:
 
 
 def score(rates: dict[int, float], system: str) -> float:
-    """RMS difference from the paper's case-1 column, percentage points."""
+    """Mean absolute difference from the paper's case-1 column, percentage points."""
     col = SYSTEMS.index(system)
-    diffs = [100 * rate - PAPER_CASE1[size][col] for size, rate in rates.items()]
-    return math.sqrt(sum(d * d for d in diffs) / len(diffs))
+    return sum(abs(100 * rate - PAPER_CASE1[size][col]) for size, rate in rates.items()) / len(rates)
 
 
 @dataclass
@@ -178,7 +178,7 @@ def calibrate(args: CalibrateArgs) -> dict[str, Evaluation]:
 def _write_best(path: Path, system: str, chosen: Evaluation) -> None:
     config = to_config(system, chosen.params)
     lines = [f"# icarl calibrate: chosen {system} set (candidate {chosen.index}, "
-             f"RMS {chosen.score:.2f} pp from the paper's case-1 column)"]
+             f"mean |difference| {chosen.score:.2f} pp from the paper's case-1 column)"]
     _toml(lines, "learner", config.to_dict()["learner"])
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
@@ -198,7 +198,7 @@ def _write_table(args: CalibrateArgs, evaluations: list[Evaluation], chosen: dic
     keys = sorted({k for e in evaluations for k in e.params})
     with atomic_path(args.out / "candidates.csv") as tmp, open(tmp, "w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["system", "candidate", "stage", "runs", "score_rms_pp", "chosen"] + keys
+        writer.writerow(["system", "candidate", "stage", "runs", "score_mad_pp", "chosen"] + keys
                         + [f"rate_size{n}" for n in args.sizes])
         for e in evaluations:
             is_chosen = chosen.get(e.system) is e
@@ -209,7 +209,7 @@ def _write_table(args: CalibrateArgs, evaluations: list[Evaluation], chosen: dic
     lines = ["# Calibration result (case 1)", ""]
     for system, e in chosen.items():
         col = SYSTEMS.index(system)
-        lines += [f"## {system}: candidate {e.index}, RMS {e.score:.2f} pp", "",
+        lines += [f"## {system}: candidate {e.index}, mean |difference| {e.score:.2f} pp", "",
                   "| size | ours % | paper % |", "|---|---|---|"]
         lines += [f"| {n} | {100 * r:.2f} | {PAPER_CASE1[n][col]:.2f} |" for n, r in sorted(e.rates.items())]
         lines += ["", "| parameter | value |", "|---|---|"]
@@ -245,5 +245,5 @@ def _handle(ns: argparse.Namespace) -> int:
     )
     chosen = calibrate(args)
     for system, e in chosen.items():
-        print(f"{system}: candidate {e.index}, RMS {e.score:.2f} pp; written {args.out / f'best-{system}.toml'}")
+        print(f"{system}: candidate {e.index}, mean |difference| {e.score:.2f} pp; written {args.out / f'best-{system}.toml'}")
     return 0

@@ -1,0 +1,52 @@
+"""``icarl calibrate``: the search space, the score, a tiny end-to-end search."""
+
+import csv
+import tomllib
+
+import pytest
+
+from icarl.calibrate import SPACE, CalibrateArgs, calibrate, current_params, score, to_config
+from icarl.config import Config
+from icarl.report import PAPER_CASE1
+
+
+def test_current_params_reproduce_the_defaults():
+    for system in SPACE:
+        assert to_config(system, current_params(system)) == Config.defaults(system)
+
+
+def test_to_config_applies_dotted_keys_and_sigma_fraction():
+    c = to_config("indexed", {"learner.sigma.start": 0.1, "learner.sigma.end_fraction": 0.3,
+                              "learner.beta.tau": 30.0})
+    assert c.learner.sigma.start == 0.1 and c.learner.sigma.end == pytest.approx(0.03)
+    assert c.learner.beta.tau == 30.0
+
+
+def test_baseline_space_has_no_icarl_parameters():
+    assert not any("alpha" in k or "beta" in k or "neighborhood" in k for k in SPACE["baseline"])
+
+
+def test_score_is_mean_absolute_percentage_points_from_the_paper():
+    exact = {n: PAPER_CASE1[n][2] / 100 for n in (2, 5, 8)}
+    assert score(exact, "indexed") == pytest.approx(0.0)
+    off = {2: exact[2] + 0.1, 5: exact[5] - 0.3, 8: exact[8]}
+    assert score(off, "indexed") == pytest.approx((10 + 30 + 0) / 3)
+
+
+def test_tiny_search_writes_its_evidence_and_choice(tmp_path):
+    args = CalibrateArgs(systems=["baseline"], sizes=[2, 4], candidates=3, runs=2, confirm=2,
+                         confirm_runs=3, trials=20, workers=1, out=tmp_path, progress=False)
+    chosen = calibrate(args)["baseline"]
+    rows = list(csv.DictReader((tmp_path / "candidates.csv").open()))
+    assert [r["stage"] for r in rows] == ["search"] * 3 + ["confirm"] * 2
+    assert sum(int(r["chosen"]) for r in rows) == 1
+    picked = next(r for r in rows if r["chosen"] == "1")
+    assert picked["stage"] == "confirm" and int(picked["candidate"]) == chosen.index
+    confirm_scores = [float(r["score_mad_pp"]) for r in rows if r["stage"] == "confirm"]
+    assert float(picked["score_mad_pp"]) == min(confirm_scores)
+    best = tomllib.loads((tmp_path / "best-baseline.toml").read_text())
+    loaded = Config.load(tmp_path / "best-baseline.toml", "baseline")
+    assert loaded == to_config("baseline", chosen.params)
+    assert best["learner"]["sigma"]["start"] == chosen.params["learner.sigma.start"]
+    # Only case 1 was run.
+    assert all(p.name.startswith("case1-") for p in tmp_path.glob("sweeps/*/cells/*.npz"))
