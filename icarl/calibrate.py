@@ -11,9 +11,13 @@ parameter set per system for all sizes**:
    rates and the paper's Table 1 column for that system. (Not the RMS: it is
    ruled by the few sizes no candidate comes near, such as the baseline's
    0.06% at size 3, and ranks the rest by noise.)
-2. *Confirm.* The ``--confirm`` best of the search are rerun with
+2. *Claims.* The spec also states the paper's claims about each system
+   (:func:`meets_claims`; the paper's own table meets them). Candidates that
+   break them rank after all that keep them, so that matching the table's
+   numbers never wins by inverting what the table shows.
+3. *Confirm.* The ``--confirm`` best of the search are rerun with
    ``--confirm-runs`` runs each (on seeds the search did not use), and the
-   best of those is the system's choice.
+   best of those, by the same ranking, is the system's choice.
 
 Every evaluation is a resumable sweep under ``DIR/sweeps/``, so a killed
 calibration picks up where it stopped. ``DIR`` gets ``candidates.csv`` (every
@@ -55,9 +59,11 @@ ICARL: dict[str, list[Any]] = {
     "learner.alpha.end": [0.0, 0.02, 0.1],
     "learner.alpha.tau": [30.0, 100.0, 300.0],
     "learner.gamma": [0.5, 1.0, 2.0],
-    "learner.input_neighborhood.start": [0.0, 1.0, 2.0, 3.0],
+    # Widths start at 1 or more: W = 0 would leave no map topology to learn
+    # (input) and make cooperation the identity (output).
+    "learner.input_neighborhood.start": [1.0, 2.0, 3.0],
     "learner.input_neighborhood.tau": [30.0, 100.0, 300.0],
-    "learner.output_neighborhood.start": [0.0, 1.0, 2.0],
+    "learner.output_neighborhood.start": [1.0, 2.0, 3.0],
     "learner.output_neighborhood.end": [0.0, 1.0],
     "learner.output_neighborhood.tau": [30.0, 100.0, 300.0],
     "learner.beta.start": [0.1, 0.3, 0.6, 0.9],
@@ -127,6 +133,31 @@ def score(rates: dict[int, float], system: str) -> float:
     return sum(abs(100 * rate - PAPER_CASE1[size][col]) for size, rate in rates.items()) / len(rates)
 
 
+def meets_claims(rates: dict[int, float], system: str) -> bool:
+    """The paper's case-1 claims for one system, as checks on its rates:
+
+    * baseline "needs large sizes": at sizes 8-10 it averages >= 85%, at least
+      30 points above its average at sizes 2-4;
+    * direct ICARL "does well at moderate sizes but degrades as size grows":
+      its best at sizes 5-7 is >= 85% and size 10 is at least 5 points below it;
+    * indexed ICARL "does well at every size but the smallest": >= 90% at
+      every size from 6 to 10 (the paper's table has 47% and 78% at 4 and 5).
+
+    A check whose sizes were not run holds vacuously.
+    """
+    def at(sizes):
+        return [100 * rates[n] for n in sizes if n in rates]
+
+    if system == "baseline":
+        large, small = at((8, 9, 10)), at((2, 3, 4))
+        return not large or (np.mean(large) >= 85 and (not small or np.mean(large) - np.mean(small) >= 30))
+    if system == "direct":
+        moderate, largest = at((5, 6, 7)), at((10,))
+        return not moderate or (max(moderate) >= 85 and (not largest or largest[0] <= max(moderate) - 5))
+    large = at((6, 7, 8, 9, 10))
+    return not large or min(large) >= 90
+
+
 @dataclass
 class Evaluation:
     system: str
@@ -135,6 +166,11 @@ class Evaluation:
     params: dict[str, Any]
     rates: dict[int, float]
     score: float
+
+    @property
+    def rank(self) -> tuple[bool, float]:
+        """Candidates keeping the claims first, then by score."""
+        return (not meets_claims(self.rates, self.system), self.score)
 
 
 def evaluate(args: CalibrateArgs, system: str, index: int, stage: str, params: dict[str, Any],
@@ -164,11 +200,11 @@ def calibrate(args: CalibrateArgs) -> dict[str, Evaluation]:
         rng = np.random.default_rng(np.random.SeedSequence([args.seed, SYSTEMS.index(system)]))
         candidates = [current_params(system)] + [draw(system, rng) for _ in range(args.candidates - 1)]
         search = [evaluate(args, system, k, "search", p, args.runs, args.seed) for k, p in enumerate(candidates)]
-        best = sorted(search, key=lambda e: e.score)[: args.confirm]
+        best = sorted(search, key=lambda e: e.rank)[: args.confirm]
         # Fresh seeds for confirmation, so the choice is not fitted to the search's noise.
         confirmed = [evaluate(args, system, e.index, "confirm", e.params, args.confirm_runs, args.seed + 1)
                      for e in best]
-        chosen[system] = min(confirmed, key=lambda e: e.score)
+        chosen[system] = min(confirmed, key=lambda e: e.rank)
         everything += search + confirmed
         _write_best(args.out / f"best-{system}.toml", system, chosen[system])
         _write_table(args, everything, chosen)
@@ -198,18 +234,20 @@ def _write_table(args: CalibrateArgs, evaluations: list[Evaluation], chosen: dic
     keys = sorted({k for e in evaluations for k in e.params})
     with atomic_path(args.out / "candidates.csv") as tmp, open(tmp, "w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["system", "candidate", "stage", "runs", "score_mad_pp", "chosen"] + keys
+        writer.writerow(["system", "candidate", "stage", "runs", "score_mad_pp", "meets_claims", "chosen"] + keys
                         + [f"rate_size{n}" for n in args.sizes])
         for e in evaluations:
             is_chosen = chosen.get(e.system) is e
             runs = args.runs if e.stage == "search" else args.confirm_runs
-            writer.writerow([e.system, e.index, e.stage, runs, f"{e.score:.3f}", int(is_chosen)]
+            writer.writerow([e.system, e.index, e.stage, runs, f"{e.score:.3f}",
+                             int(meets_claims(e.rates, e.system)), int(is_chosen)]
                             + [e.params.get(k, "") for k in keys]
                             + [f"{e.rates.get(n, float('nan')):.4f}" for n in args.sizes])
     lines = ["# Calibration result (case 1)", ""]
     for system, e in chosen.items():
         col = SYSTEMS.index(system)
-        lines += [f"## {system}: candidate {e.index}, mean |difference| {e.score:.2f} pp", "",
+        claims = "keeps" if meets_claims(e.rates, system) else "breaks"
+        lines += [f"## {system}: candidate {e.index}, mean |difference| {e.score:.2f} pp, {claims} the claims", "",
                   "| size | ours % | paper % |", "|---|---|---|"]
         lines += [f"| {n} | {100 * r:.2f} | {PAPER_CASE1[n][col]:.2f} |" for n, r in sorted(e.rates.items())]
         lines += ["", "| parameter | value |", "|---|---|"]

@@ -5,7 +5,7 @@ import tomllib
 
 import pytest
 
-from icarl.calibrate import SPACE, CalibrateArgs, calibrate, current_params, score, to_config
+from icarl.calibrate import SPACE, CalibrateArgs, calibrate, current_params, meets_claims, score, to_config
 from icarl.config import Config
 from icarl.report import PAPER_CASE1
 
@@ -50,3 +50,19 @@ def test_tiny_search_writes_its_evidence_and_choice(tmp_path):
     assert best["learner"]["sigma"]["start"] == chosen.params["learner.sigma.start"]
     # Only case 1 was run.
     assert all(p.name.startswith("case1-") for p in tmp_path.glob("sweeps/*/cells/*.npz"))
+
+
+@pytest.mark.parametrize("system", ["baseline", "direct", "indexed"])
+def test_the_papers_table_meets_its_claims(system):
+    col = ["baseline", "direct", "indexed"].index(system)
+    assert meets_claims({n: row[col] / 100 for n, row in PAPER_CASE1.items()}, system)
+
+
+def test_claims_reject_what_inverts_the_table():
+    flat = {n: 0.95 for n in range(2, 11)}
+    assert not meets_claims(flat, "baseline")  # no need for large sizes
+    assert not meets_claims(flat, "direct")  # no degradation with size
+    assert meets_claims(flat, "indexed")
+    fading = {**flat, 9: 0.86, 10: 0.83}
+    assert not meets_claims(fading, "indexed")
+    assert meets_claims({2: 0.5}, "direct")  # nothing to check
