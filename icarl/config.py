@@ -1,8 +1,9 @@
 """The one configuration object: every schedule and constant of a run.
 
-A :class:`Config` has three tables, each a dataclass with documented defaults:
+A :class:`Config` has four tables, each a dataclass with documented defaults:
 ``learner`` (:class:`LearnerConfig`), ``task`` (:class:`icarl.task.TaskConfig`)
-and ``kinematic`` (:class:`sim.kinematic.KinematicConfig`). The learner
+and ``kinematic`` (:class:`sim.kinematic.KinematicConfig`) and ``mujoco``
+(:class:`sim.mujoco_config.MujocoConfig`). The learner
 defaults depend on the system (:func:`default_learner_config`): one set per
 system, never per size or case.
 
@@ -33,6 +34,8 @@ from typing import Any
 
 from icarl.task import TaskConfig
 from sim.kinematic import KinematicConfig
+from sim.mujoco_config import MujocoConfig
+from sim.mujoco_config import problems as mujoco_problems
 
 SYSTEMS = ("baseline", "direct", "indexed")
 
@@ -103,6 +106,7 @@ class Config:
     learner: LearnerConfig = field(default_factory=LearnerConfig)
     task: TaskConfig = field(default_factory=TaskConfig)
     kinematic: KinematicConfig = field(default_factory=KinematicConfig)
+    mujoco: MujocoConfig = field(default_factory=MujocoConfig)
 
     @classmethod
     def defaults(cls, system: str) -> "Config":
@@ -194,6 +198,7 @@ def validate(config: Config) -> None:
         sched = getattr(lc, name)
         checks.append((sched.tau > 0, f"learner.{name}.tau must be positive"))
         checks.append((sched.start >= 0 and sched.end >= 0, f"learner.{name} must be non-negative"))
+    checks.extend((False, message) for message in mujoco_problems(config.mujoco))
     for ok, message in checks:
         if not ok:
             raise ConfigError(message)

@@ -1,4 +1,4 @@
-"""Build a rig from its command-line name: ``kinematic`` (more in time)."""
+"""Build a rig from its command-line name: ``kinematic`` or ``mujoco`` (more in time)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from icarl.errors import UserError
 from icarl.robot import Rig
 from icarl.task import Task
 
-RIG_NAMES = ("kinematic",)
+RIG_NAMES = ("kinematic", "mujoco")
 
 
 def make_rig(name: str, task: Task, config: Config) -> Rig:
@@ -16,4 +16,8 @@ def make_rig(name: str, task: Task, config: Config) -> Rig:
         from sim.kinematic import KinematicRig
 
         return KinematicRig(task, config.kinematic)
+    if name == "mujoco":
+        from sim.mujoco_rig import MujocoRig
+
+        return MujocoRig(task, config.mujoco)
     raise UserError(f"unknown rig {name!r}: choose one of {', '.join(RIG_NAMES)}")

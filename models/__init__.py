@@ -1,0 +1,1 @@
+"""Package data: the MuJoCo model files (installed as ``sim.models``)."""

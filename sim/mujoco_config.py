@@ -1,0 +1,82 @@
+"""Configuration of the MuJoCo rig: the ``[mujoco]`` and ``[mujoco.noise]`` tables.
+
+Kept apart from ``sim.mujoco_rig`` so that loading a config never imports
+MuJoCo. Example TOML::
+
+    [mujoco]
+    slew_rate_deg_s = 600.0   # or inf: ideal, instant steering
+    timestep = 0.005
+
+    [mujoco.noise]
+    enabled = false           # readings equal the ground truth
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+@dataclass
+class NoiseConfig:
+    """The seeded sensor noise model (``sim.sensor_noise``). MuJoCo stores a
+    sensor's ``noise`` attribute but never applies it, so the rig does."""
+
+    enabled: bool = True
+    """False: readings equal the ground truth, whatever the values below."""
+    hitch_std_deg: float = 0.5
+    """Gaussian noise on the hitch-angle reading (std, degrees)."""
+    goal_std_deg: float = 1.0
+    """Gaussian noise on the goal-angle reading (std, degrees)."""
+    bits: int = 10
+    """Quantization of each reading, like a potentiometer read by an ADC of
+    this many bits over the sensor's range; 0 turns quantization off."""
+    hitch_range_deg: float = 120.0
+    """The hitch sensor spans +-this (the hitch's mechanical stop)."""
+    goal_range_deg: float = 180.0
+    """The goal sensor spans +-this."""
+    latency_periods: int = 0
+    """Each reading is this many control periods old."""
+    seed: int = 0
+    """Seed of the noise generator (one stream per rig)."""
+
+
+@dataclass
+class MujocoConfig:
+    """Physics and actuators of the MuJoCo rig (SI units unless named)."""
+
+    model: str = ""
+    """Path of an MJCF file; empty: the packaged ``sim.models/truck_trailer.xml``."""
+    timestep: float = 0.005
+    """Physics timestep, seconds; the control period must be a whole number of them."""
+    slew_rate_deg_s: float = 400.0
+    """Steering servo slew rate, deg/s (a hobby servo: 0.15 s per 60 deg);
+    ``inf`` moves the setpoint instantly (ideal steering)."""
+    settle_time: float = 0.1
+    """Seconds the rig rests on its wheels at reset, before it is placed
+    exactly, so the contacts are loaded when the trial starts."""
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+
+
+def problems(config: MujocoConfig) -> list[str]:
+    """What is wrong with ``config``, one message per problem (none: empty)."""
+    out = []
+    if not (config.timestep > 0 and math.isfinite(config.timestep)):
+        out.append(f"mujoco.timestep must be positive, got {config.timestep}")
+    if not config.slew_rate_deg_s > 0:
+        out.append(f"mujoco.slew_rate_deg_s must be positive, got {config.slew_rate_deg_s}")
+    if not config.settle_time >= 0:
+        out.append(f"mujoco.settle_time must be non-negative, got {config.settle_time}")
+    n = config.noise
+    for name in ("hitch_std_deg", "goal_std_deg"):
+        value = getattr(n, name)
+        if not (value >= 0 and math.isfinite(value)):
+            out.append(f"mujoco.noise.{name} must be a non-negative number, got {value}")
+    if not 0 <= n.bits <= 24:
+        out.append(f"mujoco.noise.bits must be in [0, 24], got {n.bits}")
+    for name in ("hitch_range_deg", "goal_range_deg"):
+        if not getattr(n, name) > 0:
+            out.append(f"mujoco.noise.{name} must be positive, got {getattr(n, name)}")
+    if n.latency_periods < 0:
+        out.append(f"mujoco.noise.latency_periods must be non-negative, got {n.latency_periods}")
+    return out

@@ -1,0 +1,87 @@
+"""The MuJoCo rig: the physics truck and trailer behind the robot interface.
+
+A drop-in for :class:`sim.kinematic.KinematicRig` (see ``icarl.robot`` for the
+contract): the same :class:`icarl.task.Task` places it (``reset``), steers it
+(``step``: one control period, ``control_period / timestep`` physics steps)
+and judges it, from ground truth, as a goal detector and hitch limit switch
+would. The learner's readings pass through the seeded noise model
+(``sim.sensor_noise``); with the noise disabled they are the ground truth.
+
+**Physics failure.** A divergence (NaN state, or any MuJoCo warning such as
+bad accelerations or a full contact buffer, which MuJoCo answers by silently
+resetting the state) ends the trial as :attr:`Outcome.ABORTED` with a message
+naming it; it is never judged, so it can never count as a success.
+"""
+
+from __future__ import annotations
+
+import math
+
+from dm_control.rl import control
+
+from icarl.config import ConfigError
+from icarl.robot import InitialConditions, Observation, Outcome, Pose, Rig
+from icarl.task import Task
+from sim.mujoco_config import MujocoConfig, problems
+from sim.sensor_noise import SensorNoise
+from sim.truck_physics import TruckPhysics
+
+
+class MujocoRig(Rig):
+    """The MuJoCo truck and trailer (``models/truck_trailer.xml``)."""
+
+    def __init__(self, task: Task, config: MujocoConfig | None = None) -> None:
+        self.task = task
+        self.config = config or MujocoConfig()
+        errors = problems(self.config)
+        if errors:
+            raise ConfigError(errors[0])
+        self.physics = TruckPhysics.load(self.config.model, self.config.timestep, self.config.slew_rate_deg_s)
+        period = task.config.control_period
+        substeps = period / self.physics.timestep()
+        self.substeps = round(substeps)
+        if self.substeps < 1 or abs(substeps - self.substeps) > 1e-6:
+            raise ConfigError(
+                f"the control period ({period} s) must be a whole number of mujoco.timestep "
+                f"({self.physics.timestep()} s)")
+        self.noise = SensorNoise(self.config.noise)
+        self._steps = 0
+        self._outcome = Outcome.ABORTED  # no trial yet: stepping is an error
+
+    def reset(self, initial: InitialConditions) -> Observation:
+        self.physics.place(initial, self.task.config.start_distance, self.config.settle_time)
+        self.physics.set_speed(self.task.config.speed)
+        self.noise.reset()
+        self._steps = 0
+        return self._observe()
+
+    def step(self, steering_angle: float) -> Observation:
+        if self._outcome.ended:
+            raise RuntimeError("step() after the trial ended; call reset() first")
+        self._steps += 1
+        if not math.isfinite(steering_angle):
+            return self._abort(f"steering angle is not finite: {steering_angle}")
+        self.physics.set_steering(steering_angle)
+        try:
+            self.physics.step(self.substeps)
+        except control.PhysicsError as err:
+            return self._abort(f"MuJoCo physics diverged at step {self._steps}: {err}".strip())
+        return self._observe()
+
+    def _abort(self, message: str) -> Observation:
+        self._outcome = Outcome.ABORTED
+        return Observation(math.nan, math.nan, self._steps, Outcome.ABORTED, message)
+
+    def _observe(self) -> Observation:
+        hitch = self.physics.hitch_angle()
+        pose = self.physics.pose()
+        goal = pose.goal_angle
+        self._outcome = self.task.judge(hitch, goal, pose.goal_distance, self._steps)
+        hitch_read, goal_read = self.noise.read(hitch, goal)
+        return Observation(hitch_read, goal_read, self._steps, self._outcome)
+
+    def pose(self) -> Pose:
+        return self.physics.pose()
+
+    def close(self) -> None:
+        self.physics.free()

@@ -1,0 +1,257 @@
+"""The MuJoCo truck and trailer: loading the model and named physics accessors.
+
+:class:`TruckPhysics` is a ``dm_control.mujoco.Physics`` for
+``models/truck_trailer.xml`` (shipped as package data of ``sim.models``).
+Both the robot-interface rig (``sim.mujoco_rig``) and the dm_control
+environment (``sim.truck_env``) drive the model through it, so the servo,
+the placement and the readings have one implementation.
+
+**Units.** The model is SI (metres); every accessor here speaks the robot
+interface's units: inches and radians.
+
+**Readings.** ``hitch_angle`` is the hitch ``jointpos`` sensor. The goal
+angle, the trailer pose and the goal distance come from the frame sensors of
+the ``trailer_reference`` site (trailer axle midpoint), the ``hitch`` site
+and the ``goal`` site, through :class:`icarl.robot.Pose`.
+
+**Actuators.** Each physics step, the steering servo's setpoint moves toward
+the steering target at the slew rate (exactly: the setpoint is an integrator
+whose rate the controller sets so the target is reached on a step boundary,
+then holds); the drive servo holds the mean rear-wheel speed that gives the
+commanded ground speed.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import math
+import os
+from pathlib import Path
+
+# Headless rendering on CPU unless the user chose a backend; dm_control reads
+# this when it is first imported.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from dm_control import mujoco as dm_mujoco  # noqa: E402
+from dm_control.mujoco import wrapper  # noqa: E402
+from dm_control.rl import control  # noqa: E402
+
+from icarl.errors import UserError  # noqa: E402
+from icarl.robot import InitialConditions, Pose  # noqa: E402
+from sim import kinematics  # noqa: E402
+
+METRE_PER_INCH = 0.0254
+MODEL_FILE = "truck_trailer.xml"
+
+REQUIRED = {
+    "body": ("truck", "trailer", "goal"),
+    "joint": ("truck_root", "hitch", "steering", "rear_left_wheel", "rear_right_wheel"),
+    "actuator": ("steering", "drive"),
+    "sensor": ("hitch_angle", "steering_angle", "hitch_pos", "truck_xaxis", "trailer_pos",
+               "trailer_xaxis", "goal_pos"),
+    "site": ("hitch", "trailer_reference", "goal"),
+    "geom": ("rear_left_wheel",),
+}
+"""Names the rig needs in a model, by MuJoCo object type."""
+
+
+class ModelError(UserError):
+    """A model file that cannot be used; the message names the file and the problem."""
+
+
+def packaged_model() -> Path:
+    """The model shipped in the ``sim.models`` package."""
+    return Path(str(importlib.resources.files("sim.models").joinpath(MODEL_FILE)))
+
+
+def missing_names(model: mujoco.MjModel) -> list[str]:
+    """The required names (``kind 'name'``) that ``model`` lacks."""
+    out = []
+    for kind, names in REQUIRED.items():
+        obj = getattr(mujoco.mjtObj, f"mjOBJ_{kind.upper()}")
+        out.extend(f"{kind} '{name}'" for name in names if mujoco.mj_name2id(model, obj, name) < 0)
+    return out
+
+
+def load_model(path: str | Path = "", timestep: float | None = None) -> mujoco.MjModel:
+    """Load and check an MJCF model (default: the packaged one)."""
+    path = Path(path) if path else packaged_model()
+    if not path.is_file():
+        raise ModelError(f"MuJoCo model not found: {path}")
+    try:
+        model = mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else "unknown error"
+        raise ModelError(f"cannot load MuJoCo model {path}: {first}") from None
+    missing = missing_names(model)
+    if missing:
+        raise ModelError(f"MuJoCo model {path} lacks {', '.join(missing)}")
+    if model.jnt_type[model.joint("truck_root").id] != mujoco.mjtJoint.mjJNT_FREE:
+        raise ModelError(f"MuJoCo model {path}: joint 'truck_root' must be a free joint")
+    if timestep is not None:
+        if not timestep > 0:
+            raise ModelError(f"timestep must be positive, got {timestep}")
+        model.opt.timestep = timestep
+    return model
+
+
+def _yaw(xaxis: np.ndarray) -> float:
+    return math.atan2(xaxis[1], xaxis[0])
+
+
+class TruckPhysics(dm_mujoco.Physics):
+    """Physics of the truck-and-trailer model with named accessors."""
+
+    slew_rate = math.radians(400.0)
+    """Steering servo slew rate, rad/s; ``inf``: instant setpoint."""
+
+    @classmethod
+    def load(cls, path: str | Path = "", timestep: float | None = None,
+             slew_rate_deg_s: float = 400.0) -> "TruckPhysics":
+        if not slew_rate_deg_s > 0:
+            raise ModelError(f"slew rate must be positive, got {slew_rate_deg_s}")
+        physics = cls.from_model(wrapper.MjModel(load_model(path, timestep)))
+        physics.slew_rate = math.radians(slew_rate_deg_s)
+        if math.isfinite(physics.slew_rate):
+            # The model's steering command range is the slew rate, so a model
+            # saved or opened in the viewer moves like the rig does.
+            physics.model.actuator_ctrlrange[physics._steer_act] = (-physics.slew_rate, physics.slew_rate)
+        return physics
+
+    def _reload_from_data(self, data) -> None:  # dm_control hook: (re)bind ids
+        super()._reload_from_data(data)
+        m = self.model.ptr
+        self._steer_act = m.actuator("steering").id
+        self._drive_act = m.actuator("drive").id
+        self._steer_actadr = int(m.actuator_actadr[self._steer_act])
+        self._sensor = {name: int(m.sensor_adr[m.sensor(name).id]) for name in REQUIRED["sensor"]}
+        self._root_qpos = int(m.jnt_qposadr[m.joint("truck_root").id])
+        self._root_qvel = int(m.jnt_dofadr[m.joint("truck_root").id])
+        self._hitch_qpos = int(m.jnt_qposadr[m.joint("hitch").id])
+        self._goal_mocap = int(m.body_mocapid[m.body("goal").id])
+        self._wheel_radius_m = float(m.geom_size[m.geom("rear_left_wheel").id][0])
+        self._steer_limit = float(m.actuator_actrange[self._steer_act][1]) if m.actuator_actlimited[self._steer_act] \
+            else math.radians(45.0)
+        self._target = 0.0
+        self._sensed = False
+
+    # ------------------------------------------------------------- geometry
+    def trailer_length(self) -> float:
+        """Hitch to trailer reference point, inches (from the model at qpos0)."""
+        m = self.model.ptr
+        return float(np.linalg.norm(m.site_pos[m.site("trailer_reference").id])) / METRE_PER_INCH
+
+    def wheel_radius(self) -> float:
+        """Rear wheel radius, inches."""
+        return self._wheel_radius_m / METRE_PER_INCH
+
+    @property
+    def steering_limit(self) -> float:
+        """The servo's setpoint limit, radians (the spec's 45 deg)."""
+        return self._steer_limit
+
+    # ------------------------------------------------------------- readings
+    def _s(self, name: str, size: int = 1) -> np.ndarray:
+        adr = self._sensor[name]
+        return self.data.sensordata[adr:adr + size]
+
+    def hitch_angle(self) -> float:
+        """Hitch jointpos sensor: truck heading minus trailer heading, radians."""
+        return float(self._s("hitch_angle")[0])
+
+    def steering_angle(self) -> float:
+        """The steering link's angle (bicycle-equivalent phi), radians."""
+        return float(self._s("steering_angle")[0])
+
+    def pose(self) -> Pose:
+        """Ground truth from the frame sensors, inches and radians."""
+        hx, hy = self._s("hitch_pos", 2) / METRE_PER_INCH
+        rx, ry = self._s("trailer_pos", 2) / METRE_PER_INCH
+        gx, gy = self._s("goal_pos", 2) / METRE_PER_INCH
+        return Pose(float(hx), float(hy), _yaw(self._s("truck_xaxis", 3)), _yaw(self._s("trailer_xaxis", 3)),
+                    float(rx), float(ry), float(gx), float(gy))
+
+    def goal_angle(self) -> float:
+        return self.pose().goal_angle
+
+    def goal_distance(self) -> float:
+        return self.pose().goal_distance
+
+    def finite(self) -> bool:
+        return bool(np.isfinite(self.data.qpos).all() and np.isfinite(self.data.qvel).all())
+
+    # ------------------------------------------------------------- commands
+    def set_goal(self, x: float, y: float) -> None:
+        """Put the goal marker at (x, y) inches on the ground."""
+        self.data.mocap_pos[self._goal_mocap] = (x * METRE_PER_INCH, y * METRE_PER_INCH, 0.0)
+
+    def set_speed(self, speed: float) -> None:
+        """Drive at ``speed`` in/s (negative backs) through the differential."""
+        self.data.ctrl[self._drive_act] = speed / self.wheel_radius()
+
+    def set_steering(self, angle: float) -> None:
+        """The steering servo's target, radians, clipped to the steering limit."""
+        self._target = min(max(float(angle), -self._steer_limit), self._steer_limit)
+
+    def place(self, initial: InitialConditions, start_distance: float, settle_time: float = 0.0) -> None:
+        """Put the rig at the start of a trial as the kinematic rig does
+        (``sim.kinematics.place``): trailer reference point at the origin,
+        trailer heading 0, the goal ``start_distance`` in away. The rig first
+        rests ``settle_time`` s on its wheels so the contacts carry its weight,
+        then is put exactly in the drawn pose, at rest."""
+        state = np.zeros(4)
+        goal = kinematics.place(state, initial.hitch_angle, initial.goal_angle, start_distance,
+                                self.trailer_length())
+        m, d = self.model.ptr, self.data.ptr
+        mujoco.mj_resetData(m, d)
+        self.set_goal(*goal)
+        self._target = 0.0
+        self.set_speed(0.0)
+        d.ctrl[self._steer_act] = 0.0
+        self._put(state, self._wheel_radius_m)
+        if settle_time > 0:
+            mujoco.mj_step(m, d, nstep=max(1, round(settle_time / m.opt.timestep)))
+            self._put(state, float(d.qpos[self._root_qpos + 2]))
+        mujoco.mj_forward(m, d)
+
+    def _put(self, state: np.ndarray, height: float) -> None:
+        """Planar pose from a kinematic ``state``, the truck origin at
+        ``height`` m, every other joint straight, everything at rest."""
+        d = self.data.ptr
+        d.qpos[:] = self.model.ptr.qpos0
+        d.qpos[self._root_qpos:self._root_qpos + 3] = (state[0] * METRE_PER_INCH, state[1] * METRE_PER_INCH, height)
+        half = 0.5 * state[2]
+        d.qpos[self._root_qpos + 3:self._root_qpos + 7] = (math.cos(half), 0.0, 0.0, math.sin(half))
+        d.qpos[self._hitch_qpos] = state[2] - state[3]
+        d.qvel[:] = 0.0
+        d.act[:] = 0.0
+
+    def step(self, nstep: int = 1) -> None:
+        """Advance ``nstep`` physics steps with the servos running; then bring
+        the sensors up to date (after ``mj_step`` they hold pre-step values).
+        Raises ``dm_control.rl.control.PhysicsError`` on divergence."""
+        m, d = self.model.ptr, self.data.ptr
+        with self.check_invalid_state():
+            dt = m.opt.timestep
+            delta = self._target - d.act[self._steer_actadr]
+            if not math.isfinite(self.slew_rate):
+                d.act[self._steer_actadr] = self._target
+                d.ctrl[self._steer_act] = 0.0
+                mujoco.mj_step(m, d, nstep=nstep)
+            else:
+                # Substeps needed at the slew rate; the rate is chosen so the
+                # setpoint lands on the target at the end of the last one.
+                ramp = min(nstep, math.ceil(abs(delta) / (self.slew_rate * dt) - 1e-9))
+                if ramp > 0:
+                    rate = delta / (ramp * dt)
+                    d.ctrl[self._steer_act] = min(max(rate, -self.slew_rate), self.slew_rate)
+                    mujoco.mj_step(m, d, nstep=ramp)
+                d.ctrl[self._steer_act] = 0.0
+                if nstep > ramp:
+                    mujoco.mj_step(m, d, nstep=nstep - ramp)
+            if self.finite():
+                mujoco.mj_forward(m, d)
+        if not self.finite():
+            raise control.PhysicsError("physics diverged: NaN or infinite state")

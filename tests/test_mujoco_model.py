@@ -1,0 +1,98 @@
+"""The MJCF model: it loads in plain MuJoCo, has the spec's geometry, the
+named parts the rig needs, Ackermann steering that matches the geometry, and
+is found as package data by an installed package."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from icarl.errors import UserError
+from sim.truck_physics import METRE_PER_INCH, REQUIRED, ModelError, load_model, missing_names, packaged_model
+
+ROOT = Path(__file__).resolve().parent.parent
+XML = ROOT / "models" / "truck_trailer.xml"
+
+
+def test_plain_mujoco_loads_the_committed_xml_and_the_package_uses_it():
+    model = mujoco.MjModel.from_xml_path(str(XML))
+    assert packaged_model().resolve() == XML.resolve()
+    assert missing_names(model) == []
+    counts = {"joint": model.njnt, "actuator": model.nu, "sensor": model.nsensor, "site": model.nsite,
+              "body": model.nbody, "geom": model.ngeom, "tendon": model.ntendon, "equality": model.neq}
+    for kind, count in counts.items():
+        obj = getattr(mujoco.mjtObj, f"mjOBJ_{kind.upper()}")
+        for i in range(1 if kind == "body" else 0, count):  # body 0 is the world
+            assert mujoco.mj_id2name(model, obj, i), f"unnamed {kind} {i}"
+
+
+def test_geometry_is_the_spec_truck_and_trailer():
+    model = load_model()
+    pos = {name: model.body(name).pos for name in ("steering_link", "rear_left_wheel", "rear_right_wheel")}
+    assert pos["steering_link"][0] / METRE_PER_INCH == pytest.approx(7.0)  # wheelbase
+    site = model.site("trailer_reference").pos
+    assert np.linalg.norm(site) / METRE_PER_INCH == pytest.approx(11.0)  # hitch to trailer axle
+    assert np.allclose(model.site("hitch").pos, 0.0)  # hitch on the truck's rear-axle midpoint
+    assert model.body("trailer_left_wheel").pos[0] == pytest.approx(site[0])
+    assert model.actuator_actrange[model.actuator("steering").id] == pytest.approx(np.radians([-45, 45]), abs=1e-6)
+    assert model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC and model.opt.impratio > 1
+    assert model.jnt_type[model.joint("hitch").id] == mujoco.mjtJoint.mjJNT_HINGE
+    assert model.body_mocapid[model.body("goal").id] >= 0
+    total = sum(model.body_mass)
+    assert 0.5 < total < 2.0, total  # a small robot, in kg
+
+
+def test_ackermann_polynomials_match_the_model_geometry():
+    """Each knuckle angle follows cot(delta) = cot(phi) -+ track / (2 wheelbase)."""
+    model = load_model()
+    wheelbase = model.body("front_left_knuckle").pos[0]
+    half_track = model.body("front_left_knuckle").pos[1]
+    phi = np.radians(np.linspace(-45, 45, 181))
+    for name, sign in (("ackermann_left", 1.0), ("ackermann_right", -1.0)):
+        coef = model.eq_data[model.equality(name).id][:5]
+        delta = sum(c * phi**k for k, c in enumerate(coef))
+        exact = np.arctan2(wheelbase * np.tan(phi), wheelbase - sign * half_track * np.tan(phi))
+        assert np.degrees(np.abs(delta - exact)).max() < 0.25
+
+
+def test_missing_and_malformed_models_are_named(tmp_path):
+    with pytest.raises(ModelError, match="not found"):
+        load_model(tmp_path / "none.xml")
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><body></mujoco>")
+    with pytest.raises(ModelError, match="cannot load MuJoCo model"):
+        load_model(bad)
+    stripped = tmp_path / "stripped.xml"
+    text = XML.read_text().replace('<jointpos name="hitch_angle" joint="hitch"/>', "")
+    text = text.replace('name="trailer_reference"', 'name="rear"').replace("trailer_reference", "rear")
+    stripped.write_text(text)
+    with pytest.raises(ModelError, match="sensor 'hitch_angle'.*site 'trailer_reference'"):
+        load_model(stripped)
+    assert issubclass(ModelError, UserError)
+    with pytest.raises(ModelError, match="timestep must be positive"):
+        load_model("", timestep=0.0)
+    assert set(REQUIRED) >= {"joint", "sensor", "site"}
+
+
+def test_an_installed_wheel_finds_the_model_outside_the_checkout(tmp_path):
+    wheel_dir, site = tmp_path / "wheel", tmp_path / "site"
+    env = dict(os.environ)
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q",
+                    "-w", str(wheel_dir), str(ROOT)], check=True, env=env, capture_output=True)
+    (wheel,) = wheel_dir.glob("*.whl")
+    assert "sim/models/truck_trailer.xml" in zipfile.ZipFile(wheel).namelist()
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(wheel)],
+                   check=True, env=env, capture_output=True)
+    probe = ("import sim.truck_physics as t, mujoco; p = t.packaged_model(); "
+             "mujoco.MjModel.from_xml_path(str(p)); print(p)")
+    out = subprocess.run([sys.executable, "-I", "-c", f"import sys; sys.path.insert(0, {str(site)!r}); {probe}"],
+                         cwd=tmp_path, check=True, capture_output=True, text=True).stdout.strip()
+    assert Path(out).resolve() == (site / "sim" / "models" / "truck_trailer.xml").resolve()
