@@ -47,7 +47,7 @@
       <geom contype="0" conaffinity="0" group="2"/>
     </default>
     <default class="wheel">
-      <joint type="hinge" axis="0 1 0" damping="1e-4"/>
+      <joint type="hinge" axis="0 1 0" damping="1e-6"/>
       <!-- A sphere gives one well-conditioned contact point per wheel; no torsional
            (condim 3) friction, so steering a wheel in place meets no scrub. -->
       <geom type="sphere" size="0.0254" mass="0.03" condim="3" solref="0.01 1" friction="1.0 0.005 0.0001"
@@ -165,11 +165,11 @@
          not converted by angle="degree", so it is written in radians); a PD position
          loop tracks it with a stall torque of 0.3 N m. The rig sets ctrl so the
          setpoint reaches its target at the configured slew rate. -->
-    <intvelocity name="steering" joint="steering" kp="2" actrange="-0.785398 0.785398"
+    <intvelocity name="steering" joint="steering" kp="2" actrange="-0.7853981634 0.7853981634"
                  ctrlrange="-6.9813 6.9813" forcerange="-0.3 0.3"/>
     <!-- Drive motor: velocity servo on the differential, rad/s of mean wheel speed.
          -5 rad/s x 0.0254 m = -0.127 m/s = the spec's -5 in/s. -->
-    <velocity name="drive" tendon="rear_differential" kv="0.5" ctrlrange="-20 20" forcerange="-0.5 0.5"/>
+    <velocity name="drive" tendon="rear_differential" kv="0.03" ctrlrange="-20 20" forcerange="-0.5 0.5"/>
   </actuator>
 
   <sensor>

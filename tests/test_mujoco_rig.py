@@ -1,0 +1,147 @@
+"""The MuJoCo rig behind the robot interface: placement as the kinematic rig,
+readings equal to ground truth with noise off, the slew-limited servo,
+determinism, physics divergence as ABORTED, and ``icarl train --rig mujoco``."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from icarl.cli import main
+from icarl.config import Config, ConfigError
+from icarl.rigs import make_rig
+from icarl.robot import InitialConditions, Outcome
+from icarl.run import setup
+from icarl.task import Task
+from icarl.trial import run_trial
+from sim.kinematic import KinematicRig
+from sim.mujoco_config import MujocoConfig, NoiseConfig
+from sim.mujoco_rig import MujocoRig
+
+
+def quiet() -> MujocoConfig:
+    return MujocoConfig(noise=NoiseConfig(enabled=False))
+
+
+@pytest.fixture(scope="module")
+def rig():
+    with MujocoRig(Task.for_case(1), quiet()) as r:
+        yield r
+
+
+def test_reset_places_the_rig_as_the_kinematic_rig(rig):
+    kin = KinematicRig(Task.for_case(1))
+    initial = InitialConditions(0.2, -0.5)
+    obs, ref = rig.reset(initial), kin.reset(initial)
+    a, b = rig.pose(), kin.pose()
+    for field in ("truck_x", "truck_y", "trailer_x", "trailer_y", "goal_x", "goal_y"):
+        assert getattr(a, field) == pytest.approx(getattr(b, field), abs=1e-6), field
+    assert obs.hitch_angle == pytest.approx(ref.hitch_angle, abs=1e-9)
+    assert obs.goal_angle == pytest.approx(ref.goal_angle, abs=1e-9)
+    assert a.goal_distance == pytest.approx(72.0, abs=1e-6)
+    assert rig.substeps == 10
+
+
+def test_noise_off_readings_are_ground_truth_and_the_rig_backs_at_5_in_per_s(rig):
+    rig.reset(InitialConditions(0.0, 0.0))
+    start = rig.pose()
+    for _ in range(40):  # 2 s straight back
+        obs = rig.step(0.0)
+        assert obs.hitch_angle == rig.physics.hitch_angle()
+        assert obs.goal_angle == rig.pose().goal_angle
+    end = rig.pose()
+    travelled = math.hypot(end.truck_x - start.truck_x, end.truck_y - start.truck_y)
+    assert travelled == pytest.approx(10.0, rel=0.02)  # 5 in/s for 2 s
+    assert end.truck_x < start.truck_x  # backing: toward -x, the goal side
+    assert abs(end.truck_y) < 0.01 and abs(obs.hitch_angle) < 1e-3
+
+
+def test_steering_servo_slews_at_the_configured_rate():
+    config = quiet()
+    config.slew_rate_deg_s = 300.0
+    with MujocoRig(Task.for_case(1), config) as r:
+        r.reset(InitialConditions(0.0, 0.0))
+        r.step(math.radians(45))
+        setpoint = r.physics.data.act[0]
+        assert math.degrees(setpoint) == pytest.approx(15.0, abs=1e-6)  # 300 deg/s x 0.05 s
+        for _ in range(4):
+            r.step(math.radians(45))
+        assert math.degrees(r.physics.data.act[0]) == pytest.approx(45.0, abs=1e-6)  # held at the limit
+        assert math.degrees(r.physics.steering_angle()) == pytest.approx(45.0, abs=1.0)
+
+
+def test_same_seed_same_readings_bit_for_bit():
+    def run() -> list[tuple[float, float]]:
+        with MujocoRig(Task.for_case(1), MujocoConfig(noise=NoiseConfig(seed=3, latency_periods=1))) as r:
+            out = [r.reset(InitialConditions(0.1, 0.3))]
+            out += [r.step(math.radians(45) * (-1) ** (k // 7)) for k in range(30)]
+            return [(o.hitch_angle, o.goal_angle) for o in out]
+
+    first = run()
+    assert first == run()
+    with MujocoRig(Task.for_case(1), quiet()) as r:
+        truth = [r.reset(InitialConditions(0.1, 0.3))]
+        truth += [r.step(math.radians(45) * (-1) ** (k // 7)) for k in range(30)]
+    assert first != [(o.hitch_angle, o.goal_angle) for o in truth]  # the noise is really on
+
+
+def test_physics_divergence_aborts_the_trial_and_leaves_the_learner_alone():
+    config = Config.defaults("indexed")
+    config.mujoco.noise.enabled = False
+    task, learner, _ = setup("indexed", 8, 1, config, seed=0)
+    rig = make_rig("mujoco", task, config)
+    before = [a.copy() for a in learner.arrays()]
+    trial_before = learner.trial
+    steps = {"n": 0}
+
+    def sabotage(obs) -> None:
+        steps["n"] += 1
+        if steps["n"] == 5:
+            rig.physics.data.qvel[0] = math.nan  # what a diverging solver leaves behind
+
+    result = run_trial(rig, learner, task, InitialConditions(0.0, 0.0), on_step=sabotage)
+    assert result.outcome is Outcome.ABORTED
+    assert "diverged" in result.message and "step 5" in result.message
+    assert learner.trial == trial_before
+    for a, b in zip(before[:4], learner.arrays()[:4]):  # weights untouched
+        assert np.array_equal(a, b)
+    with pytest.raises(RuntimeError):
+        rig.step(0.0)
+    # The rig recovers for the next trial.
+    assert rig.reset(InitialConditions(0.0, 0.0)).outcome is Outcome.RUNNING
+    rig.physics.data.qacc_warmstart[:] = 1e30
+    rig.physics.data.qvel[:] = 1e12  # MuJoCo's own instability warning (BADQVEL)
+    obs = rig.step(0.0)
+    assert obs.outcome is Outcome.ABORTED and "mjWARN" in obs.message
+
+
+def test_bad_mujoco_config_is_rejected_by_name():
+    for change, text in [({"timestep": 0.0}, "timestep"), ({"slew_rate_deg_s": -1.0}, "slew_rate"),
+                         ({"timestep": 0.003}, "whole number")]:
+        config = quiet()
+        for k, v in change.items():
+            setattr(config, k, v)
+        with pytest.raises(ConfigError, match=text):
+            MujocoRig(Task.for_case(1), config)
+    config = quiet()
+    config.noise.hitch_std_deg = -0.1
+    with pytest.raises(ConfigError, match="hitch_std_deg"):
+        MujocoRig(Task.for_case(1), config)
+
+
+def test_icarl_train_runs_on_the_mujoco_rig(tmp_path, capsys):
+    assert main(["train", "--rig", "mujoco", "--trials", "2", "--no-progress", "--out", str(tmp_path / "run")]) == 0
+    assert (tmp_path / "run" / "summary.json").exists()
+    for toml, text in [("[mujoco.noise]\ngoal_std_deg = -1.0\n", "goal_std_deg"),
+                       ("[mujoco]\nslew_rate_deg_s = 0.0\n", "slew_rate_deg_s"),
+                       ("[mujoco]\ntimestep = -0.005\n", "timestep"),
+                       (f"[mujoco]\nmodel = '{tmp_path / 'missing.xml'}'\n", "not found")]:
+        path = tmp_path / "bad.toml"
+        path.write_text(toml)
+        capsys.readouterr()
+        code = main(["train", "--rig", "mujoco", "--trials", "1", "--no-progress", "--config", str(path),
+                     "--out", str(tmp_path / "bad")])
+        err = capsys.readouterr().err
+        assert code == 2 and text in err and len(err.strip().splitlines()) == 1, err
