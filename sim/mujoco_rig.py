@@ -15,6 +15,8 @@ naming it; it is never judged, so it can never count as a success.
 
 from __future__ import annotations
 
+import sim.headless  # noqa: F401  (before dm_control)
+
 import math
 
 from dm_control.rl import control

@@ -23,24 +23,21 @@ commanded ground speed.
 
 from __future__ import annotations
 
+import sim.headless  # noqa: F401  (before mujoco and dm_control)
+
 import importlib.resources
 import math
-import os
 from pathlib import Path
 
-# Headless rendering on CPU unless the user chose a backend; dm_control reads
-# this when it is first imported.
-os.environ.setdefault("MUJOCO_GL", "egl")
+import mujoco
+import numpy as np
+from dm_control import mujoco as dm_mujoco
+from dm_control.mujoco import wrapper
+from dm_control.rl import control
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from dm_control import mujoco as dm_mujoco  # noqa: E402
-from dm_control.mujoco import wrapper  # noqa: E402
-from dm_control.rl import control  # noqa: E402
-
-from icarl.errors import UserError  # noqa: E402
-from icarl.robot import InitialConditions, Pose  # noqa: E402
-from sim import kinematics  # noqa: E402
+from icarl.errors import UserError
+from icarl.robot import InitialConditions, Pose
+from sim import kinematics
 
 METRE_PER_INCH = 0.0254
 MODEL_FILE = "truck_trailer.xml"

@@ -1,0 +1,113 @@
+"""Truck-and-trailer backing as a dm_control environment (suite style).
+
+A ``dm_control.rl.control.Environment`` over :class:`Physics` (the named
+accessors of ``sim.truck_physics``) with the :class:`Backing` task, which
+holds the episode rules of an :class:`icarl.task.Task`:
+
+**Observation.** ``hitch_angle`` and ``goal_angle`` (radians, shape (1,)),
+through the seeded noise model if one is given (default: ground truth).
+
+**Action.** One steering angle, bounded to the servo's +-45 deg, radians.
+
+**Reward.** +1 on the step that ends in success, -1 on the step that ends in
+failure, 0 otherwise.
+
+**Start.** Each episode draws initial hitch and goal angles from the case's
+ranges (:meth:`icarl.task.Task.sample_initial`, fed from the task's
+``random``) and places the rig as the kinematic rig does.
+
+**Termination.** The case rules (:meth:`icarl.task.Task.judge`, from ground
+truth): success, a failure bound, or the step cap; the discount is then 0.
+No extra time limit, so the step cap ends an episode as the failure it is.
+
+Example::
+
+    env = sim.truck_env.backing(case=1, random=0)
+    timestep = env.reset()
+    while not timestep.last():
+        timestep = env.step([0.785])
+"""
+
+from __future__ import annotations
+
+import sim.headless  # noqa: F401  (before dm_control)
+
+import collections
+import math
+
+import numpy as np
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_env import specs
+
+from icarl.robot import Outcome
+from icarl.task import Task
+from sim.mujoco_config import MujocoConfig, NoiseConfig
+from sim.sensor_noise import SensorNoise
+from sim.truck_physics import TruckPhysics
+
+
+class Physics(TruckPhysics):
+    """Physics with the accessors the task reads (see ``sim.truck_physics``)."""
+
+
+class Backing(base.Task):
+    """Back the trailer's reference point into the goal radius."""
+
+    def __init__(self, task: Task, noise: NoiseConfig | None = None, settle_time: float = 0.1,
+                 random: int | np.random.RandomState | None = None) -> None:
+        super().__init__(random=random)
+        self.task = task
+        self.noise = SensorNoise(noise or NoiseConfig(enabled=False))
+        self.settle_time = settle_time
+        self.steps = 0
+        self.outcome = Outcome.RUNNING
+        self._reading = (0.0, 0.0)  # until the first episode (spec inference reads it)
+
+    def initialize_episode(self, physics: Physics) -> None:
+        draws = np.random.default_rng(self.random.randint(2**32, dtype=np.uint64))
+        physics.place(self.task.sample_initial(draws), self.task.config.start_distance, self.settle_time)
+        physics.set_speed(self.task.config.speed)
+        self.noise.reset()
+        self.steps = 0
+        self._judge(physics)
+        super().initialize_episode(physics)
+
+    def action_spec(self, physics: Physics) -> specs.BoundedArray:
+        limit = physics.steering_limit
+        return specs.BoundedArray((1,), np.float64, -limit, limit, name="steering")
+
+    def before_step(self, action: np.ndarray, physics: Physics) -> None:
+        physics.set_steering(float(np.asarray(action).reshape(-1)[0]))
+
+    def after_step(self, physics: Physics) -> None:
+        self.steps += 1
+        self._judge(physics)
+
+    def _judge(self, physics: Physics) -> None:
+        pose = physics.pose()
+        self._truth = physics.hitch_angle(), pose.goal_angle
+        self.outcome = self.task.judge(self._truth[0], self._truth[1], pose.goal_distance, self.steps)
+        self._reading = self.noise.read(*self._truth)
+
+    def get_observation(self, physics: Physics) -> collections.OrderedDict:
+        hitch, goal = self._reading
+        return collections.OrderedDict(hitch_angle=np.array([hitch]), goal_angle=np.array([goal]))
+
+    def get_reward(self, physics: Physics) -> float:
+        return {Outcome.SUCCESS: 1.0, Outcome.FAILURE: -1.0}.get(self.outcome, 0.0)
+
+    def get_termination(self, physics: Physics) -> float | None:
+        return 0.0 if self.outcome.ended else None
+
+
+def backing(case: int = 1, config: MujocoConfig | None = None, task: Task | None = None,
+            random: int | np.random.RandomState | None = None,
+            environment_kwargs: dict | None = None) -> control.Environment:
+    """The backing environment for ``case`` (or a given :class:`Task`)."""
+    config = config or MujocoConfig(noise=NoiseConfig(enabled=False))
+    task = task or Task.for_case(case)
+    physics = Physics.load(config.model, config.timestep, config.slew_rate_deg_s)
+    return control.Environment(
+        physics, Backing(task, config.noise, config.settle_time, random=random),
+        time_limit=math.inf, control_timestep=task.config.control_period, **(environment_kwargs or {}))

@@ -1,0 +1,65 @@
+"""The dm_control environment: dm_env conformance, the case rules as
+termination with +-1 reward, and determinism."""
+
+from __future__ import annotations
+
+import math
+import unittest
+
+import dm_env
+import numpy as np
+from dm_env import test_utils
+
+from icarl.robot import Outcome
+from sim.truck_env import backing
+
+
+class BackingConformance(test_utils.EnvironmentTestMixin, unittest.TestCase):
+    def make_object_under_test(self):
+        return backing(case=1, random=11)
+
+    def make_action_sequence(self):
+        # Hard left backing jackknifes within ~2 s: the sequence reaches LAST.
+        for _ in range(60):
+            yield np.array([math.radians(45)])
+
+
+def test_specs_name_the_spec_quantities():
+    env = backing(random=0)
+    assert set(env.observation_spec()) == {"hitch_angle", "goal_angle"}
+    spec = env.action_spec()
+    assert spec.shape == (1,)
+    assert abs(math.degrees(float(np.max(spec.maximum))) - 45.0) < 1e-6
+    assert env.control_timestep() == 0.05
+
+
+def test_failure_ends_with_minus_one_and_success_with_plus_one():
+    env = backing(random=5)
+    ts = env.reset()
+    rewards = []
+    while not ts.last():
+        ts = env.step([math.radians(45)])
+        rewards.append(ts.reward)
+    assert ts.reward == -1.0 and ts.discount == 0.0 and set(rewards[:-1]) <= {0.0}
+    task = env.task
+    assert task.outcome is Outcome.FAILURE and abs(ts.observation["hitch_angle"][0]) > math.radians(90)
+    # The spec's fixed rule steer = sign(clip(g, +-0.5) + h) backs into the goal.
+    ts = env.reset()
+    while not ts.last():
+        h, g = ts.observation["hitch_angle"][0], ts.observation["goal_angle"][0]
+        ts = env.step([math.radians(45) if np.clip(g, -0.5, 0.5) + h >= 0 else -math.radians(45)])
+    assert ts.reward == 1.0 and task.outcome is Outcome.SUCCESS and ts.step_type is dm_env.StepType.LAST
+
+
+def test_same_seed_same_episode():
+    def episode(seed: int) -> list:
+        env = backing(random=seed)
+        ts, out = env.reset(), []
+        for k in range(40):
+            out.append(np.concatenate([ts.observation["hitch_angle"], ts.observation["goal_angle"]]))
+            ts = env.step([math.radians(45) * (1 if (k // 5) % 2 else -1)])
+        return out
+
+    a = episode(3)
+    assert np.array_equal(np.array(a), np.array(episode(3)))
+    assert not np.array_equal(a[0], episode(4)[0])
