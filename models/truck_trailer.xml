@@ -81,12 +81,12 @@
       <site name="hitch" size="0.006" rgba="1 1 0 1"/>
 
       <body name="rear_left_wheel" pos="0 0.0635 0">
-        <joint name="rear_left_wheel" class="wheel"/>
+        <joint name="rear_left_wheel" class="wheel" armature="1e-4"/>
         <geom name="rear_left_wheel" class="wheel"/>
         <geom name="rear_left_tyre" class="tyre"/>
       </body>
       <body name="rear_right_wheel" pos="0 -0.0635 0">
-        <joint name="rear_right_wheel" class="wheel"/>
+        <joint name="rear_right_wheel" class="wheel" armature="1e-4"/>
         <geom name="rear_right_wheel" class="wheel"/>
         <geom name="rear_right_tyre" class="tyre"/>
       </body>
@@ -140,7 +140,8 @@
     </body>
   </worldbody>
 
-  <!-- Open differential: the drive acts on the mean of the rear wheel angles and
+  <!-- Open differential (the rear wheel joints carry the drive motor's rotor
+       inertia, reflected through the gearbox, as armature): the drive acts on the mean of the rear wheel angles and
        splits its torque equally, so the wheels may turn at different rates in a curve. -->
   <tendon>
     <fixed name="rear_differential">
@@ -169,7 +170,7 @@
                  ctrlrange="-6.9813 6.9813" forcerange="-0.3 0.3"/>
     <!-- Drive motor: velocity servo on the differential, rad/s of mean wheel speed.
          -5 rad/s x 0.0254 m = -0.127 m/s = the spec's -5 in/s. -->
-    <velocity name="drive" tendon="rear_differential" kv="0.03" ctrlrange="-20 20" forcerange="-0.5 0.5"/>
+    <velocity name="drive" tendon="rear_differential" kv="0.1" ctrlrange="-20 20" forcerange="-0.5 0.5"/>
   </actuator>
 
   <sensor>

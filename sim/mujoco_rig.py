@@ -51,8 +51,8 @@ class MujocoRig(Rig):
         self._outcome = Outcome.ABORTED  # no trial yet: stepping is an error
 
     def reset(self, initial: InitialConditions) -> Observation:
-        self.physics.place(initial, self.task.config.start_distance, self.config.settle_time)
-        self.physics.set_speed(self.task.config.speed)
+        self.physics.place(initial, self.task.config.start_distance, self.config.settle_time,
+                           self.task.config.speed)
         self.noise.reset()
         self._steps = 0
         return self._observe()

@@ -66,8 +66,8 @@ class Backing(base.Task):
 
     def initialize_episode(self, physics: Physics) -> None:
         draws = np.random.default_rng(self.random.randint(2**32, dtype=np.uint64))
-        physics.place(self.task.sample_initial(draws), self.task.config.start_distance, self.settle_time)
-        physics.set_speed(self.task.config.speed)
+        physics.place(self.task.sample_initial(draws), self.task.config.start_distance, self.settle_time,
+                      self.task.config.speed)
         self.noise.reset()
         self.steps = 0
         self._judge(physics)

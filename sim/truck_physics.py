@@ -53,6 +53,10 @@ REQUIRED = {
 }
 """Names the rig needs in a model, by MuJoCo object type."""
 
+WHEELS = ("rear_left_wheel", "rear_right_wheel", "front_left_wheel", "front_right_wheel",
+          "trailer_left_wheel", "trailer_right_wheel")
+"""Wheel spin joints (and bodies), set rolling at the start of a trial."""
+
 
 class ModelError(UserError):
     """A model file that cannot be used; the message names the file and the problem."""
@@ -129,16 +133,34 @@ class TruckPhysics(dm_mujoco.Physics):
         self._hitch_qpos = int(m.jnt_qposadr[m.joint("hitch").id])
         self._goal_mocap = int(m.body_mocapid[m.body("goal").id])
         self._wheel_radius_m = float(m.geom_size[m.geom("rear_left_wheel").id][0])
+        self._rolling_radius_m = self._wheel_radius_m
         self._steer_limit = float(m.actuator_actrange[self._steer_act][1]) if m.actuator_actlimited[self._steer_act] \
             else math.radians(45.0)
+        self._steer_qpos = int(m.jnt_qposadr[m.joint("steering").id])
+        self._steer_qvel = int(m.jnt_dofadr[m.joint("steering").id])
+        self._hitch_qvel = int(m.jnt_dofadr[m.joint("hitch").id])
+        # Ackermann equalities (joint1 = polynomial of the steering joint):
+        # (qpos address, dof address, coefficients), for ideal steering.
+        steer_id = m.joint("steering").id
+        self._linkage = [
+            (int(m.jnt_qposadr[m.eq_obj1id[i]]), int(m.jnt_dofadr[m.eq_obj1id[i]]), m.eq_data[i][:5].copy())
+            for i in range(m.neq)
+            if m.eq_type[i] == mujoco.mjtEq.mjEQ_JOINT and m.eq_obj2id[i] == steer_id
+        ]
+        # (dof address, lateral offset m, on the trailer?) of each wheel spin joint.
+        self._wheels = [(int(m.jnt_dofadr[m.joint(name).id]), float(m.body(name).pos[1]), name.startswith("trailer"))
+                        for name in WHEELS if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) >= 0]
         self._target = 0.0
-        self._sensed = False
 
     # ------------------------------------------------------------- geometry
     def trailer_length(self) -> float:
         """Hitch to trailer reference point, inches (from the model at qpos0)."""
         m = self.model.ptr
         return float(np.linalg.norm(m.site_pos[m.site("trailer_reference").id])) / METRE_PER_INCH
+
+    def wheelbase(self) -> float:
+        """Rear axle to front axle, inches (the steering link's position)."""
+        return float(self.model.ptr.body("steering_link").pos[0]) / METRE_PER_INCH
 
     def wheel_radius(self) -> float:
         """Rear wheel radius, inches."""
@@ -185,19 +207,24 @@ class TruckPhysics(dm_mujoco.Physics):
         self.data.mocap_pos[self._goal_mocap] = (x * METRE_PER_INCH, y * METRE_PER_INCH, 0.0)
 
     def set_speed(self, speed: float) -> None:
-        """Drive at ``speed`` in/s (negative backs) through the differential."""
-        self.data.ctrl[self._drive_act] = speed / self.wheel_radius()
+        """Drive at ``speed`` in/s (negative backs) through the differential,
+        using the loaded rolling radius (the axle height found at rest, as
+        a calibrated odometer would; the soft contacts sink a little)."""
+        self.data.ctrl[self._drive_act] = speed * METRE_PER_INCH / self._rolling_radius_m
 
     def set_steering(self, angle: float) -> None:
         """The steering servo's target, radians, clipped to the steering limit."""
         self._target = min(max(float(angle), -self._steer_limit), self._steer_limit)
 
-    def place(self, initial: InitialConditions, start_distance: float, settle_time: float = 0.0) -> None:
+    def place(self, initial: InitialConditions, start_distance: float, settle_time: float = 0.0,
+              speed: float = 0.0) -> None:
         """Put the rig at the start of a trial as the kinematic rig does
         (``sim.kinematics.place``): trailer reference point at the origin,
         trailer heading 0, the goal ``start_distance`` in away. The rig first
         rests ``settle_time`` s on its wheels so the contacts carry its weight,
-        then is put exactly in the drawn pose, at rest."""
+        then is put exactly in the drawn pose, rolling at ``speed`` in/s with
+        straight steering (the kinematic rig's motion at that instant), and
+        the drive is set to hold that speed."""
         state = np.zeros(4)
         goal = kinematics.place(state, initial.hitch_angle, initial.goal_angle, start_distance,
                                 self.trailer_length())
@@ -210,8 +237,31 @@ class TruckPhysics(dm_mujoco.Physics):
         self._put(state, self._wheel_radius_m)
         if settle_time > 0:
             mujoco.mj_step(m, d, nstep=max(1, round(settle_time / m.opt.timestep)))
-            self._put(state, float(d.qpos[self._root_qpos + 2]))
+            self._rolling_radius_m = float(d.qpos[self._root_qpos + 2])
+            self._put(state, self._rolling_radius_m)
+        self._roll(state, speed)
+        self.set_speed(speed)
         mujoco.mj_forward(m, d)
+
+    def _roll(self, state: np.ndarray, speed: float) -> None:
+        """Velocities of the kinematic model at ``state``, steering straight.
+        The rates come from ``sim.kinematics.advance`` over a tiny interval,
+        so the equations stay in one place."""
+        if speed == 0.0:
+            return
+        eps = 1e-7
+        ahead = state.copy()
+        kinematics.advance(ahead, 0.0, speed, eps, self.wheelbase(), self.trailer_length(), 1)
+        dx, dy, dth0, dth1 = (ahead - state) / eps
+        d = self.data.ptr
+        d.qvel[self._root_qvel:self._root_qvel + 3] = (dx * METRE_PER_INCH, dy * METRE_PER_INCH, 0.0)
+        d.qvel[self._root_qvel + 5] = dth0  # free-joint angular velocity is in the body frame; z is yaw
+        d.qvel[self._hitch_qvel] = dth0 - dth1
+        v = speed * METRE_PER_INCH
+        trailer_axle = v * math.cos(state[2] - state[3])
+        for dof, lateral, on_trailer in self._wheels:
+            ground = trailer_axle - dth1 * lateral if on_trailer else v
+            d.qvel[dof] = ground / self._rolling_radius_m
 
     def _put(self, state: np.ndarray, height: float) -> None:
         """Planar pose from a kinematic ``state``, the truck origin at
@@ -234,8 +284,15 @@ class TruckPhysics(dm_mujoco.Physics):
             dt = m.opt.timestep
             delta = self._target - d.act[self._steer_actadr]
             if not math.isfinite(self.slew_rate):
+                # Ideal steering: setpoint, steering link and knuckles jump
+                # to the target (the knuckles by the model's own linkage).
                 d.act[self._steer_actadr] = self._target
                 d.ctrl[self._steer_act] = 0.0
+                d.qpos[self._steer_qpos] = self._target
+                d.qvel[self._steer_qvel] = 0.0
+                for qadr, dadr, coef in self._linkage:
+                    d.qpos[qadr] = sum(c * self._target**k for k, c in enumerate(coef))
+                    d.qvel[dadr] = 0.0
                 mujoco.mj_step(m, d, nstep=nstep)
             else:
                 # Substeps needed at the slew rate; the rate is chosen so the

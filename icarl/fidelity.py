@@ -1,0 +1,296 @@
+"""``icarl fidelity``: the MuJoCo rig (noise off) against the kinematic rig.
+
+Both rigs start from identical initial conditions and get identical steering.
+
+**Open loop.** Five steering sequences (``straight``, ``left``, ``right``,
+``alternating`` bang-bang, seeded ``random`` bang-bang), each backing and
+driving forward, for ``--duration`` seconds or until either rig jackknifes
+(|hitch| > 90 deg). Run twice on the MuJoCo side: with ideal actuators
+(``ideal``: the steering setpoint moves instantly) and with the configured
+servo (``servo``: slew-limited). Per maneuver: ``hitch_rms_deg``,
+``position_rmse_in`` and ``max_position_error_in`` (trailer reference point),
+``divergence_time_s`` (first time the hitch error exceeds ``--hitch-tol``
+degrees or the position error ``--position-tol`` inches; ``null`` if never),
+and ``duration_s``. Backing is unstable, so the divergence time is the figure
+to read there.
+
+**Closed loop.** A learner trained on the kinematic rig (``icarl.fast``) is
+frozen and runs ``--trials`` trials on each rig from the same initial
+conditions: success rates, mean trial lengths, and the fraction of trials
+whose outcome agrees.
+
+Writes ``fidelity.json`` and ``fidelity.png`` (trailer paths overlaid) into
+``--out``, atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from icarl.config import SYSTEMS, Config
+from icarl.errors import UserError
+from icarl.io import atomic_path, ensure_writable_dir, write_json
+from icarl.robot import InitialConditions, Outcome, Rig
+from icarl.run import setup
+from icarl.task import Case, Task
+from icarl.trial import run_trial
+
+MANEUVERS = ("straight", "left", "right", "alternating", "random")
+DIRECTIONS = {"backing": -1.0, "forward": 1.0}
+JACKKNIFE_DEG = 90.0
+ALTERNATE_EVERY = 10
+"""Periods between switches of the alternating sequence (0.5 s)."""
+
+
+@dataclass
+class FidelityArgs:
+    out: Path = Path("runs/fidelity")
+    duration: float = 10.0
+    trials: int = 100
+    train_trials: int = 1000
+    system: str = "indexed"
+    size: int = 8
+    case: int = 1
+    seed: int = 0
+    hitch_tol: float = 2.0
+    position_tol: float = 1.0
+    config: Path | None = None
+    figure: bool = True
+
+
+def steering_sequence(name: str, steps: int, angle: float, rng: np.random.Generator) -> np.ndarray:
+    """The open-loop steering angles (radians) of maneuver ``name``."""
+    if name == "straight":
+        return np.zeros(steps)
+    if name == "left":
+        return np.full(steps, angle)
+    if name == "right":
+        return np.full(steps, -angle)
+    if name == "alternating":
+        return np.where((np.arange(steps) // ALTERNATE_EVERY) % 2 == 0, angle, -angle)
+    if name == "random":
+        out, k = np.empty(steps), 0
+        while k < steps:  # hold a random sign for 1..20 periods
+            hold = int(rng.integers(1, 21))
+            out[k:k + hold] = angle if rng.random() < 0.5 else -angle
+            k += hold
+        return out
+    raise ValueError(f"unknown maneuver {name!r}")
+
+
+def open_loop_task(task: Task, speed: float) -> Task:
+    """``task`` at ``speed`` with no goal, no goal bound and no step cap: a
+    trial ends only when the hitch passes the jackknife angle."""
+    case = Case(0, task.case.hitch_range_deg, task.case.goal_range_deg, JACKKNIFE_DEG, None)
+    return Task(case, dataclasses.replace(task.config, speed=speed, max_steps=10**9, goal_radius=1e-9))
+
+
+def trace(rig: Rig, initial: InitialConditions, steering: np.ndarray) -> np.ndarray:
+    """Drive ``rig`` open loop; rows (time step, trailer x, trailer y, hitch),
+    until the sequence ends or the trial does."""
+    rows = []
+    obs = rig.reset(initial)
+    for k in range(len(steering) + 1):
+        pose = rig.pose()
+        rows.append((obs.step, pose.trailer_x, pose.trailer_y, pose.hitch_angle))
+        if obs.outcome.ended or k == len(steering):
+            break
+        obs = rig.step(float(steering[k]))
+        if obs.outcome is Outcome.ABORTED:
+            raise UserError(f"fidelity run aborted: {obs.message}")
+    return np.array(rows)
+
+
+def compare(a: np.ndarray, b: np.ndarray, period: float, hitch_tol: float, position_tol: float) -> dict:
+    """Metrics of trace ``b`` against reference trace ``a`` over their common steps."""
+    n = min(len(a), len(b))
+    hitch_err = np.degrees(np.abs(np.angle(np.exp(1j * (a[:n, 3] - b[:n, 3])))))
+    pos_err = np.hypot(a[:n, 1] - b[:n, 1], a[:n, 2] - b[:n, 2])
+    out = (hitch_err > hitch_tol) | (pos_err > position_tol)
+    return {
+        "hitch_rms_deg": float(np.sqrt(np.mean(hitch_err**2))),
+        "position_rmse_in": float(np.sqrt(np.mean(pos_err**2))),
+        "max_position_error_in": float(pos_err.max()),
+        "max_hitch_error_deg": float(hitch_err.max()),
+        "divergence_time_s": float(np.argmax(out) * period) if out.any() else None,
+        "duration_s": float((n - 1) * period),
+    }
+
+
+def open_loop(config: Config, task: Task, args: FidelityArgs) -> tuple[dict, dict]:
+    """Metrics per actuator model and maneuver, and the traces for the figure."""
+    from sim.kinematic import KinematicRig
+    from sim.mujoco_rig import MujocoRig
+
+    period = task.config.control_period
+    steps = int(round(args.duration / period))
+    initial = InitialConditions(0.0, 0.0)
+    metrics: dict = {"ideal": {}, "servo": {}}
+    traces: dict = {}
+    for direction, sign in DIRECTIONS.items():
+        t = open_loop_task(task, sign * abs(task.config.speed))
+        kin = KinematicRig(t, config.kinematic)
+        rigs = {}
+        for actuators in ("ideal", "servo"):
+            mc = copy.deepcopy(config.mujoco)
+            mc.noise.enabled = False
+            if actuators == "ideal":
+                mc.slew_rate_deg_s = math.inf
+            rigs[actuators] = MujocoRig(t, mc)
+        for name in MANEUVERS:
+            rng = np.random.default_rng(np.random.SeedSequence([args.seed, MANEUVERS.index(name)]))
+            seq = steering_sequence(name, steps, t.steering_angle, rng)
+            key = f"{direction}_{name}"
+            ref = trace(kin, initial, seq)
+            traces[key] = {"kinematic": ref}
+            for actuators, rig in rigs.items():
+                tr = trace(rig, initial, seq)
+                traces[key][actuators] = tr
+                metrics[actuators][key] = compare(ref, tr, period, args.hitch_tol, args.position_tol)
+        for rig in rigs.values():
+            rig.close()
+    return metrics, traces
+
+
+def closed_loop(config: Config, args: FidelityArgs) -> dict:
+    """A frozen learned policy on both rigs from identical initial conditions."""
+    from icarl.fast import run_fast
+    from icarl.rigs import make_rig
+
+    task, learner, initial_rng = setup(args.system, args.size, args.case, config, args.seed)
+    outcomes, _ = run_fast(learner, task, task.sample_initials(initial_rng, args.train_trials), config.kinematic)
+    learner.learning = False
+    trained_rate = float(np.mean(outcomes[-min(100, len(outcomes)):] == int(Outcome.SUCCESS)))
+    initials = task.sample_initials(initial_rng, args.trials)
+    mc = copy.deepcopy(config)
+    mc.mujoco.noise.enabled = False
+    results = {}
+    for name in ("kinematic", "mujoco"):
+        with make_rig(name, task, mc) as rig:
+            trials = [run_trial(rig, learner, task, InitialConditions(*row)) for row in initials]
+        results[name] = trials
+    out: dict = {"system": args.system, "size": args.size, "case": args.case, "train_trials": args.train_trials,
+                 "trained_success_rate_last_100": trained_rate, "trials": args.trials}
+    for name, trials in results.items():
+        success = np.array([r.outcome is Outcome.SUCCESS for r in trials])
+        lengths = np.array([r.steps for r in trials])
+        out[name] = {
+            "success_rate": float(success.mean()),
+            "mean_length": float(lengths.mean()),
+            "mean_success_length": float(lengths[success].mean()) if success.any() else None,
+            "aborted": int(sum(r.outcome is Outcome.ABORTED for r in trials)),
+        }
+    agree = [a.outcome is b.outcome for a, b in zip(results["kinematic"], results["mujoco"])]
+    out["outcome_agreement"] = float(np.mean(agree))
+    out["success_rate_difference_pp"] = 100.0 * (out["mujoco"]["success_rate"] - out["kinematic"]["success_rate"])
+    return out
+
+
+def figure(path: Path, traces: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = list(traces)
+    fig, axes = plt.subplots(2, len(MANEUVERS), figsize=(3.2 * len(MANEUVERS), 6.4))
+    for ax, key in zip(axes.flat, keys):
+        styles = {"kinematic": ("k", "-", "kinematic"), "ideal": ("tab:blue", "--", "MuJoCo, ideal steering"),
+                  "servo": ("tab:orange", ":", "MuJoCo, slew-limited servo")}
+        for name, tr in traces[key].items():
+            colour, line, label = styles[name]
+            ax.plot(tr[:, 1], tr[:, 2], color=colour, linestyle=line, label=label, linewidth=1.3)
+        ax.set_title(key.replace("_", " "), fontsize=9)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+        ax.tick_params(labelsize=7)
+    axes.flat[0].legend(fontsize=7, loc="best")
+    fig.suptitle("trailer reference point paths (in), identical initial conditions and steering")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=100)
+    plt.close(fig)
+
+
+def validate(args: FidelityArgs) -> None:
+    if args.system not in SYSTEMS:
+        raise UserError(f"unknown system {args.system!r}: choose one of {', '.join(SYSTEMS)}")
+    if args.case not in (1, 2):
+        raise UserError(f"unknown case {args.case}: choose 1 or 2")
+    if args.size < 2:
+        raise UserError(f"--size must be at least 2, got {args.size}")
+    if args.trials < 0 or args.train_trials < 1:
+        raise UserError("--trials must be non-negative and --train-trials at least 1")
+    if not args.duration > 0:
+        raise UserError(f"--duration must be positive, got {args.duration}")
+    if not (args.hitch_tol > 0 and args.position_tol > 0):
+        raise UserError("--hitch-tol and --position-tol must be positive")
+
+
+def fidelity(args: FidelityArgs) -> dict:
+    """Run the comparison; write and return the report."""
+    validate(args)
+    config = Config.load(args.config, args.system)
+    try:
+        ensure_writable_dir(args.out)
+    except OSError as err:
+        raise UserError(f"cannot write to output directory {args.out}: {err.strerror or err}") from None
+    task = Task.for_case(args.case, config.task)
+    metrics, traces = open_loop(config, task, args)
+    report = {
+        "tolerances": {"hitch_deg": args.hitch_tol, "position_in": args.position_tol},
+        "duration_s": args.duration,
+        "slew_rate_deg_s": config.mujoco.slew_rate_deg_s,
+        "open_loop": metrics,
+    }
+    if args.trials > 0:
+        report["closed_loop"] = closed_loop(config, args)
+    if args.figure:
+        figure(Path(args.out) / "fidelity.png", traces)
+    write_json(Path(args.out) / "fidelity.json", report)
+    return report
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    d = FidelityArgs()
+    p = subparsers.add_parser("fidelity", help="compare the MuJoCo rig with the kinematic rig",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", type=Path, default=d.out, help=f"output directory (default {d.out})")
+    p.add_argument("--duration", type=float, default=d.duration, help=f"open-loop seconds (default {d.duration})")
+    p.add_argument("--trials", type=int, default=d.trials, help=f"closed-loop trials per rig, 0: none (default {d.trials})")
+    p.add_argument("--train-trials", type=int, default=d.train_trials,
+                   help=f"kinematic training trials of the frozen policy (default {d.train_trials})")
+    p.add_argument("--system", default=d.system, help=f"learner for the closed loop (default {d.system})")
+    p.add_argument("--size", type=int, default=d.size, help=f"learner size (default {d.size})")
+    p.add_argument("--case", type=int, default=d.case, help=f"case, 1 or 2 (default {d.case})")
+    p.add_argument("--seed", type=int, default=d.seed, help=f"seed (default {d.seed})")
+    p.add_argument("--hitch-tol", type=float, default=d.hitch_tol, help=f"degrees (default {d.hitch_tol})")
+    p.add_argument("--position-tol", type=float, default=d.position_tol, help=f"inches (default {d.position_tol})")
+    p.add_argument("--config", type=Path, help="TOML file overriding the default config")
+    p.add_argument("--no-figure", dest="figure", action="store_false", help="skip fidelity.png")
+    p.set_defaults(handler=lambda ns: run_command(
+        FidelityArgs(**{k: getattr(ns, k) for k in FidelityArgs.__dataclass_fields__})))
+
+
+def run_command(args: FidelityArgs) -> int:
+    report = fidelity(args)
+    for actuators, table in report["open_loop"].items():
+        for key, m in table.items():
+            div = "never" if m["divergence_time_s"] is None else f"{m['divergence_time_s']:.2f} s"
+            print(f"{actuators:6s} {key:22s} hitch rms {m['hitch_rms_deg']:6.2f} deg  position rmse "
+                  f"{m['position_rmse_in']:6.2f} in  max {m['max_position_error_in']:6.2f} in  "
+                  f"out of tolerance: {div} (of {m['duration_s']:.2f} s)")
+    if "closed_loop" in report:
+        c = report["closed_loop"]
+        print(f"closed loop, {c['trials']} trials: kinematic success {c['kinematic']['success_rate']:.2f} "
+              f"(mean length {c['kinematic']['mean_length']:.0f}), mujoco success {c['mujoco']['success_rate']:.2f} "
+              f"(mean length {c['mujoco']['mean_length']:.0f}), outcomes agree in {c['outcome_agreement']:.2f}")
+    print(f"report written to {Path(args.out) / 'fidelity.json'}")
+    return 0

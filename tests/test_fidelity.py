@@ -1,0 +1,82 @@
+"""``icarl fidelity``: the MuJoCo rig (noise off) tracks the kinematic rig.
+
+The tolerances asserted here were measured with ``icarl fidelity`` (defaults:
+10 s open loop, 100 closed-loop trials, indexed size 8, case 1, seed 0; see
+docs/fidelity.md) and are stated there:
+
+* ideal steering, driving forward: every maneuver within 1 in and 2 deg for
+  10 s (or until the forward jackknife of full lock);
+* ideal steering, backing: within 1 in and 2 deg until the jackknife;
+* the slew-limited servo: hitch RMS error under 7 deg, position error under
+  1.6 in, every maneuver;
+* closed loop: success rates within 10 percentage points, no aborts.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from icarl.cli import main
+from icarl.fidelity import DIRECTIONS, MANEUVERS, FidelityArgs, fidelity
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fidelity")
+    fidelity(FidelityArgs(out=out, trials=100, train_trials=1000))
+    return out, json.loads((out / "fidelity.json").read_text())
+
+
+def test_writes_every_maneuver_and_the_figure(report):
+    out, data = report
+    keys = {f"{d}_{m}" for d in DIRECTIONS for m in MANEUVERS}
+    for actuators in ("ideal", "servo"):
+        assert set(data["open_loop"][actuators]) == keys
+        for metrics in data["open_loop"][actuators].values():
+            assert {"hitch_rms_deg", "position_rmse_in", "max_position_error_in", "divergence_time_s"} <= set(metrics)
+    assert (out / "fidelity.png").stat().st_size > 10_000
+
+
+def test_ideal_actuators_track_forward_within_1_in_and_2_deg(report):
+    _, data = report
+    for m in MANEUVERS:
+        metrics = data["open_loop"]["ideal"][f"forward_{m}"]
+        assert metrics["max_position_error_in"] < 1.0, (m, metrics)
+        assert metrics["max_hitch_error_deg"] < 2.0, (m, metrics)
+        assert metrics["divergence_time_s"] is None
+    assert data["open_loop"]["ideal"]["forward_straight"]["duration_s"] == pytest.approx(10.0)
+
+
+def test_ideal_actuators_track_backing_until_the_jackknife(report):
+    _, data = report
+    for m in MANEUVERS:
+        metrics = data["open_loop"]["ideal"][f"backing_{m}"]
+        assert metrics["divergence_time_s"] is None, (m, metrics)
+    assert data["open_loop"]["ideal"]["backing_straight"]["duration_s"] == pytest.approx(10.0)
+    assert data["open_loop"]["ideal"]["backing_left"]["duration_s"] < 3.0  # full lock jackknifes
+
+
+def test_servo_slew_costs_a_bounded_lag(report):
+    _, data = report
+    for metrics in data["open_loop"]["servo"].values():
+        assert metrics["hitch_rms_deg"] < 7.0 and metrics["max_position_error_in"] < 1.6, metrics
+    # The slew limit is what separates the rigs: the ideal servo tracks better.
+    assert data["open_loop"]["servo"]["backing_left"]["hitch_rms_deg"] > \
+        2 * data["open_loop"]["ideal"]["backing_left"]["hitch_rms_deg"]
+
+
+def test_closed_loop_success_rates_agree_within_10_points(report):
+    _, data = report
+    c = data["closed_loop"]
+    assert c["trials"] == 100
+    assert abs(c["mujoco"]["success_rate"] - c["kinematic"]["success_rate"]) <= 0.10
+    assert c["kinematic"]["success_rate"] > 0.5  # a policy worth comparing
+    assert c["mujoco"]["aborted"] == 0
+    assert abs(c["mujoco"]["mean_length"] - c["kinematic"]["mean_length"]) < 0.1 * c["kinematic"]["mean_length"]
+
+
+def test_bad_flags_exit_2(tmp_path, capsys):
+    assert main(["fidelity", "--out", str(tmp_path), "--duration", "0"]) == 2
+    assert "--duration" in capsys.readouterr().err
