@@ -89,6 +89,9 @@ def load_model(path: str | Path = "", timestep: float | None = None) -> mujoco.M
     missing = missing_names(model)
     if missing:
         raise ModelError(f"MuJoCo model {path} lacks {', '.join(missing)}")
+    stages = {int(model.sensor_needstage[i]) for i in range(model.nsensor)}
+    if stages - {int(mujoco.mjtStage.mjSTAGE_POS)}:
+        raise ModelError(f"MuJoCo model {path}: the rig reads position-stage sensors only")
     if model.jnt_type[model.joint("truck_root").id] != mujoco.mjtJoint.mjJNT_FREE:
         raise ModelError(f"MuJoCo model {path}: joint 'truck_root' must be a free joint")
     if timestep is not None:
@@ -278,6 +281,8 @@ class TruckPhysics(dm_mujoco.Physics):
     def step(self, nstep: int = 1) -> None:
         """Advance ``nstep`` physics steps with the servos running; then bring
         the sensors up to date (after ``mj_step`` they hold pre-step values).
+        Only position-stage sensors are refreshed (``load_model`` checks the
+        model has no others).
         Raises ``dm_control.rl.control.PhysicsError`` on divergence."""
         m, d = self.model.ptr, self.data.ptr
         with self.check_invalid_state():
@@ -305,7 +310,10 @@ class TruckPhysics(dm_mujoco.Physics):
                 d.ctrl[self._steer_act] = 0.0
                 if nstep > ramp:
                     mujoco.mj_step(m, d, nstep=nstep - ramp)
-            if self.finite():
-                mujoco.mj_forward(m, d)
         if not self.finite():
             raise control.PhysicsError("physics diverged: NaN or infinite state")
+        # Every sensor of the model is a position-stage one (jointpos, frame
+        # sensors of sites), so kinematics is all they need: a fraction of
+        # mj_forward's cost, which would also run collision and the solver.
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_sensorPos(m, d)

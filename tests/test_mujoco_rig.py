@@ -4,8 +4,10 @@ determinism, physics divergence as ABORTED, and ``icarl train --rig mujoco``."""
 
 from __future__ import annotations
 
+import copy
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -51,6 +53,10 @@ def test_noise_off_readings_are_ground_truth_and_the_rig_backs_at_5_in_per_s(rig
         obs = rig.step(0.0)
         assert obs.hitch_angle == rig.physics.hitch_angle()
         assert obs.goal_angle == rig.pose().goal_angle
+    # The refreshed sensors are those a full mj_forward would give.
+    full = copy.copy(rig.physics.data.ptr)
+    mujoco.mj_forward(rig.physics.model.ptr, full)
+    assert np.array_equal(full.sensordata, rig.physics.data.sensordata)
     end = rig.pose()
     travelled = math.hypot(end.truck_x - start.truck_x, end.truck_y - start.truck_y)
     assert travelled == pytest.approx(10.0, rel=0.02)  # 5 in/s for 2 s
