@@ -1,0 +1,33 @@
+"""Headless pictures of the MuJoCo rig: the ``top`` and ``chase`` cameras.
+
+``MUJOCO_GL`` defaults to ``egl`` (``sim.headless``), which renders on the
+CPU-only machines this project runs on. Usage::
+
+    frames = render_views(rig.physics)           # {"top": HxWx3 uint8, "chase": ...}
+"""
+
+from __future__ import annotations
+
+import sim.headless  # noqa: F401  (before mujoco picks a GL backend)
+
+import mujoco
+import numpy as np
+
+from sim.truck_physics import TruckPhysics
+
+CAMERAS = ("top", "chase")
+
+
+def render_views(physics: TruckPhysics, width: int = 320, height: int = 240,
+                 cameras: tuple[str, ...] = CAMERAS) -> dict[str, np.ndarray]:
+    """One RGB frame per named camera of the current state."""
+    m, d = physics.model.ptr, physics.data.ptr
+    for name in cameras:
+        if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, name) < 0:
+            raise ValueError(f"model has no camera named {name!r}")
+    frames = {}
+    with mujoco.Renderer(m, height=height, width=width) as renderer:
+        for name in cameras:
+            renderer.update_scene(d, camera=name)
+            frames[name] = renderer.render().copy()
+    return frames
