@@ -12,7 +12,7 @@ from icarl import __version__
 from icarl.config import ConfigError
 from icarl.errors import UserError
 
-COMMANDS = ("icarl.train", "icarl.fidelity")
+COMMANDS = ("icarl.train", "icarl.fidelity", "icarl.robot_analog")
 
 
 class _Parser(argparse.ArgumentParser):
