@@ -11,7 +11,8 @@ servo (``servo``: slew-limited). Per maneuver: ``hitch_rms_deg``,
 ``position_rmse_in`` and ``max_position_error_in`` (trailer reference point),
 ``divergence_time_s`` (first time the hitch error exceeds ``--hitch-tol``
 degrees or the position error ``--position-tol`` inches; ``null`` if never),
-and ``duration_s``. Backing is unstable, so the divergence time is the figure
+``duration_s``, and ``max_lateral_slip_in_s`` (sideways speed of the truck's
+rear axle, sampled each period: the wheels' slip, zero in the kinematic model). Backing is unstable, so the divergence time is the figure
 to read there.
 
 **Closed loop.** A learner trained on the kinematic rig (``icarl.fast``) is
@@ -93,13 +94,16 @@ def open_loop_task(task: Task, speed: float) -> Task:
 
 
 def trace(rig: Rig, initial: InitialConditions, steering: np.ndarray) -> np.ndarray:
-    """Drive ``rig`` open loop; rows (time step, trailer x, trailer y, hitch),
-    until the sequence ends or the trial does."""
+    """Drive ``rig`` open loop; rows (time step, trailer x, trailer y, hitch,
+    lateral slip in/s of the truck's rear axle: 0 where the rig has no
+    physics), until the sequence ends or the trial does."""
     rows = []
     obs = rig.reset(initial)
+    physics = getattr(rig, "physics", None)
     for k in range(len(steering) + 1):
         pose = rig.pose()
-        rows.append((obs.step, pose.trailer_x, pose.trailer_y, pose.hitch_angle))
+        slip = physics.lateral_slip() if physics is not None else 0.0
+        rows.append((obs.step, pose.trailer_x, pose.trailer_y, pose.hitch_angle, slip))
         if obs.outcome.ended or k == len(steering):
             break
         obs = rig.step(float(steering[k]))
@@ -120,6 +124,7 @@ def compare(a: np.ndarray, b: np.ndarray, period: float, hitch_tol: float, posit
         "max_position_error_in": float(pos_err.max()),
         "max_hitch_error_deg": float(hitch_err.max()),
         "divergence_time_s": float(np.argmax(out) * period) if out.any() else None,
+        "max_lateral_slip_in_s": float(np.abs(b[:n, 4]).max()),
         "duration_s": float((n - 1) * period),
     }
 

@@ -201,6 +201,15 @@ class TruckPhysics(dm_mujoco.Physics):
     def goal_distance(self) -> float:
         return self.pose().goal_distance
 
+    def lateral_slip(self) -> float:
+        """Sideways speed of the rear-axle midpoint in the truck's frame, in/s:
+        zero for wheels that roll without slipping (the kinematic model)."""
+        d = self.data.ptr
+        vx, vy = d.qvel[self._root_qvel], d.qvel[self._root_qvel + 1]
+        xaxis = d.xmat[self.model.ptr.jnt_bodyid[self.model.ptr.joint("truck_root").id]].reshape(3, 3)[:, 0]
+        heading = math.atan2(xaxis[1], xaxis[0])
+        return (-vx * math.sin(heading) + vy * math.cos(heading)) / METRE_PER_INCH
+
     def finite(self) -> bool:
         return bool(np.isfinite(self.data.qpos).all() and np.isfinite(self.data.qvel).all())
 
