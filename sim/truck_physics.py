@@ -84,8 +84,8 @@ def load_model(path: str | Path = "", timestep: float | None = None) -> mujoco.M
     try:
         model = mujoco.MjModel.from_xml_path(str(path))
     except ValueError as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else "unknown error"
-        raise ModelError(f"cannot load MuJoCo model {path}: {first}") from None
+        detail = "; ".join(line.strip() for line in str(err).splitlines() if line.strip()) or "unknown error"
+        raise ModelError(f"cannot load MuJoCo model {path}: {detail}") from None
     missing = missing_names(model)
     if missing:
         raise ModelError(f"MuJoCo model {path} lacks {', '.join(missing)}")
