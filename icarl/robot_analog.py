@@ -42,6 +42,7 @@ class AnalogArgs:
     size: int = 8
     seed: int = 0
     alpha: float = 0.05
+    rig: str = "mujoco"
     config: Path | None = None
     progress: bool = True
 
@@ -61,11 +62,11 @@ def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
                 except (OSError, json.JSONDecodeError):
                     summary = None  # unreadable: run it again
                 if summary is not None and (summary.get("trials") != args.trials or summary.get("size") != args.size
-                                            or summary.get("seed") != args.seed + k or summary.get("rig") != "mujoco"):
+                                            or summary.get("seed") != args.seed + k or summary.get("rig") != args.rig):
                     raise UserError(f"{summary_path} is from a different experiment; choose another --out")
             if summary is None:
                 summary = train(TrainArgs(system=system, size=args.size, case=1, trials=args.trials,
-                                          seed=args.seed + k, rig="mujoco", config=args.config,
+                                          seed=args.seed + k, rig=args.rig, config=args.config,
                                           out=run_dir, progress=args.progress))
             rows.append(np.array(summary["successes"], dtype=float))
         out[system] = np.array(rows)
@@ -113,7 +114,7 @@ def figure(path: Path, report: dict) -> None:
     ax.set_ylim(-0.02, 1.08)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
-    ax.set_title("physical-robot analog: MuJoCo rig with sensor noise, case 1 (* p < 0.05)")
+    ax.set_title(f"physical-robot analog on the {report['rig']} rig, case 1 (* p < 0.05)", fontsize=10)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=100)
@@ -131,7 +132,7 @@ def robot_analog(args: AnalogArgs) -> dict:
         raise UserError(f"cannot write to output directory {args.out}: {err.strerror or err}") from None
     successes = run_all(args)
     report = {"case": 1, "size": args.size, "runs": args.runs, "trials": args.trials, "block": args.block,
-              "seed": args.seed, "alpha": args.alpha, "rig": "mujoco", **block_stats(successes, args.block, args.alpha),
+              "seed": args.seed, "alpha": args.alpha, "rig": args.rig, **block_stats(successes, args.block, args.alpha),
               "successes": {s: a.astype(int).tolist() for s, a in successes.items()}}
     figure(Path(args.out) / "robot_analog.png", report)
     write_json(Path(args.out) / "robot_analog.json", report)
@@ -148,6 +149,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--block", type=int, default=d.block, help=f"trials per block (default {d.block})")
     p.add_argument("--size", type=int, default=d.size, help=f"learner size (default {d.size})")
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of run 0 (default {d.seed})")
+    p.add_argument("--rig", default=d.rig, help=f"rig (default {d.rig}; kinematic: the noise-free control)")
     p.add_argument("--config", type=Path, help="TOML file overriding the default config")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
     p.set_defaults(handler=lambda ns: run_command(

@@ -19,9 +19,11 @@
 
   <!-- Slip: elliptic cones with a high impratio make the frictional constraint
        much stiffer than the normal one (MuJoCo modelling guide, "Preventing
-       slip"); the noslip pass removes the residual creep of soft contacts. -->
+       slip"). The guide's other remedy, the noslip pass, was measured to change
+       no fidelity figure by more than 0.1 in while costing 15 % of the speed
+       (docs/fidelity.md), so it is off; set noslip_iterations to try it. -->
   <option timestep="0.005" integrator="implicitfast" cone="elliptic" impratio="10"
-          noslip_iterations="1" solver="Newton" iterations="50" tolerance="1e-10"/>
+          noslip_iterations="0" solver="Newton" iterations="50" tolerance="1e-10"/>
 
   <visual>
     <global offwidth="640" offheight="480"/>

@@ -9,7 +9,9 @@ Usage: python scripts/bench_mujoco.py [--trials N] [--seconds S]
 * train: ``icarl train --rig mujoco`` for ``--trials`` trials (indexed size 8,
   case 1), wall time and control steps/s including the learner.
 
-Single-threaded; prints figures, asserts nothing.
+Single-threaded. Each figure is given per wall second and per CPU second of
+this process (``time.process_time``), which is the figure to trust on a
+shared machine. Prints figures, asserts nothing.
 """
 
 from __future__ import annotations
@@ -43,20 +45,21 @@ def main() -> None:
     # Physics alone: the rig's own model and data, stepped in C.
     m, d = rig.physics.model.ptr, rig.physics.data.ptr
     rig.reset(InitialConditions(0.0, 0.0))
-    steps, started = 0, time.perf_counter()
+    steps, started, cpu = 0, time.perf_counter(), time.process_time()
     while time.perf_counter() - started < args.seconds:
         for k in range(200):
-            d.ctrl[0] = 0.0
+            # the servo setpoint swings between the steering limits, as in bang-bang trials
+            d.ctrl[0] = rig.physics.slew_rate if (k // 10) % 2 else -rig.physics.slew_rate
             mujoco.mj_step(m, d, nstep=rig.substeps)
             steps += rig.substeps
         rig.reset(InitialConditions(0.0, 0.0))
-    physics_rate = steps / (time.perf_counter() - started)
-    print(f"physics: {physics_rate:,.0f} mj_step/s (timestep {m.opt.timestep} s) = "
-          f"{physics_rate * m.opt.timestep:,.0f}x real time")
+    wall, cpu = time.perf_counter() - started, time.process_time() - cpu
+    print(f"physics: {steps / wall:,.0f} mj_step/s wall, {steps / cpu:,.0f} per CPU s (timestep "
+          f"{m.opt.timestep} s) = {steps / wall * m.opt.timestep:,.0f}x / {steps / cpu * m.opt.timestep:,.0f}x real time")
 
     # The rig: control periods with bang-bang steering, re-placed at each trial end.
     rng = np.random.default_rng(0)
-    controls, started = 0, time.perf_counter()
+    controls, started, cpu = 0, time.perf_counter(), time.process_time()
     obs = rig.reset(task.sample_initial(rng))
     while time.perf_counter() - started < args.seconds:
         steer = angle if (math.copysign(1, obs.goal_angle) + 2 * obs.hitch_angle) >= 0 else -angle
@@ -64,18 +67,19 @@ def main() -> None:
         controls += 1
         if obs.outcome.ended:
             obs = rig.reset(task.sample_initial(rng))
-    control_rate = controls / (time.perf_counter() - started)
-    print(f"rig: {control_rate:,.0f} control steps/s = {control_rate * rig.substeps:,.0f} physics steps/s = "
-          f"{control_rate * period:,.0f}x real time")
+    wall, cpu = time.perf_counter() - started, time.process_time() - cpu
+    print(f"rig: {controls / wall:,.0f} control steps/s wall, {controls / cpu:,.0f} per CPU s = "
+          f"{controls / wall * period:,.0f}x / {controls / cpu * period:,.0f}x real time "
+          f"({rig.substeps} physics steps each)")
 
     if args.trials > 0:
         with tempfile.TemporaryDirectory() as out:
-            started = time.perf_counter()
+            started, cpu = time.perf_counter(), time.process_time()
             summary = train(TrainArgs(rig="mujoco", trials=args.trials, out=Path(out), progress=False))
-            wall = time.perf_counter() - started
+            wall, cpu = time.perf_counter() - started, time.process_time() - cpu
         total = sum(summary["lengths"])
-        print(f"train: icarl train --rig mujoco --trials {args.trials}: {wall:.1f} s wall, "
-              f"{total:,} control steps ({total / wall:,.0f}/s), ultimate success rate "
+        print(f"train: icarl train --rig mujoco --trials {args.trials}: {wall:.1f} s wall, {cpu:.1f} CPU s, "
+              f"{total:,} control steps ({total / cpu:,.0f} per CPU s), ultimate success rate "
               f"{summary['ultimate_success_rate']:.3f}")
 
 
