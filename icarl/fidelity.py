@@ -11,7 +11,8 @@ servo (``servo``: slew-limited). Per maneuver: ``hitch_rms_deg``,
 ``position_rmse_in`` and ``max_position_error_in`` (trailer reference point),
 ``divergence_time_s`` (first time the hitch error exceeds ``--hitch-tol``
 degrees or the position error ``--position-tol`` inches; ``null`` if never),
-``duration_s``, and ``max_lateral_slip_in_s`` (sideways speed of the truck's
+``duration_s``, the series ``position_error_in`` and ``hitch_error_deg``
+(one value per control period), and ``max_lateral_slip_in_s`` (sideways speed of the truck's
 rear axle, sampled each period: the wheels' slip, zero in the kinematic model). Backing is unstable, so the divergence time is the figure
 to read there.
 
@@ -125,6 +126,9 @@ def compare(a: np.ndarray, b: np.ndarray, period: float, hitch_tol: float, posit
         "max_hitch_error_deg": float(hitch_err.max()),
         "divergence_time_s": float(np.argmax(out) * period) if out.any() else None,
         "max_lateral_slip_in_s": float(np.abs(b[:n, 4]).max()),
+        # The error over time, one value per control period from step 0.
+        "position_error_in": np.round(pos_err, 5).tolist(),
+        "hitch_error_deg": np.round(hitch_err, 5).tolist(),
         "duration_s": float((n - 1) * period),
     }
 

@@ -43,7 +43,7 @@ METRE_PER_INCH = 0.0254
 MODEL_FILE = "truck_trailer.xml"
 
 REQUIRED = {
-    "body": ("truck", "trailer", "goal"),
+    "body": ("truck", "trailer", "goal", "steering_link"),
     "joint": ("truck_root", "hitch", "steering", "rear_left_wheel", "rear_right_wheel"),
     "actuator": ("steering", "drive"),
     "sensor": ("hitch_angle", "steering_angle", "hitch_pos", "truck_xaxis", "trailer_pos",
