@@ -44,7 +44,12 @@ from icarl.robot import Outcome
 from icarl.task import Task
 from sim.mujoco_config import MujocoConfig, NoiseConfig
 from sim.sensor_noise import SensorNoise
-from sim.truck_physics import TruckPhysics
+from sim.truck_physics import TruckPhysics, packaged_model
+
+
+def get_model_and_assets() -> tuple[str, dict]:
+    """The model XML string and its assets (none), as in the dm_control suite."""
+    return packaged_model().read_text(), {}
 
 
 class Physics(TruckPhysics):

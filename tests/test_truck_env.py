@@ -11,7 +11,7 @@ import numpy as np
 from dm_env import test_utils
 
 from icarl.robot import Outcome
-from sim.truck_env import backing
+from sim.truck_env import Physics, backing, get_model_and_assets
 
 
 class BackingConformance(test_utils.EnvironmentTestMixin, unittest.TestCase):
@@ -63,3 +63,10 @@ def test_same_seed_same_episode():
     a = episode(3)
     assert np.array_equal(np.array(a), np.array(episode(3)))
     assert not np.array_equal(a[0], episode(4)[0])
+
+
+def test_suite_style_model_and_physics():
+    xml, assets = get_model_and_assets()
+    physics = Physics.from_xml_string(xml, assets)
+    assert abs(physics.trailer_length() - 11.0) < 1e-9
+    assert abs(physics.wheelbase() - 7.0) < 1e-9
