@@ -8,7 +8,8 @@ generator is seeded from ``mujoco.noise.seed`` in every run.
 
 Each run is an ``icarl train`` run written to ``OUT/SYSTEM/run-K/``; a run
 whose ``summary.json`` exists is reused, so an interrupted experiment resumes
-where it stopped. Then the success rate is averaged over each block of 10
+where it stopped (a run made with other settings or another config is an
+error, not reused; the model file's contents are not compared). Then the success rate is averaged over each block of 10
 trials and over the runs, and per block a two-tailed two-sample t test
 (Student's, equal variances, ``scipy.stats.ttest_ind``; significant at
 p < 0.05) compares the systems.
@@ -26,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from icarl.config import Config
 from icarl.errors import UserError
 from icarl.io import atomic_path, ensure_writable_dir, write_json
 from icarl.train import TrainArgs, train
@@ -61,9 +63,12 @@ def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
                     summary = json.loads(summary_path.read_text())
                 except (OSError, json.JSONDecodeError):
                     summary = None  # unreadable: run it again
+                expected = json.loads(json.dumps(Config.load(args.config, system).to_dict()))
                 if summary is not None and (summary.get("trials") != args.trials or summary.get("size") != args.size
-                                            or summary.get("seed") != args.seed + k or summary.get("rig") != args.rig):
-                    raise UserError(f"{summary_path} is from a different experiment; choose another --out")
+                                            or summary.get("seed") != args.seed + k or summary.get("rig") != args.rig
+                                            or summary.get("config") != expected):
+                    raise UserError(f"{summary_path} is from a different experiment (trials, size, seed, rig "
+                                    "or config differ); choose another --out")
             if summary is None:
                 summary = train(TrainArgs(system=system, size=args.size, case=1, trials=args.trials,
                                           seed=args.seed + k, rig=args.rig, config=args.config,

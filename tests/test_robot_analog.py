@@ -40,4 +40,8 @@ def test_short_experiment_runs_and_resumes(tmp_path):
     assert summary.stat().st_mtime_ns == stamp
     assert (tmp_path / "robot_analog.png").stat().st_size > 5_000
     assert main(["robot-analog", "--out", str(tmp_path), "--runs", "2", "--trials", "20", "--no-progress"]) == 2
+    other = tmp_path / "other.toml"
+    other.write_text("[mujoco.noise]\nenabled = false\n")
+    assert main(["robot-analog", "--out", str(tmp_path), "--runs", "2", "--trials", "10", "--no-progress",
+                 "--config", str(other)]) == 2
     assert main(["robot-analog", "--out", str(tmp_path / "x"), "--runs", "1"]) == 2
