@@ -12,7 +12,10 @@ from icarl import __version__
 from icarl.config import ConfigError
 from icarl.errors import UserError
 
-COMMANDS = ("icarl.train", "icarl.reproduce", "icarl.calibrate", "hardware.emulator", "hardware.budget")
+COMMANDS = (
+    "icarl.train", "icarl.reproduce", "icarl.calibrate", "icarl.fidelity", "icarl.robot_analog",
+    "hardware.emulator", "hardware.budget",
+)
 
 
 class _Parser(argparse.ArgumentParser):

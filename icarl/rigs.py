@@ -1,4 +1,4 @@
-"""Build a rig from its command-line name: ``kinematic``, or
+"""Build a rig from its command-line name: ``kinematic``, ``mujoco``, or
 ``serial:PORT[?options]`` for a robot on a serial line (``hardware.serial_rig``)."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from icarl.errors import UserError
 from icarl.robot import Rig
 from icarl.task import Task
 
-RIG_NAMES = ("kinematic", "serial:PORT")
+RIG_NAMES = ("kinematic", "mujoco", "serial:PORT")
 
 
 def make_rig(name: str, task: Task, config: Config) -> Rig:
@@ -17,6 +17,10 @@ def make_rig(name: str, task: Task, config: Config) -> Rig:
         from sim.kinematic import KinematicRig
 
         return KinematicRig(task, config.kinematic)
+    if name == "mujoco":
+        from sim.mujoco_rig import MujocoRig
+
+        return MujocoRig(task, config.mujoco)
     if name.startswith("serial:"):
         from hardware.serial_rig import SerialRig, parse_rig_name
 
