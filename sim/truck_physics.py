@@ -256,13 +256,13 @@ class TruckPhysics(dm_mujoco.Physics):
 
     def _roll(self, state: np.ndarray, speed: float) -> None:
         """Velocities of the kinematic model at ``state``, steering straight.
-        The rates come from ``sim.kinematics.advance`` over a tiny interval,
+        The rates come from ``sim.kinematics.drive`` over a tiny interval,
         so the equations stay in one place."""
         if speed == 0.0:
             return
         eps = 1e-7
         ahead = state.copy()
-        kinematics.advance(ahead, 0.0, speed, eps, self.wheelbase(), self.trailer_length(), 1)
+        kinematics.drive(ahead, 0.0, speed, eps, self.wheelbase(), self.trailer_length(), 1)
         dx, dy, dth0, dth1 = (ahead - state) / eps
         d = self.data.ptr
         d.qvel[self._root_qvel:self._root_qvel + 3] = (dx * METRE_PER_INCH, dy * METRE_PER_INCH, 0.0)
