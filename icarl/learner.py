@@ -63,6 +63,38 @@ class Params(NamedTuple):
 
 
 @kernel
+def normalize(p: Params, hitch_angle: float, goal_angle: float) -> tuple[float, float]:
+    """Divide the readings (radians) by the case's bounds: the input space is [-1, 1]^2."""
+    return hitch_angle / p.hitch_scale, goal_angle / p.goal_scale
+
+
+@kernel
+def select(p: Params, w_hitch: np.ndarray, w_goal: np.ndarray, w_grid: np.ndarray, x0: float, x1: float) -> int:
+    """The output neuron that the normalized input (x0, x1) selects: the
+    direct map's winner, or (hitch winner, goal winner) as (row, column)."""
+    if p.system == DIRECT:
+        return network.select_2d(w_grid, x0, x1)
+    return network.select_1d(w_hitch, x0) * p.size + network.select_1d(w_goal, x1)
+
+
+@kernel
+def select_many(
+    p: Params,
+    w_hitch: np.ndarray,
+    w_goal: np.ndarray,
+    w_grid: np.ndarray,
+    hitch_angles: np.ndarray,
+    goal_angles: np.ndarray,
+) -> np.ndarray:
+    """:func:`select` at each reading pair (radians), without firing."""
+    out = np.empty(hitch_angles.shape[0], dtype=np.int64)
+    for i in range(hitch_angles.shape[0]):
+        x0, x1 = normalize(p, hitch_angles[i], goal_angles[i])
+        out[i] = select(p, w_hitch, w_goal, w_grid, x0, x1)
+    return out
+
+
+@kernel
 def act(
     p: Params,
     w_hitch: np.ndarray,
@@ -77,12 +109,8 @@ def act(
     goal_angle: float,
 ) -> tuple[float, int]:
     """Step ``t`` of a trial: select, fire, log; return (output, neuron)."""
-    x0 = hitch_angle / p.hitch_scale
-    x1 = goal_angle / p.goal_scale
-    if p.system == DIRECT:
-        k = network.select_2d(w_grid, x0, x1)
-    else:
-        k = network.select_1d(w_hitch, x0) * p.size + network.select_1d(w_goal, x1)
+    x0, x1 = normalize(p, hitch_angle, goal_angle)
+    k = select(p, w_hitch, w_goal, w_grid, x0, x1)
     network.fire(e, e_time, k, t, p.increment, p.decay)
     if p.system != BASELINE and t % p.log_every == 0:
         row = t // p.log_every
@@ -214,6 +242,23 @@ class Learner:
         """Drop the trial: no update, the trial counter does not advance."""
         clear_trial(self.e, self.e_time)
         self.t = 0
+
+    # -- read-only views for logging (they change no state) -----------
+
+    def selected_neurons(self, hitch_angles: np.ndarray, goal_angles: np.ndarray) -> np.ndarray:
+        """The output neuron each (hitch, goal) input (radians) would select
+        now, by the same kernel :meth:`act` uses; nothing fires."""
+        hitch = np.ascontiguousarray(hitch_angles, dtype=np.float64).ravel()
+        goal = np.ascontiguousarray(goal_angles, dtype=np.float64).ravel()
+        return select_many(self.params, self.w_hitch, self.w_goal, self.w_grid, hitch, goal)
+
+    def eligibility_sum(self) -> float:
+        """The sum of eligibilities as :meth:`end_trial` would see it now
+        (traces decayed to the current step), computed on copies: call it
+        before ``end_trial``, which clears them."""
+        e, e_time = self.e.copy(), self.e_time.copy()
+        network.settle(e, e_time, self.t, self.params.decay)
+        return float(e.sum())
 
     def arrays(self) -> tuple[np.ndarray, ...]:
         return tuple(getattr(self, name) for name in _ARRAYS)

@@ -8,6 +8,10 @@ then writes a run directory:
 * ``learner.npz``: the final learner state (``icarl.learner.Learner.load``);
 * ``learning_curve.png``: rolling success rate and trial lengths.
 
+With ``--record PATH.rrd`` the run is also streamed into a Rerun recording
+(``icarl.recording``; open it with ``rerun PATH.rrd``); ``--record-every N``
+keeps the world view of every Nth trial only.
+
 Every file is written atomically, ``summary.json`` last, so a run that is
 interrupted never leaves a summary that looks complete.
 """
@@ -15,6 +19,7 @@ interrupted never leaves a summary that looks complete.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +32,9 @@ from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
 from icarl.io import ensure_writable_dir, write_json
 from icarl.metrics import ULTIMATE_WINDOW, rolling_rate, ultimate_success_rate
+from icarl.outline import BodyGeometry
 from icarl.plots import learning_curve
+from icarl.recording import Recorder, check_record_every, check_record_path, recording_id_for
 from icarl.rigs import make_rig
 from icarl.robot import Outcome
 from icarl.run import setup
@@ -45,6 +52,8 @@ class TrainArgs:
     config: Path | None = None
     out: Path | None = None
     progress: bool = True
+    record: Path | None = None
+    record_every: int = 1
 
     def run_dir(self) -> Path:
         if self.out is not None:
@@ -65,6 +74,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--config", type=Path, help="TOML file overriding the default config")
     p.add_argument("--out", type=Path, help="run directory (default runs/SYSTEM-sizeN-caseN-seedN)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    p.add_argument("--record", type=Path, metavar="PATH.rrd",
+                   help="also write a Rerun recording of the run to this file (file sink only)")
+    p.add_argument("--record-every", type=int, default=d.record_every, metavar="N",
+                   help=f"with --record, keep the world view of every Nth trial only (default {d.record_every})")
     p.set_defaults(handler=lambda ns: run_command(TrainArgs(**_fields(ns))))
 
 
@@ -81,6 +94,9 @@ def validate(args: TrainArgs) -> None:
         raise UserError(f"--size must be at least 2, got {args.size}")
     if args.trials < 1:
         raise UserError(f"--trials must be at least 1, got {args.trials}")
+    if args.record is not None:
+        check_record_every(args.record_every)
+        check_record_path(args.record)
 
 
 def train(args: TrainArgs) -> dict:
@@ -94,14 +110,22 @@ def train(args: TrainArgs) -> dict:
         raise UserError(f"cannot write to output directory {out}: {err.strerror or err}") from None
     task, learner, initial_rng = setup(args.system, args.size, args.case, config, args.seed)
     rig = make_rig(args.rig, task, config)
+    recorder = None
+    if args.record is not None:
+        recorder = Recorder(args.record, task, learner=learner, record_every=args.record_every,
+                            geometry=BodyGeometry(wheelbase=config.kinematic.wheelbase),
+                            recording_id=recording_id_for(args.system, args.size, args.case, args.seed, args.rig))
     outcomes: list[Outcome] = []
     lengths: list[int] = []
     started = time.perf_counter()
     bar = tqdm(total=args.trials, unit="trial", disable=not args.progress, dynamic_ncols=True, mininterval=0.5,
                desc=f"{args.system} size {args.size} case {args.case}")
-    with rig, bar:
+    with rig, bar, recorder or contextlib.nullcontext():
         for _ in range(args.trials):
-            result = run_trial(rig, learner, task, task.sample_initial(initial_rng))
+            hook = recorder.trial_hook(rig) if recorder is not None else None
+            result = run_trial(rig, learner, task, task.sample_initial(initial_rng), on_step=hook)
+            if recorder is not None:
+                recorder.end_trial(result)
             outcomes.append(result.outcome)
             lengths.append(result.steps)
             successes = np.array([o is Outcome.SUCCESS for o in outcomes])

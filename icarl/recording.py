@@ -1,0 +1,531 @@
+"""Rerun recordings of runs: world, input space, scalars and readings.
+
+A :class:`Recorder` streams one run into a ``.rrd`` file through a file sink
+only: it never spawns a viewer and never opens a network port, so it works
+headless, and the file is opened later with ``rerun FILE.rrd``. Each
+recording carries an explicit application id (:data:`APPLICATION_ID`) and
+recording id, and a stored default blueprint so it opens laid out.
+
+**Timelines.** ``trial`` (sequence: the 0-based trial index, as in
+``summary.json``), ``step`` (sequence: the run's time steps counted across
+trials, so scrubbing runs through the whole run; step 0 of trial k is the one
+after trial k-1's last) and ``sim_time`` (duration: ``step`` times the control
+period).
+
+**Entities** (``LABEL`` is ``rig`` in ``icarl train``; the fidelity command
+logs two labels, e.g. ``kinematic`` and ``mujoco``, in two colours):
+
+=====================================  =======================================
+``world/goal``, ``world/goal/radius``  goal point and success circle (inches)
+``world/LABEL/truck``, ``.../trailer`` outlines at every step (``icarl.outline``)
+``world/LABEL/hitch``                  the hitch point at every step
+``world/LABEL/trailer_path``           trailer reference point path so far
+``angles/LABEL/hitch``, ``.../goal``   [reading, truth] per step, degrees
+``input/partition/...``                the partition map after each trial
+``input/response``                     output response map after each trial
+``input/trajectory``                   the trial's readings (hitch, goal), deg
+``scalars/...``                        success, success_rate, trial_length,
+                                       eligibility_sum, once per trial
+=====================================  =======================================
+
+World coordinates are the rig's (inches, x right, y up); Rerun's 2-D views
+draw y down, so ``world`` and ``input`` each carry a static y-flip transform
+and the values logged under them are the true coordinates.
+
+**Budget.** Per-step data is buffered in numpy during a trial and sent as
+columns (``send_columns``) when it ends, so logging costs little per step.
+``record_every`` keeps the world view and the per-step readings only for
+every Nth trial (trials 0, N, 2N, ...); scalars, partition maps, the response
+map and the input trajectory are kept for every trial.
+
+**Crash safety.** The recorder flushes to the file at the end of every trial;
+a run killed midway leaves a file that reads back up to the last flushed
+trial (it lacks only the footer index that :meth:`Recorder.close` writes).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+
+from icarl.errors import UserError
+from icarl.learner import Learner
+from icarl.metrics import ULTIMATE_WINDOW, rolling_rate
+from icarl.outline import BodyGeometry, circle, outlines, pose_row
+from icarl.robot import Observation, Outcome, Rig
+from icarl.task import Task
+from icarl.trial import StepHook, TrialResult
+
+APPLICATION_ID = "icarl-testbed"
+
+RESPONSE_PIXELS = 64
+"""Side of the output response map image, pixels (one selection per pixel)."""
+
+PATH_EVERY = 20
+"""The growing trailer path is logged every this many steps (1 s of sim
+time) and at the trial's last step: its points are re-sent each time, so
+logging it every step would grow the file with the square of the trial length."""
+
+COLOURS: dict[str, tuple[int, int, int]] = {
+    "rig": (40, 110, 220),
+    "kinematic": (40, 110, 220),
+    "mujoco": (230, 120, 20),
+}
+"""Rig colours by label; unknown labels cycle through :data:`_SPARE`."""
+_SPARE = ((30, 160, 70), (160, 60, 200), (200, 40, 60))
+GOAL_COLOUR = (20, 160, 60)
+TWIST_COLOUR = (220, 30, 30)
+BOUNDARY_COLOUR = (90, 90, 90)
+POSITIVE_COLOUR = np.array([40, 110, 220], dtype=np.float64)  # output >= 0: steer +
+NEGATIVE_COLOUR = np.array([220, 60, 40], dtype=np.float64)  # output < 0: steer -
+_FLIP_Y = rr.Transform3D(scale=[1.0, -1.0, 1.0])
+
+
+def colour_for(label: str, index: int = 0) -> tuple[int, int, int]:
+    return COLOURS.get(label, _SPARE[index % len(_SPARE)])
+
+
+def recording_id_for(system: str, size: int, case: int, seed: int, rig: str) -> str:
+    """The recording id of a training run: the same run gets the same id."""
+    return f"train-{system}-size{size}-case{case}-seed{seed}-{rig}"
+
+
+def check_record_path(path: str | Path) -> Path:
+    """Fail early, with a one-line :class:`UserError`, when ``path`` cannot
+    take a recording. The recording is streamed in place (not written
+    atomically), because a crash must leave what was flushed readable."""
+    path = Path(path)
+    if path.is_dir():
+        raise UserError(f"--record {path}: is a directory, give a file name such as run.rrd")
+    if not path.parent.is_dir():
+        raise UserError(f"--record {path}: folder {path.parent} does not exist")
+    try:
+        with open(path, "ab"):
+            pass
+    except OSError as err:
+        raise UserError(f"--record {path}: cannot write: {err.strerror or err}") from None
+    return path
+
+
+def check_record_every(every: int) -> int:
+    if every < 1:
+        raise UserError(f"--record-every must be at least 1, got {every}")
+    return every
+
+
+@dataclass
+class Track:
+    """One rig's per-step data during one trial: the readings the learner
+    saw and the ground-truth pose, buffered until the trial ends."""
+
+    label: str
+    colour: tuple[int, int, int]
+    steps: list[int] = field(default_factory=list)
+    readings: list[tuple[float, float]] = field(default_factory=list)
+    poses: list[tuple[float, ...]] = field(default_factory=list)
+    truth: list[tuple[float, float]] = field(default_factory=list)
+
+    def record(self, obs: Observation, rig: Rig | None) -> None:
+        """Add one observation; with ``rig``, also its ground-truth pose and
+        the true hitch and goal angles."""
+        self.steps.append(obs.step)
+        self.readings.append((obs.hitch_angle, obs.goal_angle))
+        if rig is not None:
+            pose = rig.pose()
+            self.poses.append(pose_row(pose))
+            self.truth.append((pose.hitch_angle, pose.goal_angle))
+
+    def clear(self) -> None:
+        self.steps.clear()
+        self.readings.clear()
+        self.poses.clear()
+        self.truth.clear()
+
+    @property
+    def pose_array(self) -> np.ndarray:
+        return np.asarray(self.poses, dtype=np.float64).reshape(-1, 8)
+
+    @property
+    def reading_array(self) -> np.ndarray:
+        return np.asarray(self.readings, dtype=np.float64).reshape(-1, 2)
+
+
+def blueprint(labels: Sequence[str] = ("rig",), learner: bool = True) -> rrb.Blueprint:
+    """The stored default layout: world on the left; input space, scalars
+    and readings on the right."""
+    world = rrb.Spatial2DView(name="World (top-down, inches)", origin="/", contents=["+ /world/**"])
+    angles = [
+        rrb.TimeSeriesView(name=f"{name} angle, {label} (deg): reading, truth", origin=f"/angles/{label}/{name}")
+        for label in labels
+        for name in ("hitch", "goal")
+    ]
+    if not learner:
+        return rrb.Blueprint(rrb.Horizontal(world, rrb.Vertical(*angles), column_shares=[3, 2]),
+                             collapse_panels=True)
+    inputs = rrb.Spatial2DView(name="Input space (hitch x goal, degrees)", origin="/", contents=["+ /input/**"])
+    scalars = rrb.Vertical(
+        rrb.TimeSeriesView(name="Success and rolling success rate", origin="/scalars",
+                           contents=["+ /scalars/success", "+ /scalars/success_rate"]),
+        rrb.TimeSeriesView(name="Trial length (steps)", origin="/scalars/trial_length"),
+        rrb.TimeSeriesView(name="Sum of eligibilities at trial end", origin="/scalars/eligibility_sum"),
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(world, rrb.Tabs(*angles), row_shares=[3, 1]),
+            rrb.Vertical(inputs, scalars, row_shares=[1, 1]),
+            column_shares=[1, 1],
+        ),
+        collapse_panels=True,
+    )
+
+
+class Recorder:
+    """Streams one run into a ``.rrd`` file (see the module docstring).
+
+    Training (``icarl train``)::
+
+        hook = recorder.trial_hook(rig)            # before each trial
+        result = run_trial(rig, learner, task, initial, on_step=hook)
+        recorder.end_trial(result)                 # after the learner learned
+
+    Two rigs overlaid (``icarl fidelity``): record each rig's observations
+    into its own :class:`Track` and call :meth:`log_world` with both.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        task: Task,
+        *,
+        recording_id: str,
+        learner: Learner | None = None,
+        labels: Sequence[str] = ("rig",),
+        geometry: BodyGeometry | None = None,
+        record_every: int = 1,
+        application_id: str = APPLICATION_ID,
+    ) -> None:
+        self.path = check_record_path(path)
+        self.task = task
+        self.learner = learner
+        self.geometry = geometry or BodyGeometry()
+        self.record_every = check_record_every(record_every)
+        self.labels = tuple(labels)
+        self.trial = 0
+        self.next_step = 0
+        self.successes: list[int] = []
+        self._track = Track(self.labels[0], colour_for(self.labels[0]))
+        self._world_trial = True
+        self._eligibility_sum = math.nan
+        self.stream = rr.RecordingStream(application_id, recording_id=recording_id)
+        self.stream.save(self.path, default_blueprint=blueprint(self.labels, learner is not None))
+        self._log_static()
+
+    # -- training -----------------------------------------------------------
+
+    def world_trial(self, trial: int) -> bool:
+        """Whether trial ``trial`` keeps its world view (every Nth trial)."""
+        return trial % self.record_every == 0
+
+    def trial_hook(self, rig: Rig) -> StepHook:
+        """The ``on_step`` hook for the next trial of ``icarl train``."""
+        self._track.clear()
+        self._world_trial = self.world_trial(self.trial)
+        self._eligibility_sum = math.nan
+        track, learner = self._track, self.learner
+        steps, readings, poses, truth = track.steps, track.readings, track.poses, track.truth
+        world = self._world_trial
+
+        def on_step(obs: Observation) -> None:
+            # Track.record spelled out: this runs every step.
+            steps.append(obs.step)
+            readings.append((obs.hitch_angle, obs.goal_angle))
+            if world:
+                pose = rig.pose()
+                poses.append(pose_row(pose))
+                truth.append((pose.hitch_angle, pose.goal_angle))
+            if obs.outcome is not Outcome.RUNNING and learner is not None:
+                # run_trial calls end_trial after this hook returns, and
+                # end_trial clears the eligibilities: read them now.
+                self._eligibility_sum = learner.eligibility_sum()
+
+        return on_step
+
+    def end_trial(self, result: TrialResult) -> None:
+        """Log the trial just run (after the learner has learned from it),
+        flush to the file and advance the timelines."""
+        self._settle()
+        track = self._track
+        if self._world_trial:
+            self.log_world(self.trial, [track], advance=False)
+        self.log_learner(self.trial, result, track.reading_array, self._eligibility_sum)
+        self._finish_trial(len(track.steps))
+
+    # -- the pieces, also for other commands --------------------------------
+
+    def log_world(self, trial: int, tracks: Sequence[Track], advance: bool = True) -> None:
+        """World view and readings of one trial, one :class:`Track` per rig
+        (in that rig's colour); the goal comes from the first track. With
+        ``advance`` the trial is finished too (flush, timelines move on)."""
+        if advance:
+            self._settle()
+        first = self.next_step
+        poses0 = tracks[0].pose_array
+        if poses0.shape[0]:
+            self._set_time(trial, first)
+            gx, gy = poses0[0, 6], poses0[0, 7]
+            self.stream.log("world/goal", rr.Points2D(np.array([[gx, gy]])))
+            self.stream.log("world/goal/radius",
+                            rr.LineStrips2D(circle(gx, gy, self.task.config.goal_radius)[None]))
+        for track in tracks:
+            self._log_track(trial, first, track)
+        if advance:
+            self._finish_trial(max(len(t.steps) for t in tracks))
+
+    def log_learner(self, trial: int, result: TrialResult, readings: np.ndarray, eligibility_sum: float) -> None:
+        """Scalars, partition map, response map and input trajectory of one
+        trial, at its last step."""
+        steps = result.steps
+        self._set_time(trial, self.next_step + steps)
+        success = int(result.outcome is Outcome.SUCCESS)
+        self.successes.append(success)
+        rate = rolling_rate(np.array(self.successes), ULTIMATE_WINDOW)[-1]
+        log = self.stream.log
+        log("scalars/success", rr.Scalars(float(success)))
+        log("scalars/success_rate", rr.Scalars(float(rate)))
+        log("scalars/trial_length", rr.Scalars(float(steps)))
+        log("scalars/eligibility_sum", rr.Scalars(float(eligibility_sum)))
+        if readings.shape[0]:
+            log("input/trajectory", rr.LineStrips2D(_split_wraps(np.degrees(readings))))
+        if self.learner is not None:
+            self._log_partition(self.learner)
+            self._log_response(self.learner)
+
+    def close(self) -> None:
+        """Flush and close the file (this writes its footer index)."""
+        self.stream.flush()
+        self.stream.disconnect()
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- internals ----------------------------------------------------------
+
+    def _finish_trial(self, observations: int) -> None:
+        # Start writing this trial without waiting: the encoder runs beside
+        # the next trial instead of stalling the run (about 1 ms a trial).
+        # _settle, at the next trial's end, waits until it is in the file.
+        self.stream.flush(timeout_sec=0.0)
+        self.trial += 1
+        self.next_step += observations
+
+    def _settle(self) -> None:
+        """Block until everything logged so far is in the file."""
+        self.stream.flush()
+
+    def _set_time(self, trial: int, step: int) -> None:
+        self.stream.set_time("trial", sequence=trial)
+        self.stream.set_time("step", sequence=step)
+        self.stream.set_time("sim_time", duration=step * self.task.config.control_period)
+
+    def _columns(self, trial: int, steps: np.ndarray) -> list[rr.TimeColumn]:
+        return [
+            rr.TimeColumn("trial", sequence=np.full(steps.shape[0], trial)),
+            rr.TimeColumn("step", sequence=steps),
+            rr.TimeColumn("sim_time", duration=steps * self.task.config.control_period),
+        ]
+
+    def _log_static(self) -> None:
+        log = self.stream.log
+        log("world", _FLIP_Y, static=True)
+        log("world/goal", rr.Points2D.from_fields(radii=[0.6], colors=[GOAL_COLOUR]), static=True)
+        log("world/goal/radius", rr.LineStrips2D.from_fields(colors=[GOAL_COLOUR], radii=[0.15]), static=True)
+        log("input", _FLIP_Y, static=True)
+        for i, label in enumerate(self.labels):
+            colour = colour_for(label, i)
+            log(f"world/{label}/truck", rr.LineStrips2D.from_fields(colors=[colour], radii=[0.2]), static=True)
+            log(f"world/{label}/trailer", rr.LineStrips2D.from_fields(colors=[colour], radii=[0.2]), static=True)
+            log(f"world/{label}/hitch", rr.Points2D.from_fields(colors=[colour], radii=[0.5]), static=True)
+            log(f"world/{label}/trailer_path", rr.LineStrips2D.from_fields(colors=[colour], radii=[0.12]),
+                static=True)
+            for name in ("hitch", "goal"):
+                log(f"angles/{label}/{name}",
+                    rr.SeriesLines(names=["reading", "truth"], colors=[colour, (120, 120, 120)]), static=True)
+        if self.learner is not None:
+            log("scalars/success", rr.SeriesPoints(names="success (0/1)", marker_sizes=1.5), static=True)
+            log("scalars/success_rate", rr.SeriesLines(names=f"success rate (last {ULTIMATE_WINDOW})"),
+                static=True)
+            log("scalars/trial_length", rr.SeriesLines(names="trial length"), static=True)
+            log("scalars/eligibility_sum", rr.SeriesLines(names="sum of eligibilities"), static=True)
+            log("input/trajectory", rr.LineStrips2D.from_fields(colors=[(0, 0, 0)], radii=[0.4]), static=True)
+            self._log_static_partition(self.learner)
+            hb, gb = (math.degrees(b) for b in self.learner.input_bounds)
+            log("input/bounds", rr.LineStrips2D([[[-hb, -gb], [hb, -gb], [hb, gb], [-hb, gb], [-hb, -gb]]],
+                                                colors=[(0, 0, 0)], radii=[0.3]), static=True)
+            px = RESPONSE_PIXELS
+            # Pixel (col, row) centre sits at the input-space point it shows.
+            log("input/response", rr.Transform3D(translation=[-hb, gb, 0.0],
+                                                 scale=[2 * hb / px, -2 * gb / px, 1.0]), static=True)
+
+    def _log_track(self, trial: int, first: int, track: Track) -> None:
+        poses = track.pose_array
+        n = poses.shape[0]
+        if n == 0:
+            return
+        steps = first + np.asarray(track.steps, dtype=np.int64)
+        base = f"world/{track.label}"
+        truck, trailer = outlines(poses, self.geometry)
+        send = self.stream.send_columns
+        times = self._columns(trial, steps)
+        corners = np.arange(0, 5 * n + 1, 5)
+        send(f"{base}/truck", indexes=times,
+             columns=rr.LineStrips2D.columns(strips=_strips(truck.reshape(-1, 2), corners)))
+        send(f"{base}/trailer", indexes=times,
+             columns=rr.LineStrips2D.columns(strips=_strips(trailer.reshape(-1, 2), corners)))
+        send(f"{base}/hitch", indexes=times, columns=rr.Points2D.columns(positions=poses[:, 0:2]))
+        # The path grows: each logged row holds every point so far.
+        rows = np.unique(np.r_[np.arange(0, n, PATH_EVERY), n - 1])
+        path = poses[:, 4:6]
+        points = np.concatenate([path[: r + 1] for r in rows])
+        send(f"{base}/trailer_path", indexes=self._columns(trial, steps[rows]),
+             columns=rr.LineStrips2D.columns(strips=_strips(points, np.r_[0, np.cumsum(rows + 1)])))
+        readings = np.degrees(track.reading_array)
+        truth = np.degrees(np.asarray(track.truth, dtype=np.float64))
+        for i, name in enumerate(("hitch", "goal")):
+            send(f"angles/{track.label}/{name}", indexes=times,
+                 columns=rr.Scalars.columns(scalars=np.stack([readings[:, i], truth[:, i]], axis=1)))
+
+    def _log_partition(self, learner: Learner) -> None:
+        # Styles and labels are static (logged in _log_static_partition):
+        # per trial only the values go in, which keeps this cheap.
+        log = self.stream.log
+        if learner.w_grid.shape[0]:  # direct: the 2-D lattice, points joined by lattice edges
+            pts = np.degrees(learner.w_grid * np.array(learner.input_bounds))
+            grid = pts.reshape(learner.size, learner.size, 2)  # [row, col]
+            edges = np.concatenate([grid, grid.transpose(1, 0, 2)])  # rows, then columns
+            log("input/partition/lattice_edges", rr.LineStrips2D(edges))
+            log("input/partition/lattice_points", rr.Points2D(pts), rr.AnyValues(weight=learner.w_grid.ravel()))
+            return
+        # baseline and indexed: two 1-D maps. For the baseline the weights
+        # are its box centres, so their midpoints are its fixed grid lines.
+        hb, gb = (math.degrees(b) for b in learner.input_bounds)
+        for name, weights, bound, other in (("hitch", learner.w_hitch, learner.input_bounds[0], gb),
+                                            ("goal", learner.w_goal, learner.input_bounds[1], hb)):
+            w = np.degrees(weights * bound)
+            mid = (w[:-1] + w[1:]) / 2.0  # boundaries between topological neighbours
+            twisted = w[:-1] > w[1:]  # neighbours out of topological order: a twist
+            ends = np.array([-other, other])
+            if name == "hitch":  # vertical lines; weights along the bottom edge
+                lines = np.stack([np.repeat(mid[:, None], 2, axis=1), np.broadcast_to(ends, (mid.size, 2))], axis=-1)
+                points = np.stack([w, np.full_like(w, -other)], axis=1)
+            else:  # horizontal lines; weights along the left edge
+                lines = np.stack([np.broadcast_to(ends, (mid.size, 2)), np.repeat(mid[:, None], 2, axis=1)], axis=-1)
+                points = np.stack([np.full_like(w, -other), w], axis=1)
+            colours = np.where(twisted[:, None], np.array(TWIST_COLOUR), np.array(BOUNDARY_COLOUR)).astype(np.uint8)
+            log(f"input/partition/{name}_boundaries", rr.LineStrips2D(lines, colors=colours))
+            log(f"input/partition/{name}_weights", rr.Points2D(points), rr.AnyValues(weight=weights))
+
+    def _log_static_partition(self, learner: Learner) -> None:
+        log = self.stream.log
+        if learner.w_grid.shape[0]:
+            log("input/partition/lattice_edges", rr.LineStrips2D.from_fields(colors=[BOUNDARY_COLOUR], radii=[0.3]),
+                static=True)
+            log("input/partition/lattice_points", rr.Points2D.from_fields(colors=[(0, 0, 0)], radii=[1.0]),
+                static=True)
+            return
+        for name in ("hitch", "goal"):
+            log(f"input/partition/{name}_boundaries", rr.LineStrips2D.from_fields(radii=[0.3]), static=True)
+            log(f"input/partition/{name}_weights",
+                rr.Points2D.from_fields(colors=[(0, 0, 0)], radii=[1.5],
+                                        labels=[f"{name[0]}{i}" for i in range(learner.size)]), static=True)
+
+    def _log_response(self, learner: Learner) -> None:
+        self.stream.log("input/response", rr.Image(response_map(learner)))
+
+
+def response_map(learner: Learner, pixels: int = RESPONSE_PIXELS) -> np.ndarray:
+    """An RGB image (pixels x pixels) over the input space: row 0 is the top
+    (goal angle = +bound), column 0 the left (hitch angle = -bound). Each
+    pixel shows the output neuron its centre selects (by the learner's own
+    selection kernel): blue for output >= 0 (steer +), red for < 0, paler
+    the smaller |output| is relative to the largest."""
+    hb, gb = learner.input_bounds
+    centres = (np.arange(pixels) + 0.5) / pixels * 2.0 - 1.0
+    hitch = centres * hb
+    goal = -centres * gb
+    hh, gg = np.meshgrid(hitch, goal)  # [row, col]
+    neurons = learner.selected_neurons(hh.ravel(), gg.ravel()).reshape(pixels, pixels)
+    v = learner.v[neurons]
+    peak = float(np.max(np.abs(learner.v))) or 1.0
+    strength = (np.abs(v) / peak)[..., None]
+    hue = np.where((v >= 0.0)[..., None], POSITIVE_COLOUR, NEGATIVE_COLOUR)
+    image = 255.0 - strength * (255.0 - hue)
+    return np.round(image).astype(np.uint8)
+
+
+_STRIPS_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+
+
+def _strips(points: np.ndarray, offsets: np.ndarray) -> pa.Array:
+    """Line strips ``points[offsets[i]:offsets[i+1]]`` as the Arrow array
+    Rerun stores: built in one go, where Rerun would convert strip by strip
+    (the largest cost of logging a trial)."""
+    flat = pa.array(np.ascontiguousarray(points, dtype=np.float32).ravel())
+    return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()),
+                                    pa.FixedSizeListArray.from_arrays(flat, type=_STRIPS_TYPE.value_type),
+                                    type=_STRIPS_TYPE)
+
+
+def _split_wraps(points: np.ndarray) -> list[np.ndarray]:
+    """Split a (hitch, goal) degree trajectory where the goal angle wraps
+    across +-180 deg, so the line does not cross the whole map."""
+    jumps = np.flatnonzero(np.abs(np.diff(points[:, 1])) > 180.0) + 1
+    return [piece for piece in np.split(points, jumps) if piece.shape[0]]
+
+
+# -- reading back ------------------------------------------------------------
+
+TIMELINES = ("trial", "step", "sim_time")
+
+
+def entity_paths(path: str | Path) -> set[str]:
+    """Every entity path in the recording at ``path``."""
+    from rerun.chunk import RrdReader
+
+    return {chunk.entity_path for chunk in RrdReader(path).stream()}
+
+
+def read_entity(path: str | Path, entity: str, static: bool = False) -> list[dict]:
+    """The rows logged to ``entity`` (e.g. ``/world/rig/trailer_path``) in
+    the recording at ``path``, ordered by (trial, step): each a dict of the
+    timelines (``trial``, ``step``; ``sim_time`` in seconds) and the component
+    columns by name (``"LineStrips2D:strips"``, ...), as Python lists. With
+    ``static`` the static rows instead (no timelines). Files cut short by a
+    crash read up to their last complete chunk."""
+    from rerun.chunk import RrdReader
+
+    rows: list[dict] = []
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path != entity or chunk.is_static != static:
+            continue
+        batch = chunk.to_record_batch()
+        columns: dict[str, list] = {}
+        for name in batch.schema.names:
+            column = batch.column(name)
+            if name == "sim_time":
+                columns[name] = [ns / 1e9 for ns in column.cast(pa.int64()).to_pylist()]
+            elif not name.startswith(("rerun.controls.", "log_")):  # row ids, wall-clock timelines
+                columns[name] = column.to_pylist()
+        for i in range(batch.num_rows):
+            rows.append({name: values[i] for name, values in columns.items()})
+    rows.sort(key=lambda row: (row.get("trial", 0), row.get("step", 0)))
+    return rows
