@@ -104,8 +104,10 @@ def check_record_path(path: str | Path) -> Path:
     path = Path(path)
     if path.is_dir():
         raise UserError(f"--record {path}: is a directory, give a file name such as run.rrd")
-    if not path.parent.is_dir():
+    if not path.parent.exists():
         raise UserError(f"--record {path}: folder {path.parent} does not exist")
+    if not path.parent.is_dir():
+        raise UserError(f"--record {path}: {path.parent} is not a folder")
     try:
         with open(path, "ab"):
             pass
@@ -126,7 +128,6 @@ class Track:
     saw and the ground-truth pose, buffered until the trial ends."""
 
     label: str
-    colour: tuple[int, int, int]
     steps: list[int] = field(default_factory=list)
     readings: list[tuple[float, float]] = field(default_factory=list)
     poses: list[tuple[float, ...]] = field(default_factory=list)
@@ -220,7 +221,7 @@ class Recorder:
         self.trial = 0
         self.next_step = 0
         self.successes: list[int] = []
-        self._track = Track(self.labels[0], colour_for(self.labels[0]))
+        self._track = Track(self.labels[0])
         self._world_trial = True
         self._eligibility_sum = math.nan
         self.stream = rr.RecordingStream(application_id, recording_id=recording_id)
@@ -271,7 +272,7 @@ class Recorder:
 
     def log_world(self, trial: int, tracks: Sequence[Track], advance: bool = True) -> None:
         """World view and readings of one trial, one :class:`Track` per rig
-        (in that rig's colour); the goal comes from the first track. With
+        (each label is drawn in its own colour, :func:`colour_for`); the goal comes from the first track. With
         ``advance`` the trial is finished too (flush, timelines move on)."""
         if advance:
             self._settle()
@@ -406,14 +407,16 @@ class Recorder:
 
     def _log_partition(self, learner: Learner) -> None:
         # Styles and labels are static (logged in _log_static_partition):
-        # per trial only the values go in, which keeps this cheap.
+        # per trial only the values go in, which keeps this cheap. Rerun may
+        # wrap a numpy array without copying and encode it later, so the
+        # learner's live arrays are copied before they are logged.
         log = self.stream.log
         if learner.w_grid.shape[0]:  # direct: the 2-D lattice, points joined by lattice edges
             pts = np.degrees(learner.w_grid * np.array(learner.input_bounds))
             grid = pts.reshape(learner.size, learner.size, 2)  # [row, col]
             edges = np.concatenate([grid, grid.transpose(1, 0, 2)])  # rows, then columns
             log("input/partition/lattice_edges", rr.LineStrips2D(edges))
-            log("input/partition/lattice_points", rr.Points2D(pts), rr.AnyValues(weight=learner.w_grid.ravel()))
+            log("input/partition/lattice_points", rr.Points2D(pts), rr.AnyValues(weight=learner.w_grid.ravel().copy()))
             return
         # baseline and indexed: two 1-D maps. For the baseline the weights
         # are its box centres, so their midpoints are its fixed grid lines.
@@ -432,7 +435,7 @@ class Recorder:
                 points = np.stack([np.full_like(w, -other), w], axis=1)
             colours = np.where(twisted[:, None], np.array(TWIST_COLOUR), np.array(BOUNDARY_COLOUR)).astype(np.uint8)
             log(f"input/partition/{name}_boundaries", rr.LineStrips2D(lines, colors=colours))
-            log(f"input/partition/{name}_weights", rr.Points2D(points), rr.AnyValues(weight=weights))
+            log(f"input/partition/{name}_weights", rr.Points2D(points), rr.AnyValues(weight=weights.copy()))
 
     def _log_static_partition(self, learner: Learner) -> None:
         log = self.stream.log

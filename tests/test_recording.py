@@ -1,0 +1,337 @@
+"""Rerun recordings, read back with ``rerun.chunk.RrdReader`` and checked
+against the run that made them: the rig's states, the learner's weights and
+summary.json."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from icarl.cli import main
+from icarl.config import Config
+from icarl.learner import Learner
+from icarl.metrics import ULTIMATE_WINDOW, rolling_rate
+from icarl.outline import BodyGeometry, outlines, pose_row
+from icarl.recording import (
+    APPLICATION_ID,
+    NEGATIVE_COLOUR,
+    POSITIVE_COLOUR,
+    TWIST_COLOUR,
+    Recorder,
+    Track,
+    entity_paths,
+    read_entity,
+)
+from icarl.robot import InitialConditions, Outcome
+from icarl.run import setup
+from icarl.task import Task
+from icarl.train import TrainArgs, train
+from icarl.trial import TrialResult, run_trial
+from sim.kinematic import KinematicConfig, KinematicRig
+
+TWIST = int.from_bytes(bytes([*TWIST_COLOUR, 255]), "big")  # Rerun's packed RGBA
+
+WORLD = {"/world/goal", "/world/goal/radius", "/world/rig/truck", "/world/rig/trailer", "/world/rig/hitch",
+         "/world/rig/trailer_path", "/angles/rig/hitch", "/angles/rig/goal"}
+LEARNER = {"/scalars/success", "/scalars/success_rate", "/scalars/trial_length", "/scalars/eligibility_sum",
+           "/input/response", "/input/trajectory"}
+ONE_D = {"/input/partition/hitch_boundaries", "/input/partition/goal_boundaries",
+         "/input/partition/hitch_weights", "/input/partition/goal_weights"}
+
+
+def f32(x) -> np.ndarray:
+    return np.asarray(x, dtype=np.float32)
+
+
+def scalar_series(path: Path, name: str) -> list[float]:
+    return [row["Scalars:scalars"][0] for row in read_entity(path, f"/scalars/{name}")]
+
+
+def run_recorded(tmp_path: Path, system: str, trials: int, record_every: int = 1, seed: int = 3):
+    """Train with a Recorder, keeping what the test needs to check it: each
+    trial's rig poses (from a hook of its own) and the learner's weights
+    after each trial."""
+    config = Config.load(None, system)
+    task, learner, rng = setup(system, 4, 1, config, seed)
+    rig = KinematicRig(task, config.kinematic)
+    path = tmp_path / f"{system}.rrd"
+    poses, weights, results, elig = [], [], [], []
+    with Recorder(path, task, learner=learner, recording_id=f"test-{system}", record_every=record_every,
+                  geometry=BodyGeometry(wheelbase=config.kinematic.wheelbase)) as recorder:
+        for _ in range(trials):
+            hook = recorder.trial_hook(rig)
+            trial_poses: list = []
+
+            def on_step(obs, hook=hook, trial_poses=trial_poses):
+                hook(obs)
+                trial_poses.append(pose_row(rig.pose()))
+                if obs.outcome.ended:  # the eligibilities as learn() will settle them
+                    decayed = learner.e * learner.params.decay ** (learner.t - learner.e_time)
+                    elig.append(float(decayed.sum()))
+
+            result = run_trial(rig, learner, task, task.sample_initial(rng), on_step=on_step)
+            recorder.end_trial(result)
+            poses.append(np.array(trial_poses))
+            weights.append((learner.w_hitch.copy(), learner.w_goal.copy(), learner.w_grid.copy(), learner.v.copy()))
+            results.append(result)
+    return path, learner, poses, weights, results, elig
+
+
+def test_train_record_matches_summary_and_saved_learner(tmp_path: Path) -> None:
+    rrd, out = tmp_path / "run.rrd", tmp_path / "run"
+    summary = train(TrainArgs(trials=12, out=out, record=rrd, progress=False, seed=1))
+    plain = train(TrainArgs(trials=12, out=tmp_path / "plain", progress=False, seed=1))
+    assert summary["successes"] == plain["successes"] and summary["lengths"] == plain["lengths"]
+
+    reader = RrdReader(rrd)
+    [recording] = reader.recordings()
+    assert recording.application_id == APPLICATION_ID
+    assert recording.recording_id == "train-indexed-size8-case1-seed1-kinematic"
+    assert len(reader.blueprints()) == 1  # the stored default layout
+
+    paths = entity_paths(rrd)
+    assert WORLD | LEARNER | ONE_D <= paths
+
+    successes = scalar_series(rrd, "success")
+    assert successes == summary["successes"]
+    assert scalar_series(rrd, "trial_length") == summary["lengths"]
+    np.testing.assert_array_equal(scalar_series(rrd, "success_rate"),
+                                  rolling_rate(np.array(summary["successes"]), ULTIMATE_WINDOW))
+    assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(12))
+
+    # The last partition map is the saved learner's.
+    learner = Learner.load(out / "learner.npz")
+    hb, gb = (math.degrees(b) for b in learner.input_bounds)
+    hitch = read_entity(rrd, "/input/partition/hitch_weights")[-1]
+    goal = read_entity(rrd, "/input/partition/goal_weights")[-1]
+    assert hitch["trial"] == goal["trial"] == 11
+    np.testing.assert_array_equal(hitch["weight"], learner.w_hitch)
+    np.testing.assert_array_equal(goal["weight"], learner.w_goal)
+    np.testing.assert_array_equal(np.array(hitch["Points2D:positions"])[:, 0], f32(learner.w_hitch * hb))
+    np.testing.assert_array_equal(np.array(goal["Points2D:positions"])[:, 1], f32(learner.w_goal * gb))
+    bounds = read_entity(rrd, "/input/partition/hitch_boundaries")[-1]["LineStrips2D:strips"]
+    w = learner.w_hitch * hb
+    np.testing.assert_allclose([strip[0][0] for strip in bounds], (w[:-1] + w[1:]) / 2, rtol=1e-6)
+
+
+def test_trailer_path_and_outlines_equal_the_rig_states(tmp_path: Path) -> None:
+    rrd, learner, poses, weights, results, elig = run_recorded(tmp_path, "indexed", trials=4)
+    paths = read_entity(rrd, "/world/rig/trailer_path")
+    trucks = read_entity(rrd, "/world/rig/truck")
+    hitches = read_entity(rrd, "/world/rig/hitch")
+    first = 0
+    for trial, (states, result) in enumerate(zip(poses, results)):
+        assert states.shape[0] == result.steps + 1  # step 0 and every step after
+        last = [row for row in paths if row["trial"] == trial][-1]
+        assert last["step"] == first + result.steps
+        np.testing.assert_array_equal(last["LineStrips2D:strips"][0], f32(states[:, 4:6]))
+        rows = [row for row in trucks if row["trial"] == trial]
+        assert [row["step"] for row in rows] == list(range(first, first + result.steps + 1))
+        truck, _ = outlines(states, BodyGeometry())
+        np.testing.assert_array_equal(np.array([row["LineStrips2D:strips"][0] for row in rows]), f32(truck))
+        np.testing.assert_array_equal([row["Points2D:positions"][0] for row in hitches if row["trial"] == trial],
+                                      f32(states[:, 0:2]))
+        first += result.steps + 1
+    # sim_time is step times the control period
+    assert trucks[-1]["sim_time"] == pytest.approx(trucks[-1]["step"] * 0.05)
+    # readings and ground truth per step (the kinematic rig has no noise)
+    hitch = read_entity(rrd, "/angles/rig/hitch")
+    assert len(hitch) == sum(r.steps + 1 for r in results)
+    np.testing.assert_allclose([row["Scalars:scalars"] for row in hitch if row["trial"] == 0],
+                               np.degrees(np.stack([[[math.remainder(p[2] - p[3], 2 * math.pi)] * 2
+                                                     for p in poses[0]]])[0]), atol=1e-4)
+    np.testing.assert_allclose(scalar_series(rrd, "eligibility_sum"), elig, rtol=1e-12)
+
+
+@pytest.mark.parametrize("system", ["indexed", "direct", "baseline"])
+def test_partition_map_equals_weights_at_each_trial(tmp_path: Path, system: str) -> None:
+    rrd, learner, poses, weights, results, elig = run_recorded(tmp_path, system, trials=5)
+    hb, gb = (math.degrees(b) for b in learner.input_bounds)
+    if system == "direct":
+        points = read_entity(rrd, "/input/partition/lattice_points")
+        edges = read_entity(rrd, "/input/partition/lattice_edges")
+        assert [row["trial"] for row in points] == list(range(5))
+        for row, edge_row, (_, _, grid, _) in zip(points, edges, weights):
+            np.testing.assert_array_equal(row["weight"], grid.ravel())
+            np.testing.assert_array_equal(row["Points2D:positions"], f32(grid * [hb, gb]))
+            lattice = (grid * [hb, gb]).reshape(4, 4, 2)
+            strips = edge_row["LineStrips2D:strips"]
+            assert len(strips) == 8  # 4 rows and 4 columns of the lattice
+            np.testing.assert_array_equal(strips[1], f32(lattice[1]))  # row 1 in column order
+            np.testing.assert_array_equal(strips[4 + 2], f32(lattice[:, 2]))  # column 2 in row order
+        return
+    hitch = read_entity(rrd, "/input/partition/hitch_weights")
+    goal = read_entity(rrd, "/input/partition/goal_weights")
+    boundaries = read_entity(rrd, "/input/partition/hitch_boundaries")
+    assert [row["trial"] for row in hitch] == list(range(5))
+    for h, g, b, (w_hitch, w_goal, _, _) in zip(hitch, goal, boundaries, weights):
+        np.testing.assert_array_equal(h["weight"], w_hitch)
+        np.testing.assert_array_equal(g["weight"], w_goal)
+        x = [strip[0][0] for strip in b["LineStrips2D:strips"]]
+        w = w_hitch * hb
+        np.testing.assert_allclose(x, (w[:-1] + w[1:]) / 2, rtol=1e-6)
+        # a boundary between neighbours out of topological order is drawn red (a twist)
+        red = [colour == TWIST for colour in b["LineStrips2D:colors"]]
+        assert red == list(w[:-1] > w[1:])
+    if system == "baseline":  # fixed grid lines at the box edges
+        np.testing.assert_allclose(x, (-1 + 2 * np.arange(1, 4) / 4) * hb, rtol=1e-6)
+
+
+def test_twist_is_visible(tmp_path: Path) -> None:
+    config = Config.load(None, "indexed")
+    task, learner, _ = setup("indexed", 4, 1, config, 0)
+    learner.w_hitch[:] = [-0.5, 0.2, -0.1, 0.6]  # units 1 and 2 out of order
+    rrd = tmp_path / "twist.rrd"
+    with Recorder(rrd, task, learner=learner, recording_id="twist") as recorder:
+        recorder.log_learner(0, TrialResult(Outcome.FAILURE, 10), np.zeros((0, 2)), 0.0)
+    colours = read_entity(rrd, "/input/partition/hitch_boundaries")[0]["LineStrips2D:colors"]
+    assert [c == TWIST for c in colours] == [False, True, False]
+
+
+def test_response_map_shows_the_selected_output_sign(tmp_path: Path) -> None:
+    rrd, learner, *_ = run_recorded(tmp_path, "indexed", trials=3)
+    row = read_entity(rrd, "/input/response")[-1]
+    assert row["trial"] == 2
+    image = np.array(row["Image:buffer"][0], dtype=np.uint8).reshape(64, 64, 3)
+    # an independent nearest-weight selection at the pixel centres:
+    # columns run over the hitch angle, rows over the goal angle from the top (+bound)
+    centres = (np.arange(64) + 0.5) / 64 * 2 - 1
+    unit_h = np.abs(learner.w_hitch[None, :] - centres[:, None]).argmin(axis=1)
+    unit_g = np.abs(learner.w_goal[None, :] - (-centres)[:, None]).argmin(axis=1)
+    v = learner.v[unit_h[None, :] * 4 + unit_g[:, None]]
+    positive = image[..., 2] > image[..., 0]  # blue over red: steer +
+    assert (positive == (v >= 0)).all()
+    # paler the weaker: white at 0, the full colour at the largest |v| of the network
+    hue = np.where((v >= 0)[..., None], POSITIVE_COLOUR, NEGATIVE_COLOUR)
+    strength = (np.abs(v) / np.abs(learner.v).max())[..., None]
+    np.testing.assert_array_equal(image, np.round(255 - strength * (255 - hue)).astype(np.uint8))
+
+
+def test_record_every_keeps_world_for_every_nth_trial_only(tmp_path: Path) -> None:
+    rrd, *_ = run_recorded(tmp_path, "indexed", trials=7, record_every=3)
+    assert sorted({row["trial"] for row in read_entity(rrd, "/world/rig/truck")}) == [0, 3, 6]
+    assert sorted({row["trial"] for row in read_entity(rrd, "/angles/rig/goal")}) == [0, 3, 6]
+    assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(7))
+    assert [row["trial"] for row in read_entity(rrd, "/input/partition/goal_weights")] == list(range(7))
+
+
+def test_two_rigs_overlaid_in_two_colours(tmp_path: Path) -> None:
+    """The fidelity layout: two rigs driven by one steering sequence, logged
+    into one world view under their own labels and colours."""
+    task = Task.for_case(1)
+    rigs = {"kinematic": KinematicRig(task), "mujoco": KinematicRig(task, KinematicConfig(substeps=4))}
+    rrd = tmp_path / "fidelity.rrd"
+    states = {label: [] for label in rigs}
+    with Recorder(rrd, task, recording_id="fidelity-test", labels=tuple(rigs)) as recorder:
+        tracks = [Track(label) for label in rigs]
+        for trial in range(2):
+            for track, (label, rig) in zip(tracks, rigs.items()):
+                track.clear()
+                states[label].clear()
+                obs = rig.reset(InitialConditions(0.1 * trial, 0.3))
+                while True:
+                    track.record(obs, rig)
+                    states[label].append(pose_row(rig.pose()))
+                    if obs.outcome.ended or obs.step >= 30:
+                        break
+                    obs = rig.step(task.steering(math.sin(obs.step / 5)))
+            recorder.log_world(trial, tracks)
+    paths = entity_paths(rrd)
+    for label in rigs:
+        assert {f"/world/{label}/truck", f"/world/{label}/trailer_path", f"/angles/{label}/hitch"} <= paths
+        last = read_entity(rrd, f"/world/{label}/trailer_path")[-1]
+        assert last["trial"] == 1
+        np.testing.assert_array_equal(last["LineStrips2D:strips"][0], f32(np.array(states[label])[:, 4:6]))
+    colours = {label: read_entity(rrd, f"/world/{label}/truck", static=True)[0]["LineStrips2D:colors"]
+               for label in rigs}
+    assert colours["kinematic"] != colours["mujoco"]
+    assert not any(p.startswith(("/scalars", "/input/")) for p in paths)  # no learner: no learner views
+
+
+def test_killed_run_leaves_a_readable_recording(tmp_path: Path) -> None:
+    """SIGKILL a recording run midway: what was flushed at each trial end reads back."""
+    rrd = tmp_path / "killed.rrd"
+    cmd = [sys.executable, "-m", "icarl.cli", "train", "--trials", "100000", "--no-progress",
+           "--out", str(tmp_path / "run"), "--record", str(rrd)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        seen = 0
+        while seen < 5:
+            assert proc.poll() is None, proc.stderr.read().decode()
+            assert time.monotonic() < deadline, "the run recorded nothing in 120 s"
+            time.sleep(0.3)
+            try:
+                seen = len(read_entity(rrd, "/scalars/success"))
+            except Exception:  # the writer is mid-message; read again
+                seen = 0
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert not (tmp_path / "run" / "summary.json").exists()  # it really died midway
+    trials = [row["trial"] for row in read_entity(rrd, "/scalars/success")]
+    assert len(trials) >= 5 and trials == list(range(len(trials)))
+    world = {row["trial"] for row in read_entity(rrd, "/world/rig/trailer_path")}
+    assert set(range(len(trials) - 1)) <= world
+    assert len(read_entity(rrd, "/input/partition/hitch_weights")) >= len(trials) - 1
+
+
+def one_line_error(capsys, argv: list[str]) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    return err
+
+
+def test_unwritable_record_path_is_a_one_line_error(tmp_path: Path, capsys) -> None:
+    base = ["train", "--trials", "2", "--no-progress", "--out", str(tmp_path / "run")]
+    err = one_line_error(capsys, base + ["--record", str(tmp_path / "missing" / "x.rrd")])
+    assert "--record" in err and "does not exist" in err
+    err = one_line_error(capsys, base + ["--record", str(tmp_path)])
+    assert "is a directory" in err
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        if os.access(locked, os.W_OK):  # root ignores permission bits: use a path under a file instead
+            target = tmp_path / "run.txt"
+            target.write_text("")
+            err = one_line_error(capsys, base + ["--record", str(target / "x.rrd")])
+            assert "is not a folder" in err
+        else:
+            err = one_line_error(capsys, base + ["--record", str(locked / "x.rrd")])
+            assert "cannot write" in err
+    finally:
+        locked.chmod(0o700)
+    assert not (tmp_path / "run" / "summary.json").exists()
+
+
+def test_record_every_zero_is_a_one_line_error(tmp_path: Path, capsys) -> None:
+    err = one_line_error(capsys, ["train", "--trials", "2", "--no-progress", "--out", str(tmp_path / "run"),
+                                  "--record", str(tmp_path / "x.rrd"), "--record-every", "0"])
+    assert "--record-every must be at least 1, got 0" in err
+
+
+def test_selected_neurons_are_the_ones_act_fires(tmp_path: Path) -> None:
+    for system in ("baseline", "direct", "indexed"):
+        config = Config.load(None, system)
+        task, learner, rng = setup(system, 5, 2, config, 7)
+        hitch = rng.uniform(-1.6, 1.6, 200)
+        goal = rng.uniform(-3.1, 3.1, 200)
+        chosen = learner.selected_neurons(hitch, goal)
+        assert not learner.e.any()  # selecting fires nothing
+        for h, g, k in zip(hitch, goal, chosen):
+            before = learner.e.copy()
+            assert learner.act(h, g) == learner.v[k]
+            assert np.flatnonzero(learner.e != before).tolist() == [k]
