@@ -12,7 +12,7 @@ from icarl import __version__
 from icarl.config import ConfigError
 from icarl.errors import UserError
 
-COMMANDS = ("icarl.train",)
+COMMANDS = ("icarl.train", "icarl.render")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,0 +1,263 @@
+"""``icarl render``: an MP4 of episodes of a saved learner.
+
+Loads the learner state (``learner.npz``) and ``summary.json`` of a run
+directory written by ``icarl train``, freezes the learner (it acts but does
+not learn), runs ``--episodes`` trials on the run's rig (or ``--rig``) from
+initial conditions drawn with ``--seed``, and writes one frame per time step
+with OpenCV's ``VideoWriter`` (``mp4v``), then holds each episode's last frame
+for half a second.
+
+**Frames.** A rig that can film itself provides them: any rig with a method
+``render_frame(width, height) -> np.ndarray`` returning an RGB ``uint8``
+image of shape (height, width, 3) (see :class:`CameraRig`; the MuJoCo rig
+renders its camera under ``MUJOCO_GL=egl``). For any other rig, the kinematic
+one included, the frame is a top-down OpenCV drawing of :meth:`Rig.pose`:
+grid every foot, goal and success circle, trailer path, trailer and truck
+outlines (``icarl.outline``), hitch point. x to the right, y up.
+
+**Overlay.** Burned into every frame: the trial number, the step, the hitch
+and goal angle readings (degrees) and the outcome so far.
+
+The video is written to a temporary file beside ``--out`` and renamed over
+it when complete.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import cv2
+import numpy as np
+
+from icarl.config import Config
+from icarl.errors import UserError
+from icarl.learner import Learner
+from icarl.outline import BodyGeometry, outlines, pose_row
+from icarl.rigs import make_rig
+from icarl.robot import Observation, Outcome, Pose, Rig
+from icarl.task import Task
+from icarl.trial import TrialResult, run_trial
+
+HOLD_SECONDS = 0.5
+"""How long each episode's last frame is held."""
+
+_BG = (250, 250, 250)  # BGR
+_GRID = (225, 225, 225)
+_GOAL = (60, 160, 20)
+_TRUCK = (220, 110, 40)
+_TRAILER = (160, 80, 30)
+_PATH = (120, 120, 120)
+_OUTCOME = {Outcome.RUNNING: (60, 60, 60), Outcome.SUCCESS: (40, 150, 20),
+            Outcome.FAILURE: (30, 30, 200), Outcome.ABORTED: (0, 140, 220)}
+
+
+@runtime_checkable
+class CameraRig(Protocol):
+    """A rig that renders its own frames (the hook for camera rigs)."""
+
+    def render_frame(self, width: int, height: int) -> np.ndarray:
+        """An RGB uint8 image (height, width, 3) of the rig as it is now."""
+
+
+@dataclass
+class RenderArgs:
+    run: Path
+    out: Path | None = None
+    episodes: int = 1
+    seed: int = 0
+    fps: float = 20.0
+    width: int = 640
+    height: int = 480
+    rig: str | None = None
+
+    def out_path(self) -> Path:
+        return Path(self.out) if self.out is not None else Path(self.run) / "episodes.mp4"
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    d = RenderArgs(run=Path("."))
+    p = subparsers.add_parser("render", help="write an MP4 of episodes of a trained learner", description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run", type=Path, help="run directory written by icarl train (learner.npz, summary.json)")
+    p.add_argument("--out", type=Path, help="video file (default RUN/episodes.mp4)")
+    p.add_argument("--episodes", type=int, default=d.episodes, help=f"episodes to film (default {d.episodes})")
+    p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the initial conditions (default {d.seed})")
+    p.add_argument("--fps", type=float, default=d.fps, help=f"frames per second (default {d.fps:g}: real time)")
+    p.add_argument("--width", type=int, default=d.width, help=f"frame width, pixels (default {d.width})")
+    p.add_argument("--height", type=int, default=d.height, help=f"frame height, pixels (default {d.height})")
+    p.add_argument("--rig", help="rig to film on (default: the run's rig)")
+    p.set_defaults(handler=lambda ns: run_command(RenderArgs(**{k: getattr(ns, k) for k in
+                                                                 RenderArgs.__dataclass_fields__})))
+
+
+def load_run(run: Path) -> tuple[Learner, dict]:
+    """The saved learner and summary of a run directory; :class:`UserError`
+    naming what is missing or broken."""
+    run = Path(run)
+    if not run.is_dir():
+        raise UserError(f"run directory {run} does not exist")
+    state = run / "learner.npz"
+    if not state.is_file():
+        raise UserError(f"{run} has no learner state ({state.name}): train one with icarl train --out {run}")
+    try:
+        learner = Learner.load(state)
+    except ValueError as err:
+        raise UserError(str(err)) from None
+    try:
+        summary = json.loads((run / "summary.json").read_text())
+        case, rig = int(summary["case"]), str(summary["rig"])
+    except FileNotFoundError:
+        raise UserError(f"{run} has no summary.json: the run did not finish") from None
+    except (ValueError, KeyError, TypeError) as err:
+        raise UserError(f"{run / 'summary.json'} is not a run summary: {err}") from None
+    return learner, {"case": case, "rig": rig}
+
+
+def validate(args: RenderArgs) -> None:
+    if args.episodes < 1:
+        raise UserError(f"--episodes must be at least 1, got {args.episodes}")
+    if not args.fps > 0:
+        raise UserError(f"--fps must be positive, got {args.fps}")
+    if args.width < 16 or args.height < 16 or args.width % 2 or args.height % 2:
+        raise UserError(f"--width and --height must be even and at least 16, got {args.width}x{args.height}")
+    if not args.out_path().parent.is_dir():
+        raise UserError(f"--out {args.out_path()}: folder {args.out_path().parent} does not exist")
+
+
+class TopDownView:
+    """Draws a rig's pose from above with OpenCV, fitted to one episode's
+    start and goal."""
+
+    def __init__(self, width: int, height: int, geometry: BodyGeometry, goal_radius: float) -> None:
+        self.width, self.height = width, height
+        self.geometry = geometry
+        self.goal_radius = goal_radius
+        self.centre = np.zeros(2)
+        self.scale = 1.0
+
+    def fit(self, start: Pose) -> None:
+        """Frame the start pose and the goal, with a margin for the swing."""
+        a = np.array([start.trailer_x, start.trailer_y])
+        b = np.array([start.goal_x, start.goal_y])
+        self.centre = (a + b) / 2.0
+        half = np.abs(b - a) / 2.0 + 24.0  # inches of margin around both
+        self.scale = min(self.width / (2 * half[0]), self.height / (2 * half[1]))
+
+    def pixels(self, points: np.ndarray) -> np.ndarray:
+        """World (inches, y up) to integer pixel coordinates (y down)."""
+        p = (np.asarray(points) - self.centre) * self.scale
+        return np.round(np.stack([self.width / 2 + p[..., 0], self.height / 2 - p[..., 1]], axis=-1)).astype(np.int32)
+
+    def draw(self, pose: Pose, path: np.ndarray) -> np.ndarray:
+        image = np.full((self.height, self.width, 3), _BG, dtype=np.uint8)
+        foot = 12.0
+        lo = self.centre - np.array([self.width, self.height]) / (2 * self.scale)
+        hi = self.centre + np.array([self.width, self.height]) / (2 * self.scale)
+        for x in np.arange(math.ceil(lo[0] / foot), math.floor(hi[0] / foot) + 1) * foot:
+            (px, _), = self.pixels([[x, 0.0]])
+            cv2.line(image, (int(px), 0), (int(px), self.height), _GRID, 1)
+        for y in np.arange(math.ceil(lo[1] / foot), math.floor(hi[1] / foot) + 1) * foot:
+            (_, py), = self.pixels([[0.0, y]])
+            cv2.line(image, (0, int(py)), (self.width, int(py)), _GRID, 1)
+        goal = tuple(int(v) for v in self.pixels([pose.goal_x, pose.goal_y]))
+        cv2.circle(image, goal, max(1, round(self.goal_radius * self.scale)), _GOAL, 2, cv2.LINE_AA)
+        cv2.drawMarker(image, goal, _GOAL, cv2.MARKER_CROSS, 10, 2)
+        if len(path) > 1:
+            cv2.polylines(image, [self.pixels(path)], False, _PATH, 1, cv2.LINE_AA)
+        truck, trailer = outlines(np.array([pose_row(pose)]), self.geometry)
+        cv2.fillPoly(image, [self.pixels(trailer[0, :4])], (235, 215, 200), cv2.LINE_AA)
+        cv2.polylines(image, [self.pixels(trailer[0, :4])], True, _TRAILER, 2, cv2.LINE_AA)
+        # the tongue: trailer front to the hitch point
+        front = (trailer[0, 1] + trailer[0, 2]) / 2.0
+        hitch = tuple(int(v) for v in self.pixels([pose.truck_x, pose.truck_y]))
+        cv2.line(image, tuple(int(v) for v in self.pixels(front)), hitch, _TRAILER, 2, cv2.LINE_AA)
+        cv2.fillPoly(image, [self.pixels(truck[0, :4])], (245, 225, 200), cv2.LINE_AA)
+        cv2.polylines(image, [self.pixels(truck[0, :4])], True, _TRUCK, 2, cv2.LINE_AA)
+        cv2.circle(image, hitch, 3, (0, 0, 0), -1, cv2.LINE_AA)
+        return image
+
+
+def overlay(image: np.ndarray, trial: int, trials: int, obs: Observation) -> np.ndarray:
+    """Burn the trial, step, readings and outcome into a BGR frame."""
+    lines = [
+        (f"trial {trial}/{trials}   step {obs.step}", (20, 20, 20)),
+        (f"hitch {math.degrees(obs.hitch_angle):+6.1f} deg   goal {math.degrees(obs.goal_angle):+6.1f} deg",
+         (20, 20, 20)),
+        (f"outcome: {obs.outcome.name.lower()}", _OUTCOME[obs.outcome]),
+    ]
+    scale = max(0.4, image.shape[1] / 1100)
+    height = int(26 * scale / 0.6)
+    box = image[: height * len(lines) + 8, : int(image.shape[1] * 0.72)]
+    box[:] = (0.35 * box + 0.65 * 255).astype(np.uint8)  # a pale panel so the text reads on any frame
+    for i, (text, colour) in enumerate(lines):
+        cv2.putText(image, text, (8, height * (i + 1)), cv2.FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv2.LINE_AA)
+    return image
+
+
+def render(args: RenderArgs) -> list[TrialResult]:
+    """Film the episodes described by ``args``; return their results."""
+    validate(args)
+    learner, run = load_run(args.run)
+    learner.learning = False  # film what was learned; change nothing
+    config: Config = learner.config
+    task = Task.for_case(run["case"], config.task)
+    rig = make_rig(args.rig or run["rig"], task, config)
+    view = TopDownView(args.width, args.height, BodyGeometry(wheelbase=config.kinematic.wheelbase),
+                       task.config.goal_radius)
+    rng = np.random.default_rng(args.seed)
+    out = args.out_path()
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.stem}.", suffix=out.suffix or ".mp4")
+    os.close(fd)
+    writer = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), args.fps, (args.width, args.height))
+    results: list[TrialResult] = []
+    try:
+        if not writer.isOpened():
+            raise UserError(f"OpenCV cannot write an MP4 video to {out}")
+        with rig:
+            for k in range(args.episodes):
+                path: list[tuple[float, float]] = []
+                frame: list[np.ndarray] = []
+
+                def on_step(obs: Observation, k: int = k) -> None:
+                    pose = rig.pose()
+                    if obs.step == 0:
+                        view.fit(pose)
+                    path.append((pose.trailer_x, pose.trailer_y))
+                    if isinstance(rig, CameraRig):
+                        image = cv2.cvtColor(rig.render_frame(args.width, args.height), cv2.COLOR_RGB2BGR)
+                    else:
+                        image = view.draw(pose, np.array(path))
+                    frame[:] = [overlay(image, k + 1, args.episodes, obs)]
+                    writer.write(frame[0])
+
+                results.append(run_trial(rig, learner, task, task.sample_initial(rng), on_step=on_step))
+                for _ in range(hold_frames(args.fps)):
+                    writer.write(frame[0])
+        writer.release()
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp made it private; a video is for sharing
+        os.replace(tmp, out)
+    except BaseException:
+        writer.release()
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return results
+
+
+def hold_frames(fps: float) -> int:
+    return max(1, round(HOLD_SECONDS * fps))
+
+
+def run_command(args: RenderArgs) -> int:
+    results = render(args)
+    outcomes = ", ".join(f"{r.outcome.name.lower()} in {r.steps} steps" for r in results)
+    print(f"{len(results)} episode(s) written to {args.out_path()}: {outcomes}")
+    return 0

@@ -1,0 +1,79 @@
+"""``icarl render``: decode the MP4 with OpenCV and check it against the episodes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from icarl.cli import main
+from icarl.learner import Learner
+from icarl.render import RenderArgs, hold_frames, render
+from icarl.run import setup
+from icarl.task import Task
+from icarl.train import TrainArgs, train
+from icarl.trial import run_trial
+from sim.kinematic import KinematicRig
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("run")
+    train(TrainArgs(trials=20, out=out, progress=False, seed=2))
+    return out
+
+
+def decode(path: Path) -> list[np.ndarray]:
+    capture = cv2.VideoCapture(str(path))
+    frames = []
+    while True:
+        ok, frame = capture.read()
+        if not ok:
+            break
+        frames.append(frame)
+    capture.release()
+    return frames
+
+
+def test_video_has_one_frame_per_step_and_frames_change(run_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "ep.mp4"
+    results = render(RenderArgs(run=run_dir, out=out, episodes=2, seed=5, width=320, height=240))
+    # the same episodes, replayed independently with the frozen saved learner
+    learner = Learner.load(run_dir / "learner.npz")
+    learner.learning = False
+    task = Task.for_case(1, learner.config.task)
+    rng = np.random.default_rng(5)
+    rig = KinematicRig(task, learner.config.kinematic)
+    replay = [run_trial(rig, learner, task, task.sample_initial(rng)) for _ in range(2)]
+    assert [(r.outcome, r.steps) for r in results] == [(r.outcome, r.steps) for r in replay]
+
+    frames = decode(out)
+    assert len(frames) == sum(r.steps + 1 for r in results) + 2 * hold_frames(20.0)
+    assert all(f.shape == (240, 320, 3) for f in frames)
+    first, middle = frames[0].astype(int), frames[results[0].steps // 2].astype(int)
+    assert np.abs(first - middle).mean() > 0.5  # the rig moved
+    # the overlay (top-left) changes every step: the step counter
+    assert np.abs(frames[1][:40, :200].astype(int) - frames[2][:40, :200].astype(int)).sum() > 0
+    # the saved learner is untouched
+    assert Learner.load(run_dir / "learner.npz").trial == 20
+
+
+def test_render_cli_writes_default_path(run_dir: Path, capsys) -> None:
+    assert main(["render", str(run_dir), "--width", "160", "--height", "120"]) == 0
+    assert "1 episode(s) written to" in capsys.readouterr().out
+    frames = decode(run_dir / "episodes.mp4")
+    assert frames and frames[0].shape == (120, 160, 3)
+
+
+def test_render_without_learner_state_is_a_one_line_error(tmp_path: Path, capsys) -> None:
+    assert main(["render", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "has no learner state" in err and "Traceback" not in err
+    (tmp_path / "learner.npz").write_bytes(b"not a state")
+    assert main(["render", str(tmp_path)]) == 2
+    assert "is not a learner state" in capsys.readouterr().err
+    assert main(["render", str(tmp_path / "nope")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert not list(tmp_path.glob("*.mp4"))
