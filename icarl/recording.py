@@ -32,21 +32,28 @@ World coordinates are the rig's (inches, x right, y up); Rerun's 2-D views
 draw y down, so ``world`` and ``input`` each carry a static y-flip transform
 and the values logged under them are the true coordinates.
 
-**Budget.** Per-step data is buffered in numpy during a trial and sent as
-columns (``send_columns``) when it ends, so logging costs little per step.
+**Budget.** The run's process only buffers each trial's per-step data in
+lists and hands it over, as numpy arrays, at the trial's end to a writer
+process (a fresh interpreter on the other core), which does all the Rerun
+work and sends per-step data as columns (``send_columns``).
 ``record_every`` keeps the world view and the per-step readings only for
 every Nth trial (trials 0, N, 2N, ...); scalars, partition maps, the response
 map and the input trajectory are kept for every trial.
 
-**Crash safety.** The recorder flushes to the file at the end of every trial;
-a run killed midway leaves a file that reads back up to the last flushed
-trial (it lacks only the footer index that :meth:`Recorder.close` writes).
+**Crash safety.** The writer flushes the file after every trial. If the run
+is killed, the writer finishes what it was sent and closes the file; if both
+are killed, the file still reads back up to the last flushed trial (it lacks
+only the footer index that a clean close writes).
 """
 
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Sequence
 
@@ -197,7 +204,13 @@ class Recorder:
         recorder.end_trial(result)                 # after the learner learned
 
     Two rigs overlaid (``icarl fidelity``): record each rig's observations
-    into its own :class:`Track` and call :meth:`log_world` with both.
+    into its own :class:`Track` (``track.record(obs, rig)`` every step) and
+    call :meth:`log_world` with both after each trial.
+
+    The run's process only buffers: each trial's data goes, as numpy arrays,
+    to a writer process that does the Rerun logging and flushes the file
+    after every trial, on another core. A run killed outright (SIGKILL)
+    leaves the writer to finish what it was sent and close the file.
     """
 
     def __init__(
@@ -215,18 +228,34 @@ class Recorder:
         self.path = check_record_path(path)
         self.task = task
         self.learner = learner
-        self.geometry = geometry or BodyGeometry()
         self.record_every = check_record_every(record_every)
         self.labels = tuple(labels)
         self.trial = 0
         self.next_step = 0
-        self.successes: list[int] = []
         self._track = Track(self.labels[0])
         self._world_trial = True
         self._eligibility_sum = math.nan
-        self.stream = rr.RecordingStream(application_id, recording_id=recording_id)
-        self.stream.save(self.path, default_blueprint=blueprint(self.labels, learner is not None))
-        self._log_static()
+        setup = _WriterSetup(
+            path=str(self.path), application_id=application_id, recording_id=recording_id, labels=self.labels,
+            geometry=geometry or BodyGeometry(), goal_radius=task.config.goal_radius,
+            control_period=task.config.control_period,
+            learner=None if learner is None else _learner_shape(learner),
+        )
+        # A fresh interpreter, not multiprocessing: forking a process with
+        # threads is unsafe, and multiprocessing's spawn re-runs the caller's
+        # __main__ script, which breaks scripts without a main guard.
+        from_parent, to_child = os.pipe()  # (read end, write end)
+        from_child, to_parent = os.pipe()
+        self._writer = subprocess.Popen(
+            [sys.executable, "-c", f"from icarl.recording import _writer_main; _writer_main({from_parent}, {to_parent})"],
+            pass_fds=(from_parent, to_parent), stdin=subprocess.DEVNULL,
+        )
+        os.close(from_parent)
+        os.close(to_parent)
+        self._conn = Connection(to_child, readable=False)
+        self._replies = Connection(from_child, writable=False)
+        self._closed = False
+        self._send(setup)
 
     # -- training -----------------------------------------------------------
 
@@ -259,59 +288,53 @@ class Recorder:
         return on_step
 
     def end_trial(self, result: TrialResult) -> None:
-        """Log the trial just run (after the learner has learned from it),
-        flush to the file and advance the timelines."""
-        self._settle()
+        """Log the trial just run (after the learner has learned from it);
+        the writer flushes it to the file; the timelines move on."""
         track = self._track
         if self._world_trial:
             self.log_world(self.trial, [track], advance=False)
         self.log_learner(self.trial, result, track.reading_array, self._eligibility_sum)
-        self._finish_trial(len(track.steps))
+        self._advance(len(track.steps))
 
     # -- the pieces, also for other commands --------------------------------
 
     def log_world(self, trial: int, tracks: Sequence[Track], advance: bool = True) -> None:
-        """World view and readings of one trial, one :class:`Track` per rig
-        (each label is drawn in its own colour, :func:`colour_for`); the goal comes from the first track. With
-        ``advance`` the trial is finished too (flush, timelines move on)."""
+        """World view and readings of one trial, one :class:`Track` per rig,
+        each label in its own colour (:func:`colour_for`); the goal comes from
+        the first track. With ``advance`` the trial is finished too (flushed;
+        the timelines move on)."""
+        data = [(t.label, np.asarray(t.steps, dtype=np.int64), t.reading_array, t.pose_array,
+                 np.asarray(t.truth, dtype=np.float64).reshape(-1, 2)) for t in tracks]
+        self._send(("world", trial, self.next_step, data))
         if advance:
-            self._settle()
-        first = self.next_step
-        poses0 = tracks[0].pose_array
-        if poses0.shape[0]:
-            self._set_time(trial, first)
-            gx, gy = poses0[0, 6], poses0[0, 7]
-            self.stream.log("world/goal", rr.Points2D(np.array([[gx, gy]])))
-            self.stream.log("world/goal/radius",
-                            rr.LineStrips2D(circle(gx, gy, self.task.config.goal_radius)[None]))
-        for track in tracks:
-            self._log_track(trial, first, track)
-        if advance:
-            self._finish_trial(max(len(t.steps) for t in tracks))
+            self._advance(max(len(t.steps) for t in tracks))
 
     def log_learner(self, trial: int, result: TrialResult, readings: np.ndarray, eligibility_sum: float) -> None:
         """Scalars, partition map, response map and input trajectory of one
-        trial, at its last step."""
-        steps = result.steps
-        self._set_time(trial, self.next_step + steps)
-        success = int(result.outcome is Outcome.SUCCESS)
-        self.successes.append(success)
-        rate = rolling_rate(np.array(self.successes), ULTIMATE_WINDOW)[-1]
-        log = self.stream.log
-        log("scalars/success", rr.Scalars(float(success)))
-        log("scalars/success_rate", rr.Scalars(float(rate)))
-        log("scalars/trial_length", rr.Scalars(float(steps)))
-        log("scalars/eligibility_sum", rr.Scalars(float(eligibility_sum)))
-        if readings.shape[0]:
-            log("input/trajectory", rr.LineStrips2D(_split_wraps(np.degrees(readings))))
-        if self.learner is not None:
-            self._log_partition(self.learner)
-            self._log_response(self.learner)
+        trial, at its last step, from the learner as it is now."""
+        learner = self.learner
+        state = None
+        if learner is not None:  # copies: the learner goes on changing
+            state = (learner.w_hitch.copy(), learner.w_goal.copy(), learner.w_grid.copy(), response_map(learner))
+        self._send(("learner", trial, self.next_step + result.steps, int(result.outcome is Outcome.SUCCESS),
+                    result.steps, np.asarray(readings, dtype=np.float64), float(eligibility_sum), state))
 
     def close(self) -> None:
-        """Flush and close the file (this writes its footer index)."""
-        self.stream.flush()
-        self.stream.disconnect()
+        """Wait for the writer to write everything and close the file (with
+        its footer index); :class:`UserError` if the writer failed."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._conn.send(("close",))
+        except (BrokenPipeError, OSError):
+            pass
+        self._conn.close()
+        status = self._writer.wait()
+        error = self._writer_error()
+        self._replies.close()
+        if error or status != 0:
+            raise UserError(f"recording {self.path}: {error or f'writer exited with status {status}'}")
 
     def __enter__(self) -> "Recorder":
         return self
@@ -321,28 +344,139 @@ class Recorder:
 
     # -- internals ----------------------------------------------------------
 
-    def _finish_trial(self, observations: int) -> None:
-        # Start writing this trial without waiting: the encoder runs beside
-        # the next trial instead of stalling the run (about 1 ms a trial).
-        # _settle, at the next trial's end, waits until it is in the file.
-        self.stream.flush(timeout_sec=0.0)
+    def _advance(self, observations: int) -> None:
+        self._send(("flush",))
         self.trial += 1
         self.next_step += observations
 
-    def _settle(self) -> None:
-        """Block until everything logged so far is in the file."""
+    def _send(self, message: tuple) -> None:
+        try:
+            self._conn.send(message)
+        except (BrokenPipeError, OSError):
+            status = self._writer.wait(timeout=30)
+            error = self._writer_error() or f"writer exited with status {status}"
+            raise UserError(f"recording {self.path}: {error}") from None
+
+    def _writer_error(self) -> str:
+        try:
+            while self._replies.poll():
+                kind, text = self._replies.recv()
+                if kind == "error":
+                    return text
+        except (EOFError, OSError):
+            pass
+        return ""
+
+
+def _learner_shape(learner: Learner) -> dict:
+    return {"size": learner.size, "input_bounds": tuple(learner.input_bounds),
+            "direct": bool(learner.w_grid.shape[0])}
+
+
+@dataclass(frozen=True)
+class _WriterSetup:
+    """What the writer process needs: plain values only (it is pickled)."""
+
+    path: str
+    application_id: str
+    recording_id: str
+    labels: tuple[str, ...]
+    geometry: BodyGeometry
+    goal_radius: float
+    control_period: float
+    learner: dict | None
+
+
+def _writer_main(read_fd: int, write_fd: int) -> None:
+    """The writer process: read the setup, then log each message, flush after
+    each trial, and close the file on ``close`` or when the run's process is
+    gone (EOF)."""
+    import signal
+    import traceback
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's to handle; we finish the file
+    conn = Connection(read_fd, writable=False)
+    replies = Connection(write_fd, readable=False)
+    try:
+        writer = _Writer(conn.recv())
+        while True:
+            try:
+                message = conn.recv()
+            except (EOFError, OSError):
+                break  # the run died: keep what we have
+            kind = message[0]
+            if kind == "close":
+                break
+            if kind == "flush":
+                writer.stream.flush()
+            elif kind == "world":
+                writer.world(*message[1:])
+            elif kind == "learner":
+                writer.learner(*message[1:])
+        writer.close()
+    except Exception as err:  # report on one line to the run; details on stderr
+        traceback.print_exc()
+        try:
+            replies.send(("error", f"{type(err).__name__}: {err}"))
+        except (BrokenPipeError, OSError):
+            pass
+        raise SystemExit(1) from None
+
+
+class _Writer:
+    """The Rerun side of a :class:`Recorder`, in the writer process."""
+
+    def __init__(self, setup: _WriterSetup) -> None:
+        self.setup = setup
+        self.geometry = setup.geometry
+        self.labels = setup.labels
+        self.shape = setup.learner
+        self.successes: list[int] = []
+        self.stream = rr.RecordingStream(setup.application_id, recording_id=setup.recording_id)
+        self.stream.save(setup.path, default_blueprint=blueprint(self.labels, setup.learner is not None))
+        self._log_static()
+
+    def close(self) -> None:
         self.stream.flush()
+        self.stream.disconnect()
+
+    def world(self, trial: int, first: int, tracks: list) -> None:
+        label, steps, readings, poses0, truth = tracks[0]
+        if poses0.shape[0]:
+            self._set_time(trial, first)
+            gx, gy = poses0[0, 6], poses0[0, 7]
+            self.stream.log("world/goal", rr.Points2D(np.array([[gx, gy]])))
+            self.stream.log("world/goal/radius", rr.LineStrips2D(circle(gx, gy, self.setup.goal_radius)[None]))
+        for track in tracks:
+            self._log_track(trial, first, *track)
+
+    def learner(self, trial: int, step: int, success: int, steps: int, readings: np.ndarray,
+                eligibility_sum: float, state: tuple | None) -> None:
+        self._set_time(trial, step)
+        self.successes.append(success)
+        rate = rolling_rate(np.array(self.successes), ULTIMATE_WINDOW)[-1]
+        log = self.stream.log
+        log("scalars/success", rr.Scalars(float(success)))
+        log("scalars/success_rate", rr.Scalars(float(rate)))
+        log("scalars/trial_length", rr.Scalars(float(steps)))
+        log("scalars/eligibility_sum", rr.Scalars(float(eligibility_sum)))
+        if readings.shape[0]:
+            log("input/trajectory", rr.LineStrips2D(_split_wraps(np.degrees(readings))))
+        if state is not None:
+            w_hitch, w_goal, w_grid, image = state
+            self._log_partition(w_hitch, w_goal, w_grid)
+            log("input/response", rr.Image(image))
 
     def _set_time(self, trial: int, step: int) -> None:
         self.stream.set_time("trial", sequence=trial)
         self.stream.set_time("step", sequence=step)
-        self.stream.set_time("sim_time", duration=step * self.task.config.control_period)
+        self.stream.set_time("sim_time", duration=step * self.setup.control_period)
 
     def _columns(self, trial: int, steps: np.ndarray) -> list[rr.TimeColumn]:
         return [
             rr.TimeColumn("trial", sequence=np.full(steps.shape[0], trial)),
             rr.TimeColumn("step", sequence=steps),
-            rr.TimeColumn("sim_time", duration=steps * self.task.config.control_period),
+            rr.TimeColumn("sim_time", duration=steps * self.setup.control_period),
         ]
 
     def _log_static(self) -> None:
@@ -361,15 +495,15 @@ class Recorder:
             for name in ("hitch", "goal"):
                 log(f"angles/{label}/{name}",
                     rr.SeriesLines(names=["reading", "truth"], colors=[colour, (120, 120, 120)]), static=True)
-        if self.learner is not None:
+        if self.shape is not None:
             log("scalars/success", rr.SeriesPoints(names="success (0/1)", marker_sizes=1.5), static=True)
             log("scalars/success_rate", rr.SeriesLines(names=f"success rate (last {ULTIMATE_WINDOW})"),
                 static=True)
             log("scalars/trial_length", rr.SeriesLines(names="trial length"), static=True)
             log("scalars/eligibility_sum", rr.SeriesLines(names="sum of eligibilities"), static=True)
             log("input/trajectory", rr.LineStrips2D.from_fields(colors=[(0, 0, 0)], radii=[0.4]), static=True)
-            self._log_static_partition(self.learner)
-            hb, gb = (math.degrees(b) for b in self.learner.input_bounds)
+            self._log_static_partition()
+            hb, gb = (math.degrees(b) for b in self.shape["input_bounds"])
             log("input/bounds", rr.LineStrips2D([[[-hb, -gb], [hb, -gb], [hb, gb], [-hb, gb], [-hb, -gb]]],
                                                 colors=[(0, 0, 0)], radii=[0.3]), static=True)
             px = RESPONSE_PIXELS
@@ -377,13 +511,13 @@ class Recorder:
             log("input/response", rr.Transform3D(translation=[-hb, gb, 0.0],
                                                  scale=[2 * hb / px, -2 * gb / px, 1.0]), static=True)
 
-    def _log_track(self, trial: int, first: int, track: Track) -> None:
-        poses = track.pose_array
+    def _log_track(self, trial: int, first: int, label: str, steps: np.ndarray, readings: np.ndarray,
+                   poses: np.ndarray, truth: np.ndarray) -> None:
         n = poses.shape[0]
         if n == 0:
             return
-        steps = first + np.asarray(track.steps, dtype=np.int64)
-        base = f"world/{track.label}"
+        steps = first + steps
+        base = f"world/{label}"
         truck, trailer = outlines(poses, self.geometry)
         send = self.stream.send_columns
         times = self._columns(trial, steps)
@@ -399,30 +533,28 @@ class Recorder:
         points = np.concatenate([path[: r + 1] for r in rows])
         send(f"{base}/trailer_path", indexes=self._columns(trial, steps[rows]),
              columns=rr.LineStrips2D.columns(strips=_strips(points, np.r_[0, np.cumsum(rows + 1)])))
-        readings = np.degrees(track.reading_array)
-        truth = np.degrees(np.asarray(track.truth, dtype=np.float64))
+        readings, truth = np.degrees(readings), np.degrees(truth)
         for i, name in enumerate(("hitch", "goal")):
-            send(f"angles/{track.label}/{name}", indexes=times,
+            send(f"angles/{label}/{name}", indexes=times,
                  columns=rr.Scalars.columns(scalars=np.stack([readings[:, i], truth[:, i]], axis=1)))
 
-    def _log_partition(self, learner: Learner) -> None:
+    def _log_partition(self, w_hitch: np.ndarray, w_goal: np.ndarray, w_grid: np.ndarray) -> None:
         # Styles and labels are static (logged in _log_static_partition):
-        # per trial only the values go in, which keeps this cheap. Rerun may
-        # wrap a numpy array without copying and encode it later, so the
-        # learner's live arrays are copied before they are logged.
+        # per trial only the values go in, which keeps this cheap.
         log = self.stream.log
-        if learner.w_grid.shape[0]:  # direct: the 2-D lattice, points joined by lattice edges
-            pts = np.degrees(learner.w_grid * np.array(learner.input_bounds))
-            grid = pts.reshape(learner.size, learner.size, 2)  # [row, col]
+        bounds = self.shape["input_bounds"]
+        size = self.shape["size"]
+        if self.shape["direct"]:  # the 2-D lattice, points joined by lattice edges
+            pts = np.degrees(w_grid * np.array(bounds))
+            grid = pts.reshape(size, size, 2)  # [row, col]
             edges = np.concatenate([grid, grid.transpose(1, 0, 2)])  # rows, then columns
             log("input/partition/lattice_edges", rr.LineStrips2D(edges))
-            log("input/partition/lattice_points", rr.Points2D(pts), rr.AnyValues(weight=learner.w_grid.ravel().copy()))
+            log("input/partition/lattice_points", rr.Points2D(pts), rr.AnyValues(weight=w_grid.ravel()))
             return
         # baseline and indexed: two 1-D maps. For the baseline the weights
         # are its box centres, so their midpoints are its fixed grid lines.
-        hb, gb = (math.degrees(b) for b in learner.input_bounds)
-        for name, weights, bound, other in (("hitch", learner.w_hitch, learner.input_bounds[0], gb),
-                                            ("goal", learner.w_goal, learner.input_bounds[1], hb)):
+        hb, gb = (math.degrees(b) for b in bounds)
+        for name, weights, bound, other in (("hitch", w_hitch, bounds[0], gb), ("goal", w_goal, bounds[1], hb)):
             w = np.degrees(weights * bound)
             mid = (w[:-1] + w[1:]) / 2.0  # boundaries between topological neighbours
             twisted = w[:-1] > w[1:]  # neighbours out of topological order: a twist
@@ -435,11 +567,11 @@ class Recorder:
                 points = np.stack([np.full_like(w, -other), w], axis=1)
             colours = np.where(twisted[:, None], np.array(TWIST_COLOUR), np.array(BOUNDARY_COLOUR)).astype(np.uint8)
             log(f"input/partition/{name}_boundaries", rr.LineStrips2D(lines, colors=colours))
-            log(f"input/partition/{name}_weights", rr.Points2D(points), rr.AnyValues(weight=weights.copy()))
+            log(f"input/partition/{name}_weights", rr.Points2D(points), rr.AnyValues(weight=weights))
 
-    def _log_static_partition(self, learner: Learner) -> None:
+    def _log_static_partition(self) -> None:
         log = self.stream.log
-        if learner.w_grid.shape[0]:
+        if self.shape["direct"]:
             log("input/partition/lattice_edges", rr.LineStrips2D.from_fields(colors=[BOUNDARY_COLOUR], radii=[0.3]),
                 static=True)
             log("input/partition/lattice_points", rr.Points2D.from_fields(colors=[(0, 0, 0)], radii=[1.0]),
@@ -449,10 +581,7 @@ class Recorder:
             log(f"input/partition/{name}_boundaries", rr.LineStrips2D.from_fields(radii=[0.3]), static=True)
             log(f"input/partition/{name}_weights",
                 rr.Points2D.from_fields(colors=[(0, 0, 0)], radii=[1.5],
-                                        labels=[f"{name[0]}{i}" for i in range(learner.size)]), static=True)
-
-    def _log_response(self, learner: Learner) -> None:
-        self.stream.log("input/response", rr.Image(response_map(learner)))
+                                        labels=[f"{name[0]}{i}" for i in range(self.shape["size"])]), static=True)
 
 
 def response_map(learner: Learner, pixels: int = RESPONSE_PIXELS) -> np.ndarray:

@@ -41,7 +41,7 @@ from icarl.errors import UserError
 from icarl.learner import Learner
 from icarl.outline import BodyGeometry, outlines, pose_row
 from icarl.rigs import make_rig
-from icarl.robot import Observation, Outcome, Pose, Rig
+from icarl.robot import Observation, Outcome, Pose
 from icarl.task import Task
 from icarl.trial import TrialResult, run_trial
 

@@ -4,7 +4,6 @@ summary.json."""
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import signal
@@ -259,11 +258,12 @@ def test_two_rigs_overlaid_in_two_colours(tmp_path: Path) -> None:
 
 
 def test_killed_run_leaves_a_readable_recording(tmp_path: Path) -> None:
-    """SIGKILL a recording run midway: what was flushed at each trial end reads back."""
+    """SIGKILL a recording run midway, its writer process too: what was
+    flushed at each trial end reads back."""
     rrd = tmp_path / "killed.rrd"
     cmd = [sys.executable, "-m", "icarl.cli", "train", "--trials", "100000", "--no-progress",
            "--out", str(tmp_path / "run"), "--record", str(rrd)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     try:
         deadline = time.monotonic() + 120
         seen = 0
@@ -276,7 +276,7 @@ def test_killed_run_leaves_a_readable_recording(tmp_path: Path) -> None:
             except Exception:  # the writer is mid-message; read again
                 seen = 0
     finally:
-        proc.send_signal(signal.SIGKILL)
+        os.killpg(proc.pid, signal.SIGKILL)  # the run and its recording writer at once
         proc.wait()
     assert proc.returncode == -signal.SIGKILL
     assert not (tmp_path / "run" / "summary.json").exists()  # it really died midway

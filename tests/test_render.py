@@ -11,7 +11,6 @@ import pytest
 from icarl.cli import main
 from icarl.learner import Learner
 from icarl.render import RenderArgs, hold_frames, render
-from icarl.run import setup
 from icarl.task import Task
 from icarl.train import TrainArgs, train
 from icarl.trial import run_trial
