@@ -557,7 +557,7 @@ class _Writer:
         for name, weights, bound, other in (("hitch", w_hitch, bounds[0], gb), ("goal", w_goal, bounds[1], hb)):
             w = np.degrees(weights * bound)
             mid = (w[:-1] + w[1:]) / 2.0  # boundaries between topological neighbours
-            twisted = w[:-1] > w[1:]  # neighbours out of topological order: a twist
+            twisted = twists(weights)
             ends = np.array([-other, other])
             if name == "hitch":  # vertical lines; weights along the bottom edge
                 lines = np.stack([np.repeat(mid[:, None], 2, axis=1), np.broadcast_to(ends, (mid.size, 2))], axis=-1)
@@ -582,6 +582,15 @@ class _Writer:
             log(f"input/partition/{name}_weights",
                 rr.Points2D.from_fields(colors=[(0, 0, 0)], radii=[1.5],
                                         labels=[f"{name[0]}{i}" for i in range(self.shape["size"])]), static=True)
+
+
+def twists(weights: np.ndarray) -> np.ndarray:
+    """For each pair of neighbouring units of a 1-D map, whether it runs
+    against the map's overall direction: a twist. A map ordered either way
+    (ascending or descending) has none."""
+    steps = np.sign(np.diff(weights))
+    direction = np.sign(weights[-1] - weights[0]) or 1.0
+    return steps == -direction
 
 
 def response_map(learner: Learner, pixels: int = RESPONSE_PIXELS) -> np.ndarray:

@@ -30,6 +30,7 @@ from icarl.recording import (
     Track,
     entity_paths,
     read_entity,
+    twists,
 )
 from icarl.robot import InitialConditions, Outcome
 from icarl.run import setup
@@ -179,9 +180,10 @@ def test_partition_map_equals_weights_at_each_trial(tmp_path: Path, system: str)
         x = [strip[0][0] for strip in b["LineStrips2D:strips"]]
         w = w_hitch * hb
         np.testing.assert_allclose(x, (w[:-1] + w[1:]) / 2, rtol=1e-6)
-        # a boundary between neighbours out of topological order is drawn red (a twist)
+        # a boundary between neighbours running against the map's direction is drawn red (a twist)
         red = [colour == TWIST for colour in b["LineStrips2D:colors"]]
-        assert red == list(w[:-1] > w[1:])
+        ascending = w[-1] > w[0]
+        assert red == [bool((w[i + 1] < w[i]) if ascending else (w[i + 1] > w[i])) for i in range(3)]
     if system == "baseline":  # fixed grid lines at the box edges
         np.testing.assert_allclose(x, (-1 + 2 * np.arange(1, 4) / 4) * hb, rtol=1e-6)
 
@@ -195,6 +197,12 @@ def test_twist_is_visible(tmp_path: Path) -> None:
         recorder.log_learner(0, TrialResult(Outcome.FAILURE, 10), np.zeros((0, 2)), 0.0)
     colours = read_entity(rrd, "/input/partition/hitch_boundaries")[0]["LineStrips2D:colors"]
     assert [c == TWIST for c in colours] == [False, True, False]
+
+
+def test_a_map_ordered_either_way_has_no_twist() -> None:
+    assert not twists(np.array([-0.6, -0.1, 0.3, 0.7])).any()
+    assert not twists(np.array([0.7, 0.3, -0.1, -0.6])).any()
+    assert twists(np.array([0.7, 0.3, 0.5, -0.6])).tolist() == [False, True, False]
 
 
 def test_response_map_shows_the_selected_output_sign(tmp_path: Path) -> None:
