@@ -165,17 +165,28 @@ class Track:
         return np.asarray(self.readings, dtype=np.float64).reshape(-1, 2)
 
 
-def blueprint(labels: Sequence[str] = ("rig",), learner: bool = True) -> rrb.Blueprint:
-    """The stored default layout: world on the left; input space, scalars
-    and readings on the right."""
-    world = rrb.Spatial2DView(name="World (top-down, inches)", origin="/", contents=["+ /world/**"])
+def blueprint(labels: Sequence[str] = ("rig",), learner: bool = True, extent: float = 72.0) -> rrb.Blueprint:
+    """The stored default layout: world and readings on the left; input
+    space and scalars on the right. It opens on the ``trial`` timeline at the
+    last trial (each trial's end state); switch to ``step`` or ``sim_time``
+    to replay a trial step by step. ``extent`` (inches, the start distance)
+    frames the world view: every trial starts at the origin with the goal
+    that far away."""
+    span = [-extent - 24.0, extent + 24.0]
+    world = rrb.Spatial2DView(name="World (top-down, inches)", origin="/", contents=["+ /world/**"],
+                              visual_bounds=rrb.VisualBounds2D(x_range=span, y_range=span))
+    # On the step timeline, the readings views show the last 600 steps (30 s).
+    recent = rrb.VisibleTimeRange("step", start=rrb.TimeRangeBoundary.cursor_relative(seq=-600),
+                                  end=rrb.TimeRangeBoundary.cursor_relative())
     angles = [
-        rrb.TimeSeriesView(name=f"{name} angle, {label} (deg): reading, truth", origin=f"/angles/{label}/{name}")
+        rrb.TimeSeriesView(name=f"{name} angle, {label} (deg): reading, truth", origin=f"/angles/{label}/{name}",
+                           time_ranges=recent)
         for label in labels
         for name in ("hitch", "goal")
     ]
+    time_panel = rrb.TimePanel(timeline="trial", play_state="following", state="collapsed")
     if not learner:
-        return rrb.Blueprint(rrb.Horizontal(world, rrb.Vertical(*angles), column_shares=[3, 2]),
+        return rrb.Blueprint(rrb.Horizontal(world, rrb.Vertical(*angles), column_shares=[3, 2]), time_panel,
                              collapse_panels=True)
     inputs = rrb.Spatial2DView(name="Input space (hitch x goal, degrees)", origin="/", contents=["+ /input/**"])
     scalars = rrb.Vertical(
@@ -190,6 +201,7 @@ def blueprint(labels: Sequence[str] = ("rig",), learner: bool = True) -> rrb.Blu
             rrb.Vertical(inputs, scalars, row_shares=[1, 1]),
             column_shares=[1, 1],
         ),
+        time_panel,
         collapse_panels=True,
     )
 
@@ -238,7 +250,7 @@ class Recorder:
         setup = _WriterSetup(
             path=str(self.path), application_id=application_id, recording_id=recording_id, labels=self.labels,
             geometry=geometry or BodyGeometry(), goal_radius=task.config.goal_radius,
-            control_period=task.config.control_period,
+            control_period=task.config.control_period, start_distance=task.config.start_distance,
             learner=None if learner is None else _learner_shape(learner),
         )
         # A fresh interpreter, not multiprocessing: forking a process with
@@ -384,6 +396,7 @@ class _WriterSetup:
     geometry: BodyGeometry
     goal_radius: float
     control_period: float
+    start_distance: float
     learner: dict | None
 
 
@@ -433,7 +446,8 @@ class _Writer:
         self.shape = setup.learner
         self.successes: list[int] = []
         self.stream = rr.RecordingStream(setup.application_id, recording_id=setup.recording_id)
-        self.stream.save(setup.path, default_blueprint=blueprint(self.labels, setup.learner is not None))
+        self.stream.save(setup.path, default_blueprint=blueprint(self.labels, setup.learner is not None,
+                                                                 setup.start_distance))
         self._log_static()
 
     def close(self) -> None:
