@@ -22,7 +22,7 @@ logs two labels, e.g. ``kinematic`` and ``mujoco``, in two colours):
 ``world/LABEL/trailer_path``           trailer reference point path so far
 ``angles/LABEL/hitch``, ``.../goal``   [reading, truth] per step, degrees
 ``input/partition/...``                the partition map after each trial
-``input/response``                     output response map (PNG) after each trial
+``input/response``                     output response map after each trial
 ``input/trajectory``                   the trial's readings (hitch, goal), deg
 ``scalars/...``                        success, success_rate, trial_length,
                                        eligibility_sum, once per trial
@@ -57,7 +57,6 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Sequence
 
-import cv2
 import numpy as np
 import pyarrow as pa
 import rerun as rr
@@ -480,9 +479,9 @@ class _Writer:
         if state is not None:
             w_hitch, w_goal, w_grid, image = state
             self._log_partition(w_hitch, w_goal, w_grid)
-            # PNG: the map is flat blocks of colour, ~1 kB against 12 kB raw
-            _, png = cv2.imencode(".png", np.ascontiguousarray(image[..., ::-1]))  # OpenCV wants BGR
-            log("input/response", rr.EncodedImage(contents=png.tobytes(), media_type="image/png"))
+            # Raw, not PNG: the file is compressed anyway (PNG saved nothing),
+            # and the viewer did not draw an EncodedImage under this transform.
+            log("input/response", rr.Image(image))
 
     def _set_time(self, trial: int, step: int) -> None:
         self.stream.set_time("trial", sequence=trial)

@@ -21,10 +21,9 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from icarl.recording import entity_paths, read_entity  # noqa: E402
+from icarl.recording import RESPONSE_PIXELS, entity_paths, read_entity  # noqa: E402
 
 
 def _rgb(packed: int) -> tuple[float, float, float]:
@@ -68,7 +67,7 @@ def main() -> None:
     bounds = np.array(read_entity(rrd, "/input/bounds", static=True)[0]["LineStrips2D:strips"][0])
     hb, gb = bounds[:, 0].max(), bounds[:, 1].max()
     response = [r for r in read_entity(rrd, "/input/response") if r["trial"] == trial][-1]
-    image = cv2.imdecode(np.array(response["EncodedImage:blob"][0], dtype=np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+    image = np.array(response["Image:buffer"][0], dtype=np.uint8).reshape(RESPONSE_PIXELS, RESPONSE_PIXELS, 3)
     ax.imshow(image, extent=(-hb, hb, -gb, gb), aspect="auto")
     for name in ("hitch_boundaries", "goal_boundaries", "lattice_edges"):
         entity = f"/input/partition/{name}"

@@ -12,7 +12,6 @@ import sys
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
@@ -210,10 +209,7 @@ def test_response_map_shows_the_selected_output_sign(tmp_path: Path) -> None:
     rrd, learner, *_ = run_recorded(tmp_path, "indexed", trials=3)
     row = read_entity(rrd, "/input/response")[-1]
     assert row["trial"] == 2
-    assert row["EncodedImage:media_type"] == ["image/png"]
-    png = np.array(row["EncodedImage:blob"][0], dtype=np.uint8)
-    image = cv2.imdecode(png, cv2.IMREAD_COLOR)[..., ::-1]  # back to RGB
-    assert image.shape == (64, 64, 3)
+    image = np.array(row["Image:buffer"][0], dtype=np.uint8).reshape(64, 64, 3)
     # an independent nearest-weight selection at the pixel centres:
     # columns run over the hitch angle, rows over the goal angle from the top (+bound)
     centres = (np.arange(64) + 0.5) / 64 * 2 - 1
