@@ -94,8 +94,8 @@ def validate(args: TrainArgs) -> None:
         raise UserError(f"--size must be at least 2, got {args.size}")
     if args.trials < 1:
         raise UserError(f"--trials must be at least 1, got {args.trials}")
+    check_record_every(args.record_every)
     if args.record is not None:
-        check_record_every(args.record_every)
         check_record_path(args.record)
 
 
