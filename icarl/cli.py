@@ -14,7 +14,7 @@ from icarl.errors import UserError
 
 COMMANDS = (
     "icarl.train", "icarl.reproduce", "icarl.calibrate", "icarl.fidelity", "icarl.robot_analog",
-    "hardware.emulator", "hardware.budget",
+    "icarl.render", "hardware.emulator", "hardware.budget",
 )
 
 

@@ -1,46 +1,78 @@
-"""Headless rendering (EGL, chosen by the code when ``MUJOCO_GL`` is unset):
-the top and chase cameras show the rig."""
+"""``icarl render``: decode the MP4 with OpenCV and check it against the episodes."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
+from pathlib import Path
 
+import cv2
 import numpy as np
+import pytest
 
-# Any sim import picks EGL before mujoco is imported.
-SCRIPT = """
-import sys
-from sim import kinematic
-import mujoco
-import numpy as np
-from icarl.robot import InitialConditions
+from icarl.cli import main
+from icarl.learner import Learner
+from icarl.render import RenderArgs, hold_frames, render
 from icarl.task import Task
-from sim.mujoco_config import MujocoConfig
-from sim.mujoco_rig import MujocoRig
-from sim.render import render_views
-with MujocoRig(Task.for_case(1), MujocoConfig()) as rig:
-    rig.reset(InitialConditions(0.2, 0.3))
-    frames = render_views(rig.physics)
-    rig.physics.data.qpos[1] += 0.5  # truck and trailer 0.5 m sideways
-    mujoco.mj_forward(rig.physics.model.ptr, rig.physics.data.ptr)
-    moved = render_views(rig.physics, cameras=("top",))["top"]
-np.savez(sys.argv[1], moved=moved, **frames)
-"""
+from icarl.train import TrainArgs, train
+from icarl.trial import run_trial
+from sim.kinematic import KinematicRig
 
 
-def test_frames_render_headless_and_show_the_rig(tmp_path):
-    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")}
-    path = tmp_path / "frames.npz"
-    subprocess.run([sys.executable, "-c", SCRIPT, str(path)], check=True, env=env, cwd=tmp_path, capture_output=True)
-    frames = np.load(path)
-    for name in ("top", "chase"):
-        frame = frames[name]
-        assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8
-        assert frame.std() > 5.0  # not blank
-    chase = frames["chase"].astype(int)
-    red = (chase[..., 0] > 150) & (chase[..., 1] < 100) & (chase[..., 2] < 100)  # the truck body
-    assert red.mean() > 0.01
-    changed = np.abs(frames["moved"].astype(int) - frames["top"].astype(int)).sum(axis=2) > 60
-    assert 20 < changed.sum() < 0.2 * changed.size  # the rig, and only the rig, moved
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("run")
+    train(TrainArgs(trials=20, out=out, progress=False, seed=2))
+    return out
+
+
+def decode(path: Path) -> list[np.ndarray]:
+    capture = cv2.VideoCapture(str(path))
+    frames = []
+    while True:
+        ok, frame = capture.read()
+        if not ok:
+            break
+        frames.append(frame)
+    capture.release()
+    return frames
+
+
+def test_video_has_one_frame_per_step_and_frames_change(run_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "ep.mp4"
+    results = render(RenderArgs(run=run_dir, out=out, episodes=2, seed=5, width=320, height=240))
+    # the same episodes, replayed independently with the frozen saved learner
+    learner = Learner.load(run_dir / "learner.npz")
+    learner.learning = False
+    task = Task.for_case(1, learner.config.task)
+    rng = np.random.default_rng(5)
+    rig = KinematicRig(task, learner.config.kinematic)
+    replay = [run_trial(rig, learner, task, task.sample_initial(rng)) for _ in range(2)]
+    assert [(r.outcome, r.steps) for r in results] == [(r.outcome, r.steps) for r in replay]
+
+    frames = decode(out)
+    assert len(frames) == sum(r.steps + 1 for r in results) + 2 * hold_frames(20.0)
+    assert all(f.shape == (240, 320, 3) for f in frames)
+    first, middle = frames[0].astype(int), frames[results[0].steps // 2].astype(int)
+    assert np.abs(first - middle).mean() > 0.5  # the rig moved
+    # the overlay (top-left) changes every step: the step counter
+    assert np.abs(frames[1][:40, :200].astype(int) - frames[2][:40, :200].astype(int)).sum() > 0
+    # the saved learner is untouched
+    assert Learner.load(run_dir / "learner.npz").trial == 20
+
+
+def test_render_cli_writes_default_path(run_dir: Path, capsys) -> None:
+    assert main(["render", str(run_dir), "--width", "160", "--height", "120"]) == 0
+    assert "1 episode(s) written to" in capsys.readouterr().out
+    frames = decode(run_dir / "episodes.mp4")
+    assert frames and frames[0].shape == (120, 160, 3)
+
+
+def test_render_without_learner_state_is_a_one_line_error(tmp_path: Path, capsys) -> None:
+    assert main(["render", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "has no learner state" in err and "Traceback" not in err
+    (tmp_path / "learner.npz").write_bytes(b"not a state")
+    assert main(["render", str(tmp_path)]) == 2
+    assert "is not a learner state" in capsys.readouterr().err
+    assert main(["render", str(tmp_path / "nope")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert not list(tmp_path.glob("*.mp4"))
