@@ -4,8 +4,9 @@ The spec leaves the schedules and constants open. This searches them with
 the sweep machinery of ``icarl reproduce``, **on case 1 only** and with **one
 parameter set per system for all sizes**:
 
-1. *Search.* ``--candidates`` parameter sets per system: the current
-   defaults, then random draws from :data:`SPACE`. Each runs case 1 at every
+1. *Search.* ``--candidates`` parameter sets per system: the starting
+   point (the field defaults of ``LearnerConfig``), then random draws from
+   :data:`SPACE`. Each runs case 1 at every
    size in ``--sizes`` for ``--runs`` runs and is scored by the mean
    absolute difference, in percentage points, between its ultimate success
    rates and the paper's Table 1 column for that system. (Not the RMS: it is
@@ -95,8 +96,10 @@ def draw(system: str, rng: np.random.Generator) -> dict[str, Any]:
 
 
 def to_config(system: str, params: dict[str, Any]) -> Config:
-    """The system's defaults with ``params`` (dotted keys) applied."""
-    config = Config.defaults(system)
+    """The starting point with ``params`` (dotted keys) applied. Not the
+    system's defaults: those are this search's result, and a rerun must
+    evaluate the same candidates."""
+    config = Config()
     params = dict(params)
     fraction = params.pop("learner.sigma.end_fraction", None)
     nested: dict[str, Any] = {}
@@ -113,8 +116,9 @@ def to_config(system: str, params: dict[str, Any]) -> Config:
     return config
 
 
-def current_params(system: str) -> dict[str, Any]:
-    config = Config.defaults(system)
+def start_params(system: str) -> dict[str, Any]:
+    """Candidate 0: the starting point's values of the system's search keys."""
+    config = Config()
     params: dict[str, Any] = {}
     for key in SPACE[system]:
         if key == "learner.sigma.end_fraction":
@@ -198,7 +202,7 @@ def calibrate(args: CalibrateArgs) -> dict[str, Evaluation]:
     chosen: dict[str, Evaluation] = {}
     for system in args.systems:
         rng = np.random.default_rng(np.random.SeedSequence([args.seed, SYSTEMS.index(system)]))
-        candidates = [current_params(system)] + [draw(system, rng) for _ in range(args.candidates - 1)]
+        candidates = [start_params(system)] + [draw(system, rng) for _ in range(args.candidates - 1)]
         search = [evaluate(args, system, k, "search", p, args.runs, args.seed) for k, p in enumerate(candidates)]
         best = sorted(search, key=lambda e: e.rank)[: args.confirm]
         # Fresh seeds for confirmation, so the choice is not fitted to the search's noise.

@@ -93,10 +93,37 @@ class LearnerConfig:
 
 
 def default_learner_config(system: str) -> LearnerConfig:
-    """The documented default set for ``system`` (see docs/calibration.md)."""
+    """The documented default set for ``system``: the choice of
+    ``icarl calibrate`` on case 1 (docs/calibration.md, whose
+    docs/calibration/best-SYSTEM.toml these equal; a test checks it). The
+    field defaults of :class:`LearnerConfig` are the search's starting point."""
     if system not in SYSTEMS:
         raise ConfigError(f"unknown system {system!r}: choose one of {', '.join(SYSTEMS)}")
-    return LearnerConfig()
+    return _CALIBRATED[system]()
+
+
+_CALIBRATED = {
+    # Candidate 26 of the search.
+    "baseline": lambda: LearnerConfig(
+        initial_output_weight=0.01,
+        eligibility_decay=0.9,
+        sigma=Schedule(0.1, 0.03, 1000.0),
+    ),
+    # Candidate 0: the starting point was the best set that keeps the claims.
+    "direct": lambda: LearnerConfig(),
+    # Candidate 7 of the search.
+    "indexed": lambda: LearnerConfig(
+        initial_input_weight=0.1,
+        initial_output_weight=0.1,
+        eligibility_decay=0.995,
+        gamma=2.0,
+        sigma=Schedule(0.01, 0.003, 300.0),
+        alpha=Schedule(0.3, 0.0, 100.0),
+        input_neighborhood=Schedule(2.0, 0.0, 300.0),
+        output_neighborhood=Schedule(3.0, 0.0, 100.0),
+        beta=Schedule(0.3, 0.05, 100.0),
+    ),
+}
 
 
 @dataclass

@@ -2,17 +2,24 @@
 
 import csv
 import tomllib
+from pathlib import Path
 
 import pytest
 
-from icarl.calibrate import SPACE, CalibrateArgs, calibrate, current_params, meets_claims, score, to_config
+from icarl.calibrate import SPACE, CalibrateArgs, calibrate, start_params, meets_claims, score, to_config
 from icarl.config import Config
 from icarl.report import PAPER_CASE1
 
 
-def test_current_params_reproduce_the_defaults():
+def test_start_params_are_the_starting_point():
     for system in SPACE:
-        assert to_config(system, current_params(system)) == Config.defaults(system)
+        assert to_config(system, start_params(system)) == Config()
+
+
+@pytest.mark.parametrize("system", ["baseline", "direct", "indexed"])
+def test_defaults_are_the_documented_calibration_choice(system):
+    best = Path(__file__).resolve().parent.parent / "docs" / "calibration" / f"best-{system}.toml"
+    assert Config.load(best, system) == Config.defaults(system)
 
 
 def test_to_config_applies_dotted_keys_and_sigma_fraction():
