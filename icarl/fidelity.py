@@ -22,12 +22,16 @@ conditions: success rates, mean trial lengths, and the fraction of trials
 whose outcome agrees.
 
 Writes ``fidelity.json`` and ``fidelity.png`` (trailer paths overlaid) into
-``--out``, atomically.
+``--out``, atomically. With ``--record PATH.rrd`` the closed-loop trials also
+go into a Rerun recording, both rigs overlaid in the world view in two
+colours (``world/kinematic/...``, ``world/mujoco/...``), trial k of one rig
+beside trial k of the other.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import dataclasses
 import math
@@ -39,6 +43,8 @@ import numpy as np
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
 from icarl.io import atomic_path, ensure_writable_dir, write_json
+from icarl.outline import BodyGeometry
+from icarl.recording import Recorder, Track, check_record_path
 from icarl.robot import InitialConditions, Outcome, Rig
 from icarl.run import setup
 from icarl.task import Case, Task
@@ -65,6 +71,7 @@ class FidelityArgs:
     position_tol: float = 1.0
     config: Path | None = None
     figure: bool = True
+    record: Path | None = None
 
 
 def steering_sequence(name: str, steps: int, angle: float, rng: np.random.Generator) -> np.ndarray:
@@ -180,11 +187,25 @@ def closed_loop(config: Config, args: FidelityArgs) -> dict:
     initials = task.sample_initials(initial_rng, args.trials)
     mc = copy.deepcopy(config)
     mc.mujoco.noise.enabled = False
-    results = {}
-    for name in ("kinematic", "mujoco"):
-        with make_rig(name, task, mc) as rig:
-            trials = [run_trial(rig, learner, task, InitialConditions(*row)) for row in initials]
-        results[name] = trials
+    names = ("kinematic", "mujoco")
+    results: dict[str, list] = {name: [] for name in names}
+    tracks = [Track(name) for name in names]
+    recorder = None
+    if args.record is not None:
+        recorder = Recorder(args.record, task, labels=names,
+                            geometry=BodyGeometry(wheelbase=config.kinematic.wheelbase),
+                            recording_id=f"fidelity-{args.system}-size{args.size}-case{args.case}-seed{args.seed}")
+    with contextlib.ExitStack() as stack:
+        rigs = [stack.enter_context(make_rig(name, task, mc)) for name in names]
+        if recorder is not None:
+            stack.enter_context(recorder)
+        for k, row in enumerate(initials):
+            for name, rig, track in zip(names, rigs, tracks):
+                track.clear()
+                hook = (lambda obs, track=track, rig=rig: track.record(obs, rig)) if recorder else None
+                results[name].append(run_trial(rig, learner, task, InitialConditions(*row), on_step=hook))
+            if recorder is not None:
+                recorder.log_world(k, tracks)  # both rigs overlaid, trial k
     out: dict = {"system": args.system, "size": args.size, "case": args.case, "train_trials": args.train_trials,
                  "trained_success_rate_last_100": trained_rate, "trials": args.trials}
     for name, trials in results.items():
@@ -241,6 +262,8 @@ def validate(args: FidelityArgs) -> None:
         raise UserError(f"--duration must be positive, got {args.duration}")
     if not (args.hitch_tol > 0 and args.position_tol > 0):
         raise UserError("--hitch-tol and --position-tol must be positive")
+    if args.record is not None:
+        check_record_path(args.record)
 
 
 def fidelity(args: FidelityArgs) -> dict:
@@ -284,6 +307,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--position-tol", type=float, default=d.position_tol, help=f"inches (default {d.position_tol})")
     p.add_argument("--config", type=Path, help="TOML file overriding the default config")
     p.add_argument("--no-figure", dest="figure", action="store_false", help="skip fidelity.png")
+    p.add_argument("--record", type=Path, metavar="PATH.rrd",
+                   help="write a Rerun recording of the closed-loop trials, both rigs overlaid (file sink only)")
     p.set_defaults(handler=lambda ns: run_command(
         FidelityArgs(**{k: getattr(ns, k) for k in FidelityArgs.__dataclass_fields__})))
 

@@ -83,3 +83,43 @@ def test_closed_loop_success_rates_agree_within_10_points(report):
 def test_bad_flags_exit_2(tmp_path, capsys):
     assert main(["fidelity", "--out", str(tmp_path), "--duration", "0"]) == 2
     assert "--duration" in capsys.readouterr().err
+
+
+def test_record_overlays_both_rigs_per_closed_loop_trial(tmp_path):
+    """``--record``: trial k of each rig under its own label, the kinematic
+    trailer path equal to the rig's states when the same frozen policy reruns."""
+    import numpy as np
+
+    from icarl.config import Config
+    from icarl.fast import run_fast
+    from icarl.recording import entity_paths, pose_row, read_entity
+    from icarl.robot import InitialConditions
+    from icarl.run import setup
+    from icarl.trial import run_trial
+    from sim.kinematic import KinematicRig
+
+    rrd = tmp_path / "fidelity.rrd"
+    args = FidelityArgs(out=tmp_path / "out", duration=0.5, trials=2, train_trials=30, figure=False, record=rrd)
+    fidelity(args)
+    paths = entity_paths(rrd)
+    for label in ("kinematic", "mujoco"):
+        assert {f"/world/{label}/truck", f"/world/{label}/trailer_path"} <= paths
+        assert sorted({row["trial"] for row in read_entity(rrd, f"/world/{label}/trailer_path")}) == [0, 1]
+
+    config = Config.defaults(args.system)
+    task, learner, rng = setup(args.system, args.size, args.case, config, args.seed)
+    run_fast(learner, task, task.sample_initials(rng, args.train_trials), config.kinematic)
+    learner.learning = False
+    last = task.sample_initials(rng, args.trials)[-1]
+    rig = KinematicRig(task, config.kinematic)
+    states = []
+    run_trial(rig, learner, task, InitialConditions(*last), on_step=lambda obs: states.append(pose_row(rig.pose())))
+    recorded = read_entity(rrd, "/world/kinematic/trailer_path")[-1]["LineStrips2D:strips"][0]
+    np.testing.assert_allclose(recorded, np.array(states)[:, 4:6], rtol=1e-6)
+
+
+def test_unwritable_record_path(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    r = main(["fidelity", "--out", str(tmp_path / "o"), "--record", str(blocker / "x.rrd"), "--trials", "1"])
+    assert r == 2
