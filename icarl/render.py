@@ -9,10 +9,9 @@ for half a second.
 
 **Frames.** A rig that can film itself provides them: any rig with a method
 ``render_frame(width, height) -> np.ndarray`` returning an RGB ``uint8``
-image of shape (height, width, 3) (see :class:`CameraRig`: the hook for the
-MuJoCo rig, which would render its camera under ``MUJOCO_GL=egl``). For any
-other rig, the kinematic
-one included, the frame is a top-down OpenCV drawing of :meth:`Rig.pose`:
+image of shape (height, width, 3) (:class:`CameraRig`): the MuJoCo rig
+films its ``top`` camera under ``MUJOCO_GL=egl``. For any other rig, the
+kinematic one included, the frame is a top-down OpenCV drawing of :meth:`Rig.pose`:
 grid every foot, goal and success circle, trailer path, trailer and truck
 outlines (``icarl.outline``), hitch point. x to the right, y up.
 

@@ -19,6 +19,8 @@ import sim.headless  # noqa: F401  (before dm_control)
 
 import math
 
+import numpy as np
+
 from dm_control.rl import control
 
 from icarl.config import ConfigError
@@ -47,6 +49,7 @@ class MujocoRig(Rig):
                 f"the control period ({period} s) must be a whole number of mujoco.timestep "
                 f"({self.physics.timestep()} s)")
         self.noise = SensorNoise(self.config.noise)
+        self._camera = None
         self._steps = 0
         self._outcome = Outcome.ABORTED  # no trial yet: stepping is an error
 
@@ -85,5 +88,17 @@ class MujocoRig(Rig):
     def pose(self) -> Pose:
         return self.physics.pose()
 
+    def render_frame(self, width: int, height: int) -> np.ndarray:
+        """The ``top`` camera's view now, RGB uint8 (height, width, 3): the
+        frames of ``icarl render`` on this rig."""
+        if self._camera is None:
+            from sim.render import Camera
+
+            self._camera = Camera(self.physics, "top")
+        return self._camera.frame(width, height)
+
     def close(self) -> None:
+        if self._camera is not None:
+            self._camera.close()
+            self._camera = None
         self.physics.free()

@@ -76,3 +76,23 @@ def test_render_without_learner_state_is_a_one_line_error(tmp_path: Path, capsys
     assert main(["render", str(tmp_path / "nope")]) == 2
     assert "does not exist" in capsys.readouterr().err
     assert not list(tmp_path.glob("*.mp4"))
+
+
+def test_mujoco_rig_films_its_camera(run_dir: Path, tmp_path: Path) -> None:
+    """``--rig mujoco``: frames come from the model's top camera (EGL), not
+    the OpenCV drawing, and show the rig moving."""
+    out = tmp_path / "mujoco.mp4"
+    results = render(RenderArgs(run=run_dir, out=out, episodes=1, seed=5, width=320, height=240, rig="mujoco"))
+    frames = decode(out)
+    assert len(frames) == results[0].steps + 1 + hold_frames(20.0)
+    assert all(f.shape == (240, 320, 3) for f in frames)
+    drawn = decode_first_kinematic_frame(run_dir, tmp_path)
+    assert np.abs(frames[0].astype(int) - drawn.astype(int)).mean() > 5  # a camera image, not the drawing
+    body = (slice(60, 240), slice(0, 320))  # below the overlay
+    assert np.abs(frames[0][body].astype(int) - frames[results[0].steps // 2][body].astype(int)).mean() > 0.5
+
+
+def decode_first_kinematic_frame(run_dir: Path, tmp_path: Path) -> np.ndarray:
+    out = tmp_path / "kin.mp4"
+    render(RenderArgs(run=run_dir, out=out, episodes=1, seed=5, width=320, height=240, rig="kinematic"))
+    return decode(out)[0]
