@@ -27,8 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -38,6 +36,7 @@ import numpy as np
 
 from icarl.config import Config
 from icarl.errors import UserError
+from icarl.io import atomic_path
 from icarl.learner import Learner
 from icarl.outline import BodyGeometry, outlines, pose_row
 from icarl.rigs import make_rig
@@ -213,42 +212,34 @@ def render(args: RenderArgs) -> list[TrialResult]:
                        task.config.goal_radius)
     rng = np.random.default_rng(args.seed)
     out = args.out_path()
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.stem}.", suffix=out.suffix or ".mp4")
-    os.close(fd)
-    writer = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), args.fps, (args.width, args.height))
     results: list[TrialResult] = []
-    try:
-        if not writer.isOpened():
-            raise UserError(f"OpenCV cannot write an MP4 video to {out}")
-        with rig:
-            for k in range(args.episodes):
-                path: list[tuple[float, float]] = []
-                frame: list[np.ndarray] = []
+    with atomic_path(out, suffix=out.suffix or ".mp4") as tmp:
+        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), args.fps, (args.width, args.height))
+        try:
+            if not writer.isOpened():
+                raise UserError(f"OpenCV cannot write an MP4 video to {out}")
+            with rig:
+                for k in range(args.episodes):
+                    path: list[tuple[float, float]] = []
+                    frame: list[np.ndarray] = []
 
-                def on_step(obs: Observation, k: int = k) -> None:
-                    pose = rig.pose()
-                    if obs.step == 0:
-                        view.fit(pose)
-                    path.append((pose.trailer_x, pose.trailer_y))
-                    if isinstance(rig, CameraRig):
-                        image = cv2.cvtColor(rig.render_frame(args.width, args.height), cv2.COLOR_RGB2BGR)
-                    else:
-                        image = view.draw(pose, np.array(path))
-                    frame[:] = [overlay(image, k + 1, args.episodes, obs)]
-                    writer.write(frame[0])
+                    def on_step(obs: Observation, k: int = k) -> None:
+                        pose = rig.pose()
+                        if obs.step == 0:
+                            view.fit(pose)
+                        path.append((pose.trailer_x, pose.trailer_y))
+                        if isinstance(rig, CameraRig):
+                            image = cv2.cvtColor(rig.render_frame(args.width, args.height), cv2.COLOR_RGB2BGR)
+                        else:
+                            image = view.draw(pose, np.array(path))
+                        frame[:] = [overlay(image, k + 1, args.episodes, obs)]
+                        writer.write(frame[0])
 
-                results.append(run_trial(rig, learner, task, task.sample_initial(rng), on_step=on_step))
-                for _ in range(hold_frames(args.fps)):
-                    writer.write(frame[0])
-        writer.release()
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp made it private; a video is for sharing
-        os.replace(tmp, out)
-    except BaseException:
-        writer.release()
-        Path(tmp).unlink(missing_ok=True)
-        raise
+                    results.append(run_trial(rig, learner, task, task.sample_initial(rng), on_step=on_step))
+                    for _ in range(hold_frames(args.fps)):
+                        writer.write(frame[0])
+        finally:
+            writer.release()
     return results
 
 

@@ -36,6 +36,10 @@ def test_train_writes_a_complete_run_directory(tmp_path, capsys):
     assert learner.trial == 30 and learner.system == "baseline"
     assert (out / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(out.glob("*.tmp")) and not list(out.glob(".*.tmp"))
+    umask = os.umask(0)
+    os.umask(umask)
+    for name in ("summary.json", "learner.npz", "learning_curve.png"):  # as a plain new file, not private
+        assert (out / name).stat().st_mode & 0o777 == 0o666 & ~umask
     printed = capsys.readouterr().out
     assert f"ultimate success rate: {summary['ultimate_success_rate']:.3f}" in printed
 
