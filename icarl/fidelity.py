@@ -40,13 +40,13 @@ from pathlib import Path
 
 import numpy as np
 
-from icarl.config import SYSTEMS, Config
+from icarl.config import Config
 from icarl.errors import UserError
 from icarl.io import atomic_path, ensure_writable_dir, write_json
 from icarl.outline import BodyGeometry
 from icarl.recording import Recorder, Track, check_record_path
 from icarl.robot import InitialConditions, Outcome, Rig
-from icarl.run import setup
+from icarl.run import check_run, setup
 from icarl.task import Case, Task
 from icarl.trial import run_trial
 
@@ -250,12 +250,7 @@ def figure(path: Path, traces: dict) -> None:
 
 
 def validate(args: FidelityArgs) -> None:
-    if args.system not in SYSTEMS:
-        raise UserError(f"unknown system {args.system!r}: choose one of {', '.join(SYSTEMS)}")
-    if args.case not in (1, 2):
-        raise UserError(f"unknown case {args.case}: choose 1 or 2")
-    if args.size < 2:
-        raise UserError(f"--size must be at least 2, got {args.size}")
+    check_run(args.system, args.size, args.case)
     if args.trials < 0 or args.train_trials < 1:
         raise UserError("--trials must be non-negative and --train-trials at least 1")
     if not args.duration > 0:

@@ -10,9 +10,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from icarl.config import Config
+from icarl.config import SYSTEMS, Config
+from icarl.errors import UserError
 from icarl.learner import Learner
 from icarl.task import Task
+
+
+def check_run(system: str, size: int, case: int) -> None:
+    """The command-line checks of a run's system, size and case."""
+    if system not in SYSTEMS:
+        raise UserError(f"unknown system {system!r}: choose one of {', '.join(SYSTEMS)}")
+    if case not in (1, 2):
+        raise UserError(f"unknown case {case}: choose 1 or 2")
+    if size < 2:
+        raise UserError(f"--size must be at least 2, got {size}")
 
 
 def setup(

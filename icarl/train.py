@@ -45,7 +45,7 @@ from icarl.plots import learning_curve
 from icarl.recording import Recorder, check_record_every, check_record_path, recording_id_for
 from icarl.rigs import make_rig
 from icarl.robot import Outcome, RigDisconnected
-from icarl.run import setup
+from icarl.run import check_run, setup
 from icarl.trial import run_trial
 
 CHECKPOINT_EVERY = 50
@@ -97,12 +97,7 @@ def _fields(ns: argparse.Namespace) -> dict:
 
 
 def validate(args: TrainArgs) -> None:
-    if args.system not in SYSTEMS:
-        raise UserError(f"unknown system {args.system!r}: choose one of {', '.join(SYSTEMS)}")
-    if args.case not in (1, 2):
-        raise UserError(f"unknown case {args.case}: choose 1 or 2")
-    if args.size < 2:
-        raise UserError(f"--size must be at least 2, got {args.size}")
+    check_run(args.system, args.size, args.case)
     if args.trials < 1:
         raise UserError(f"--trials must be at least 1, got {args.trials}")
     check_record_every(args.record_every)

@@ -4,7 +4,6 @@ is found as package data by an installed package."""
 
 from __future__ import annotations
 
-import math
 import os
 import subprocess
 import sys

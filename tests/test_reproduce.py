@@ -1,13 +1,10 @@
 """``icarl reproduce``: outputs, determinism, resume after a kill, bad input."""
 
 import csv
-import json
-import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -1,6 +1,5 @@
 """The spec's sanity facts (section 1), measured through the real rig and learner."""
 
-import math
 
 import numpy as np
 import pytest
