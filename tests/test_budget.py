@@ -6,7 +6,7 @@ import pytest
 
 from hardware.budget import NUMBERS, budget, embedded_config
 from icarl.cli import main
-from icarl.config import Config
+from icarl.config import Config, Schedule
 
 D = 2  # d_I
 
@@ -32,14 +32,18 @@ def test_bytes_match_spec_formulas(system, embedded, number):
 
 
 def test_operation_counts():
-    config = Config.defaults("indexed")  # W_in(0) = 2, W_out(0) = 1
+    config = Config.defaults("indexed")
+    config.learner.input_neighborhood = Schedule(2.0, 0.0, 100.0)  # W_in(0) = 2
+    config.learner.output_neighborhood = Schedule(1.0, 1.0, 100.0)  # W_out(0) = 1
     b = budget("indexed", 8, config)
     assert b.partition_ops_per_trial == 1000 * (2 * 8 + 2 * 5)
     # cooperation: 3x3 neighborhoods, clipped at the edges of the 8x8 grid
     assert b.cooperation_ops_per_trial == sum(
         (min(r + 1, 7) - max(r - 1, 0) + 1) * (min(c + 1, 7) - max(c - 1, 0) + 1) for r in range(8) for c in range(8))
     assert budget("baseline", 8, Config.defaults("baseline")).cooperation_ops_per_trial == 0
-    direct = budget("direct", 8, embedded_config(Config.defaults("direct")))
+    direct_config = Config.defaults("direct")
+    direct_config.learner.input_neighborhood = Schedule(2.0, 0.0, 100.0)
+    direct = budget("direct", 8, embedded_config(direct_config))
     assert direct.partition_ops_per_trial == 200 * (64 + 25)
 
 

@@ -2,7 +2,7 @@
 
 import pytest
 
-from icarl.config import Config, ConfigError, LearnerConfig, default_learner_config
+from icarl.config import Config, ConfigError, default_learner_config
 
 
 def write(tmp_path, text):
@@ -29,7 +29,7 @@ goal_radius = 2
     assert c.learner.eligibility_decay == 0.9
     assert c.learner.log_every == 5
     assert c.learner.sigma.start == 0.5
-    assert c.learner.sigma.end == LearnerConfig().sigma.end  # untouched
+    assert c.learner.sigma.end == default_learner_config("indexed").sigma.end  # untouched
     assert c.task.goal_radius == 2.0 and isinstance(c.task.goal_radius, float)
 
 
