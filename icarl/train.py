@@ -102,10 +102,10 @@ def validate(args: TrainArgs) -> None:
         raise UserError(f"--trials must be at least 1, got {args.trials}")
     check_record_every(args.record_every)
     if args.record is not None:
-        check_record_path(args.record)
         if args.rig.startswith("serial:"):
             # The recording's world view is ground truth, which protocol v1 does not carry.
             raise UserError("--record needs a rig that reports its ground-truth pose; a serial robot does not")
+        check_record_path(args.record)
 
 
 def train(args: TrainArgs) -> dict:
