@@ -236,11 +236,13 @@ class Recorder:
         geometry: BodyGeometry | None = None,
         record_every: int = 1,
         application_id: str = APPLICATION_ID,
+        world: bool = True,
     ) -> None:
         self.path = check_record_path(path)
         self.task = task
         self.learner = learner
         self.record_every = check_record_every(record_every)
+        self.world = world  # False for a rig without ground truth (a serial robot)
         self.labels = tuple(labels)
         self.trial = 0
         self.next_step = 0
@@ -273,7 +275,7 @@ class Recorder:
 
     def world_trial(self, trial: int) -> bool:
         """Whether trial ``trial`` keeps its world view (every Nth trial)."""
-        return trial % self.record_every == 0
+        return self.world and trial % self.record_every == 0
 
     def trial_hook(self, rig: Rig) -> StepHook:
         """The ``on_step`` hook for the next trial of ``icarl train``."""

@@ -102,9 +102,6 @@ def validate(args: TrainArgs) -> None:
         raise UserError(f"--trials must be at least 1, got {args.trials}")
     check_record_every(args.record_every)
     if args.record is not None:
-        if args.rig.startswith("serial:"):
-            # The recording's world view is ground truth, which protocol v1 does not carry.
-            raise UserError("--record needs a rig that reports its ground-truth pose; a serial robot does not")
         check_record_path(args.record)
 
 
@@ -134,7 +131,9 @@ def train(args: TrainArgs) -> dict:
     rig = make_rig(args.rig, task, config)
     recorder = None
     if args.record is not None:
+        # The world view is ground truth, which a serial robot (protocol v1) does not report.
         recorder = Recorder(args.record, task, learner=learner, record_every=args.record_every,
+                            world=not args.rig.startswith("serial:"),
                             geometry=BodyGeometry(wheelbase=config.kinematic.wheelbase),
                             recording_id=recording_id_for(args.system, args.size, args.case, args.seed, args.rig))
     started = time.perf_counter() - progress.elapsed_s
@@ -174,9 +173,9 @@ def train(args: TrainArgs) -> dict:
     elapsed = time.perf_counter() - started
     successes = np.array([o is Outcome.SUCCESS for o in outcomes], dtype=int)
     learner.save(out / "learner.npz")
+    name = "baseline" if args.system == "baseline" else f"{args.system} ICARL"
     learning_curve(out / "learning_curve.png", successes, np.array(lengths),
-                   title=f"{args.system} ICARL size {args.size}, case {args.case}, seed {args.seed}"
-                   if args.system != "baseline" else f"baseline size {args.size}, case {args.case}, seed {args.seed}")
+                   title=f"{name} size {args.size}, case {args.case}, seed {args.seed}")
     summary = {
         "ultimate_success_rate": ultimate_success_rate(successes),
         "system": args.system,

@@ -73,7 +73,6 @@ def test_default_run_learns_baseline(tmp_path):
     (["--trials", "-4"], "--trials must be at least 1"),
     (["--size", "many"], "invalid int value"),
     (["--bogus"], "unrecognized arguments"),
-    (["--rig", "serial:/dev/null", "--record", "/nonexistent-dir/x.rrd"], "--record needs a rig that reports its ground-truth pose"),
 ])
 def test_bad_input_one_line_exit_2(tmp_path, args, match):
     r = icarl("train", "--trials", "2", "--out", str(tmp_path / "x"), "--no-progress", *args)

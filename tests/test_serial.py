@@ -20,6 +20,7 @@ from hardware.serial_rig import SerialOptions, SerialRig, parse_rig_name
 from icarl.cli import main
 from icarl.config import Config
 from icarl.errors import UserError
+from icarl.recording import entity_paths, read_entity
 from icarl.robot import Outcome, RigDisconnected
 from icarl.run import setup
 from icarl.train import TrainArgs, train
@@ -217,10 +218,18 @@ def test_cli_emulate_and_train(tmp_path):
     try:
         line = proc.stdout.readline()
         assert line.startswith("icarl emulate: kinematic robot, case 1, on ") and "/dev/pts/" in line
+        rrd = tmp_path / "serial.rrd"
         code = main(["train", "--rig", f"serial:{link}", "--trials", "2", "--seed", str(SEED),
-                     "--out", str(tmp_path / "run"), "--no-progress"])
+                     "--out", str(tmp_path / "run"), "--no-progress", "--record", str(rrd)])
         assert code == 0
-        assert json.loads((tmp_path / "run" / "summary.json").read_text())["rig"] == f"serial:{link}"
+        summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+        assert summary["rig"] == f"serial:{link}"
+        # The robot reports no ground truth: readings, scalars and maps, no world view.
+        paths = entity_paths(rrd)
+        assert "/scalars/success" in paths
+        assert not read_entity(rrd, "/world/rig/trailer_path") and not read_entity(rrd, "/world/rig/truck")
+        lengths = [row["Scalars:scalars"][0] for row in read_entity(rrd, "/scalars/trial_length")]
+        assert lengths == summary["lengths"]
     finally:
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=10)
