@@ -128,7 +128,9 @@ def reproduce(args: ReproduceArgs) -> list[Path]:
     started = time.perf_counter()
     results = sweep(store, args.cells(), settings, args.workers, args.progress, desc="reproduce")
     elapsed = time.perf_counter() - started
-    written = write_report(args.out, [store.load(c) for c in store.stored_cells()])
+    # The report covers every cell on disk; those just run are already loaded.
+    loaded = {r.cell: r for r in results}
+    written = write_report(args.out, [loaded.get(c) or store.load(c) for c in store.stored_cells()])
     print(f"{len(results)} cells in {elapsed:.1f} s; wrote " + ", ".join(str(p) for p in written))
     return written
 
