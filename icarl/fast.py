@@ -44,10 +44,10 @@ def run_trials(
      steering_angle, wheelbase, trailer_length) = (
         task_values[0], task_values[1], task_values[2], task_values[3], task_values[4],
         task_values[5], task_values[6], task_values[7], task_values[8])
-    state = np.zeros(4)
+    state = np.zeros(kinematics.STATE_SIZE)
     # Bang-bang steering takes two values: their arc geometry is fixed.
-    left = kinematics.steering_geometry(steering_angle, speed, period, wheelbase, substeps)
-    right = kinematics.steering_geometry(-steering_angle, speed, period, wheelbase, substeps)
+    left = kinematics.steering_geometry(steering_angle, speed, period, wheelbase, trailer_length, substeps)
+    right = kinematics.steering_geometry(-steering_angle, speed, period, wheelbase, trailer_length, substeps)
     for k in range(initials.shape[0]):
         goal_x, goal_y = kinematics.place(
             state, initials[k, 0], initials[k, 1], start_distance, trailer_length
@@ -59,8 +59,8 @@ def run_trials(
             if outcome != _RUNNING:
                 break
             output, _ = act(p, w_hitch, w_goal, w_grid, v, e, e_time, log, steps, hitch, goal)
-            dth0, chord = left if bang_bang(output, steering_angle) > 0.0 else right
-            kinematics.advance(state, dth0, chord, speed, period, trailer_length, substeps)
+            geometry = left if bang_bang(output, steering_angle) > 0.0 else right
+            kinematics.advance(state, geometry, substeps)
             steps += 1
         learn(p, w_hitch, w_goal, w_grid, v, e, e_time, log, steps, outcome == _SUCCESS, first_trial + k)
         outcomes[k] = outcome

@@ -24,12 +24,19 @@ def chebyshev(a: int, b: int, size: int) -> int:
     return max(abs(a // size - b // size), abs(a % size - b % size))
 
 
+@step_kernel
+def neighborhood_box(center: int, size: int, width: int) -> tuple[int, int, int, int]:
+    """N_center = {u : D(center, u) <= width} as the rows r0..r1 and columns
+    c0..c1 (inclusive) of the grid that it covers: the Chebyshev ball, clipped
+    at the edges, is this box."""
+    row, col = center // size, center % size
+    return max(row - width, 0), min(row + width, size - 1), max(col - width, 0), min(col + width, size - 1)
+
+
 @kernel
 def neighborhood_2d(center: int, size: int, width: int) -> np.ndarray:
     """Flat indices of N_center = {u : D(center, u) <= width}, ascending."""
-    row, col = center // size, center % size
-    r0, r1 = max(row - width, 0), min(row + width, size - 1)
-    c0, c1 = max(col - width, 0), min(col + width, size - 1)
+    r0, r1, c0, c1 = neighborhood_box(center, size, width)
     out = np.empty((r1 - r0 + 1) * (c1 - c0 + 1), dtype=np.int64)
     n = 0
     for r in range(r0, r1 + 1):
@@ -121,11 +128,12 @@ def smooth(weights: np.ndarray, size: int, width: int, beta: float) -> None:
         return
     old = weights.copy()
     for i in range(weights.shape[0]):
-        hood = neighborhood_2d(i, size, width)
+        r0, r1, c0, c1 = neighborhood_box(i, size, width)
         total = 0.0
-        for n in hood:
-            total += old[n]
-        new = (1.0 - beta) * old[i] + beta * total / hood.shape[0]
+        for r in range(r0, r1 + 1):  # ascending flat index, as neighborhood_2d lists them
+            for c in range(c0, c1 + 1):
+                total += old[r * size + c]
+        new = (1.0 - beta) * old[i] + beta * total / ((r1 - r0 + 1) * (c1 - c0 + 1))
         if new == 0.0:
             new = math.copysign(2.2250738585072014e-308, old[i])
         weights[i] = new
@@ -143,17 +151,19 @@ def partition_update_1d(weights: np.ndarray, inputs: np.ndarray, count: int, wid
             weights[u] += rate * (x - weights[u])
 
 
-@kernel
+@step_kernel
 def partition_update_2d(
     weights: np.ndarray, size: int, inputs: np.ndarray, count: int, width: int, rate: float
 ) -> None:
     """The 2-D form of :func:`partition_update_1d` with the Chebyshev neighborhood."""
     for s in range(count):
         x0, x1 = inputs[s, 0], inputs[s, 1]
-        n = select_2d(weights, x0, x1)
-        for u in neighborhood_2d(n, size, width):
-            weights[u, 0] += rate * (x0 - weights[u, 0])
-            weights[u, 1] += rate * (x1 - weights[u, 1])
+        r0, r1, c0, c1 = neighborhood_box(select_2d(weights, x0, x1), size, width)
+        for r in range(r0, r1 + 1):
+            for c in range(c0, c1 + 1):
+                u = r * size + c
+                weights[u, 0] += rate * (x0 - weights[u, 0])
+                weights[u, 1] += rate * (x1 - weights[u, 1])
 
 
 @step_kernel

@@ -26,7 +26,8 @@ class KinematicConfig:
     trailer_length: float = 11.0
     """L1: hitch (on the truck's rear axle) to trailer axle."""
     substeps: int = 1
-    """RK4 sub-periods per control period (see ``sim.kinematics``)."""
+    """Sub-periods per control period. The integration is exact per
+    sub-period (see ``sim.kinematics``), so this changes only the rounding."""
 
 
 class KinematicRig(Rig):
@@ -37,7 +38,7 @@ class KinematicRig(Rig):
         self.config = config or KinematicConfig()
         if self.config.substeps < 1:
             raise ValueError("substeps must be at least 1")
-        self.state = np.zeros(4)
+        self.state = np.zeros(kinematics.STATE_SIZE)
         self.goal = (0.0, 0.0)
         self._steps = 0
         self._outcome = Outcome.ABORTED  # no trial yet: stepping is an error
@@ -73,5 +74,5 @@ class KinematicRig(Rig):
 
     def pose(self) -> Pose:
         rx, ry = kinematics.trailer_point(self.state, self.config.trailer_length)
-        x, y, th0, th1 = (float(v) for v in self.state)
-        return Pose(x, y, th0, th1, float(rx), float(ry), float(self.goal[0]), float(self.goal[1]))
+        x, y, th0 = (float(v) for v in self.state[:3])
+        return Pose(x, y, th0, th0 - float(kinematics.hitch(self.state)), float(rx), float(ry), float(self.goal[0]), float(self.goal[1]))

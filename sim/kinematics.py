@@ -5,25 +5,42 @@ step-by-step :class:`sim.kinematic.KinematicRig` calls them one period at a
 time from Python; the fast experiment path (``icarl.fast``) calls the same
 functions inside one compiled loop.
 
-State vector ``state = [x, y, th0, th1]``: truck rear-axle midpoint (which is
-also the hitch point), truck heading, trailer heading. Inches and radians.
+The equations (inches, radians; v signed, negative backs)::
 
     dx/dt   = v cos(th0)
     dy/dt   = v sin(th0)
     dth0/dt = (v / L0) tan(phi)
     dth1/dt = (v / L1) sin(th0 - th1)
 
-Integration per control period, with phi held constant over the period:
+(x, y) is the truck rear-axle midpoint, which is also the hitch point; th0
+and th1 are the truck and trailer headings and psi = th0 - th1 is the hitch
+angle.
 
-* the truck moves on an exact circular arc (th0 is linear in time, so x and y
-  have a closed form: :func:`steering_geometry`), and
-* the hitch angle psi = th0 - th1 then obeys an autonomous equation,
-  dpsi/dt = v tan(phi) / L0 - (v / L1) sin(psi), summed as a Taylor series
-  to order 6 (:func:`hitch_increment`), in ``substeps`` equal sub-periods.
+**Integration: exact per control period.** With phi held over a period:
 
-With one substep at the spec's 0.05 s and 5 in/s, the trailer reference
-point's error after 1000 steps of bang-bang steering is below 1e-6 in
-against 256 substeps (``tests/test_kinematics.py`` asserts it).
+* th0 is linear in time, so the truck drives a circular arc: its chord
+  has length v h sinc(dth0 / 2) and points along the heading half-way
+  through the turn (:func:`steering_geometry`);
+* psi obeys the autonomous equation dpsi/dt = a - b sin(psi), with
+  a = v tan(phi) / L0 and b = v / L1. With u = tan(psi / 2) this is the
+  Riccati equation du/dt = (a / 2)(1 + u^2) - b u, which is linear in
+  homogeneous form: u = q1 / q2 with dq/dt = M q,
+  M = [[-b/2, a/2], [-a/2, b/2]]. Over a period q is multiplied by the
+  constant matrix exp(h M) (closed form, since M^2 = (b^2 - a^2) / 4 I).
+
+Bang-bang steering takes two values, so each period is two fixed rotations
+of (cos th0, sin th0) and one fixed 2 x 2 product for q, with no
+trigonometric call; sensing (:func:`sense`) takes two arctangents and a square
+root. ``substeps`` splits a period into equal sub-periods of the same exact
+maps, which changes only the rounding (``tests/test_kinematics.py`` checks
+the maps against RK4 on the equations above).
+
+State vector (:data:`STATE_SIZE` entries)::
+
+    [x, y, th0, cos th0, sin th0, sin(psi / 2), cos(psi / 2)]
+
+The carried cosines and sines follow th0 by rotation and drift from it by
+rounding only; q is rescaled to unit length every sub-period.
 """
 
 from __future__ import annotations
@@ -33,11 +50,10 @@ import math
 import numpy as np
 from sim.jit import step_kernel
 
+STATE_SIZE = 7
+"""Entries of the state vector (see the module docstring)."""
 TWO_PI = 2.0 * math.pi
 _INV_TWO_PI = 1.0 / TWO_PI
-# Reciprocals for the Taylor recurrences: a product is several times cheaper
-# than a division on the critical path.
-_INV = (0.0, 1.0, 1.0 / 2.0, 1.0 / 3.0, 1.0 / 4.0, 1.0 / 5.0, 1.0 / 6.0)
 
 
 @step_kernel
@@ -49,71 +65,58 @@ def wrap(angle: float) -> float:
 
 @step_kernel
 def steering_geometry(
-    steering_angle: float, speed: float, period: float, wheelbase: float, substeps: int
-) -> tuple[float, float]:
-    """The truck's motion in one sub-period at a steering angle: the heading
-    change dth0 = v tan(phi) h / L0 and the chord of the arc it drives,
-    2 r sin(dth0 / 2) = v h sinc(dth0 / 2) (which holds as dth0 -> 0)."""
+    steering_angle: float, speed: float, period: float, wheelbase: float, trailer_length: float, substeps: int
+) -> tuple[float, float, float, float, float, float, float, float]:
+    """The exact maps of one sub-period at a steering angle:
+
+    (dth0, chord, cos(dth0 / 2), sin(dth0 / 2), e11, e12, e21, e22): the
+    truck's heading change dth0 = v tan(phi) h / L0, the chord of its arc
+    2 r sin(dth0 / 2) = v h sinc(dth0 / 2) (which holds as dth0 -> 0), the
+    half-turn rotation the chord points along, and the hitch's matrix
+    exp(h M) = c I + s M, where M^2 = d I, d = (b^2 - a^2) / 4, and
+    (c, s) = (cos(k h), sin(k h) / k) for d = -k^2 < 0,
+    (cosh(k h), sinh(k h) / k) for d = k^2 > 0 and (1, h) for d = 0.
+    """
     h = period / substeps
-    dth0 = speed * math.tan(steering_angle) / wheelbase * h
+    a = speed * math.tan(steering_angle) / wheelbase
+    b = speed / trailer_length
+    dth0 = a * h
     half = 0.5 * dth0
     chord = speed * h if half == 0.0 else speed * h * math.sin(half) / half
-    return dth0, chord
-
-
-@step_kernel
-def hitch_increment(hitch: float, turn_rate: float, trailer_rate: float, h: float) -> float:
-    """Change of the hitch angle psi = th0 - th1 over time ``h``.
-
-    With phi held, psi obeys the autonomous equation
-    dpsi/dt = turn_rate - trailer_rate sin(psi); this sums its Taylor series
-    to order 6, with the coefficients from the Taylor-mode recurrences of sin
-    and cos (s_k = sum_j j p_j c_{k-j} / k, c_k = -sum_j j p_j s_{k-j} / k).
-    One sin and one cos per period instead of RK4's four sines.
-    """
-    a = trailer_rate
-    s0, c0 = math.sin(hitch), math.cos(hitch)
-    p1 = turn_rate - a * s0
-    s1, c1 = p1 * c0, -p1 * s0
-    p2 = -a * s1 * _INV[2]
-    s2 = (p1 * c1 + 2.0 * p2 * c0) * _INV[2]
-    c2 = -(p1 * s1 + 2.0 * p2 * s0) * _INV[2]
-    p3 = -a * s2 * _INV[3]
-    s3 = (p1 * c2 + 2.0 * p2 * c1 + 3.0 * p3 * c0) * _INV[3]
-    c3 = -(p1 * s2 + 2.0 * p2 * s1 + 3.0 * p3 * s0) * _INV[3]
-    p4 = -a * s3 * _INV[4]
-    s4 = (p1 * c3 + 2.0 * p2 * c2 + 3.0 * p3 * c1 + 4.0 * p4 * c0) * _INV[4]
-    c4 = -(p1 * s3 + 2.0 * p2 * s2 + 3.0 * p3 * s1 + 4.0 * p4 * s0) * _INV[4]
-    p5 = -a * s4 * _INV[5]
-    s5 = (p1 * c4 + 2.0 * p2 * c3 + 3.0 * p3 * c2 + 4.0 * p4 * c1 + 5.0 * p5 * c0) * _INV[5]
-    p6 = -a * s5 * _INV[6]
-    return h * (p1 + h * (p2 + h * (p3 + h * (p4 + h * (p5 + h * p6)))))
+    d = 0.25 * (b * b - a * a)
+    if d < 0.0:
+        k = math.sqrt(-d)
+        c, s = math.cos(k * h), math.sin(k * h) / k
+    elif d > 0.0:
+        k = math.sqrt(d)
+        c, s = math.cosh(k * h), math.sinh(k * h) / k
+    else:
+        c, s = 1.0, h
+    return (dth0, chord, math.cos(half), math.sin(half),
+            c - 0.5 * b * s, 0.5 * a * s, -0.5 * a * s, c + 0.5 * b * s)
 
 
 @step_kernel
 def advance(
-    state: np.ndarray,
-    dth0: float,
-    chord: float,
-    speed: float,
-    period: float,
-    trailer_length: float,
-    substeps: int,
+    state: np.ndarray, geometry: tuple[float, float, float, float, float, float, float, float], substeps: int
 ) -> None:
     """Move ``state`` in place through one control period, steering held at
-    the angle whose :func:`steering_geometry` is (dth0, chord)."""
-    h = period / substeps
-    turn_rate = dth0 / h
-    trailer_rate = speed / trailer_length
-    x, y, th0, th1 = state[0], state[1], state[2], state[3]
+    the angle whose :func:`steering_geometry` is ``geometry``."""
+    dth0, chord, cos_half, sin_half, e11, e12, e21, e22 = geometry
+    x, y, th0, c0, s0, q1, q2 = state[0], state[1], state[2], state[3], state[4], state[5], state[6]
     for _ in range(substeps):
-        th0_mid = th0 + 0.5 * dth0
-        x += chord * math.cos(th0_mid)
-        y += chord * math.sin(th0_mid)
-        hitch = th0 - th1 + hitch_increment(th0 - th1, turn_rate, trailer_rate, h)
+        c_mid = c0 * cos_half - s0 * sin_half
+        s_mid = s0 * cos_half + c0 * sin_half
+        x += chord * c_mid
+        y += chord * s_mid
         th0 += dth0
-        th1 = th0 - hitch
-    state[0], state[1], state[2], state[3] = x, y, th0, th1
+        c0 = c_mid * cos_half - s_mid * sin_half
+        s0 = s_mid * cos_half + c_mid * sin_half
+        q1, q2 = e11 * q1 + e12 * q2, e21 * q1 + e22 * q2
+        scale = 1.0 / math.sqrt(q1 * q1 + q2 * q2)
+        q1 *= scale
+        q2 *= scale
+    state[0], state[1], state[2], state[3], state[4], state[5], state[6] = x, y, th0, c0, s0, q1, q2
 
 
 @step_kernel
@@ -128,30 +131,48 @@ def drive(
 ) -> None:
     """One control period at ``steering_angle``: :func:`steering_geometry`
     then :func:`advance`."""
-    dth0, chord = steering_geometry(steering_angle, speed, period, wheelbase, substeps)
-    advance(state, dth0, chord, speed, period, trailer_length, substeps)
+    advance(state, steering_geometry(steering_angle, speed, period, wheelbase, trailer_length, substeps), substeps)
+
+
+@step_kernel
+def hitch(state: np.ndarray) -> float:
+    """The hitch angle psi = th0 - th1, wrapped to (-pi, pi]."""
+    return wrap(2.0 * math.atan2(state[5], state[6]))
+
+
+@step_kernel
+def trailer_heading(state: np.ndarray) -> tuple[float, float]:
+    """cos and sin of the trailer heading th1 = th0 - psi, from the carried
+    cos th0, sin th0 and the double-angle forms of cos psi, sin psi."""
+    c0, s0, q1, q2 = state[3], state[4], state[5], state[6]
+    c_psi, s_psi = q2 * q2 - q1 * q1, 2.0 * q1 * q2
+    return c0 * c_psi + s0 * s_psi, s0 * c_psi - c0 * s_psi
 
 
 @step_kernel
 def trailer_point(state: np.ndarray, trailer_length: float) -> tuple[float, float]:
     """The trailer reference point: the trailer axle midpoint."""
-    return (
-        state[0] - trailer_length * math.cos(state[3]),
-        state[1] - trailer_length * math.sin(state[3]),
-    )
+    c1, s1 = trailer_heading(state)
+    return state[0] - trailer_length * c1, state[1] - trailer_length * s1
 
 
 @step_kernel
 def sense(
     state: np.ndarray, goal_x: float, goal_y: float, trailer_length: float
 ) -> tuple[float, float, float]:
-    """True (hitch_angle, goal_angle, goal_distance) of a state."""
-    rx, ry = trailer_point(state, trailer_length)
-    hitch_angle = wrap(state[2] - state[3])
-    bearing = math.atan2(goal_y - ry, goal_x - rx)
-    goal_angle = wrap(bearing - state[3] - math.pi)
-    dx, dy = goal_x - rx, goal_y - ry
-    return hitch_angle, goal_angle, math.sqrt(dx * dx + dy * dy)
+    """True (hitch_angle, goal_angle, goal_distance) of a state.
+
+    The goal angle is the bearing of the goal from the trailer reference
+    point, measured from the trailer's backing direction (th1 + pi): the
+    angle from (-cos th1, -sin th1) to the goal, by one arctangent of its
+    cross and dot products, in (-pi, pi]."""
+    c1, s1 = trailer_heading(state)
+    dx = goal_x - (state[0] - trailer_length * c1)
+    dy = goal_y - (state[1] - trailer_length * s1)
+    goal_angle = math.atan2(s1 * dx - c1 * dy, -(c1 * dx + s1 * dy))
+    if goal_angle == -math.pi:  # atan2's -0.0 side: keep wrap's (-pi, pi]
+        goal_angle = math.pi
+    return hitch(state), goal_angle, math.sqrt(dx * dx + dy * dy)
 
 
 @step_kernel
@@ -165,9 +186,14 @@ def place(
     """Set up a trial: trailer reference point at the origin, trailer heading
     0 (so it backs toward -x), truck at the given hitch angle, and return the
     goal placed ``start_distance`` away at the given goal angle."""
-    state[0] = trailer_length
-    state[1] = 0.0
-    state[2] = hitch_angle
-    state[3] = 0.0
+    set_pose(state, trailer_length, 0.0, hitch_angle, hitch_angle)
     direction = math.pi + goal_angle
     return start_distance * math.cos(direction), start_distance * math.sin(direction)
+
+
+@step_kernel
+def set_pose(state: np.ndarray, x: float, y: float, th0: float, hitch_angle: float) -> None:
+    """Fill ``state`` from a pose: hitch point (x, y), truck heading, hitch angle."""
+    state[0], state[1], state[2] = x, y, th0
+    state[3], state[4] = math.cos(th0), math.sin(th0)
+    state[5], state[6] = math.sin(0.5 * hitch_angle), math.cos(0.5 * hitch_angle)

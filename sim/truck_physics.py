@@ -236,7 +236,7 @@ class TruckPhysics(dm_mujoco.Physics):
         then is put exactly in the drawn pose, rolling at ``speed`` in/s with
         straight steering (the kinematic rig's motion at that instant), and
         the drive is set to hold that speed."""
-        state = np.zeros(4)
+        state = np.zeros(kinematics.STATE_SIZE)
         goal = kinematics.place(state, initial.hitch_angle, initial.goal_angle, start_distance,
                                 self.trailer_length())
         m, d = self.model.ptr, self.data.ptr
@@ -263,13 +263,14 @@ class TruckPhysics(dm_mujoco.Physics):
         eps = 1e-7
         ahead = state.copy()
         kinematics.drive(ahead, 0.0, speed, eps, self.wheelbase(), self.trailer_length(), 1)
-        dx, dy, dth0, dth1 = (ahead - state) / eps
+        dx, dy, dth0 = (ahead[:3] - state[:3]) / eps
+        dth1 = dth0 - (kinematics.hitch(ahead) - kinematics.hitch(state)) / eps
         d = self.data.ptr
         d.qvel[self._root_qvel:self._root_qvel + 3] = (dx * METRE_PER_INCH, dy * METRE_PER_INCH, 0.0)
         d.qvel[self._root_qvel + 5] = dth0  # free-joint angular velocity is in the body frame; z is yaw
         d.qvel[self._hitch_qvel] = dth0 - dth1
         v = speed * METRE_PER_INCH
-        trailer_axle = v * math.cos(state[2] - state[3])
+        trailer_axle = v * math.cos(kinematics.hitch(state))
         for dof, lateral, on_trailer in self._wheels:
             ground = trailer_axle - dth1 * lateral if on_trailer else v
             d.qvel[dof] = ground / self._rolling_radius_m
@@ -282,7 +283,7 @@ class TruckPhysics(dm_mujoco.Physics):
         d.qpos[self._root_qpos:self._root_qpos + 3] = (state[0] * METRE_PER_INCH, state[1] * METRE_PER_INCH, height)
         half = 0.5 * state[2]
         d.qpos[self._root_qpos + 3:self._root_qpos + 7] = (math.cos(half), 0.0, 0.0, math.sin(half))
-        d.qpos[self._hitch_qpos] = state[2] - state[3]
+        d.qpos[self._hitch_qpos] = kinematics.hitch(state)
         d.qvel[:] = 0.0
         d.act[:] = 0.0
 

@@ -28,11 +28,22 @@ def test_straight_backing_reaches_goal_in_expected_steps():
     assert rig.pose().goal_distance == pytest.approx(3.0, abs=1e-9)
 
 
+def _state(x: float, y: float, th0: float, th1: float) -> np.ndarray:
+    state = np.zeros(kinematics.STATE_SIZE)
+    kinematics.set_pose(state, x, y, th0, th0 - th1)
+    return state
+
+
+def _pose(state: np.ndarray) -> np.ndarray:
+    """(x, y, th0, th1) of a state."""
+    return np.array([state[0], state[1], state[2], state[2] - kinematics.hitch(state)])
+
+
 def _hitch_after(hitch0: float, phi: float, speed: float, seconds: float) -> float:
-    state = np.array([L1, 0.0, hitch0, 0.0])
+    state = _state(L1, 0.0, hitch0, 0.0)
     for _ in range(round(seconds / 0.05)):
         kinematics.drive(state, phi, speed, 0.05, L0, L1, 1)
-    return kinematics.wrap(state[2] - state[3])
+    return kinematics.hitch(state)
 
 
 def test_forward_hitch_converges_to_on_axle_steady_state():
@@ -58,39 +69,52 @@ def test_backing_diverges_from_the_steady_state():
         assert forward < abs(offset) / 4
 
 
-def test_integration_error_against_a_much_finer_step():
+def test_substeps_change_only_the_rounding():
+    """The maps are exact per period, so 256 sub-periods of them agree with
+    one period to rounding after 1000 bang-bang steps; the carried cos/sin
+    of th0 stay those of th0."""
     rng = np.random.default_rng(0)
     phis = rng.choice([-1.0, 1.0], 1000) * math.radians(45)
 
     def trajectory(substeps):
-        state = np.array([L1, 0.0, 0.1, 0.0])
+        state = _state(L1, 0.0, 0.1, 0.0)
         points = []
         for phi in phis:
             kinematics.drive(state, phi, -5.0, 0.05, L0, L1, substeps)
-            points.append(kinematics.trailer_point(state, L1) + (state[3],))
+            points.append(kinematics.trailer_point(state, L1) + (_pose(state)[3],))
+            drift = np.abs(state[3:5] - [math.cos(state[2]), math.sin(state[2])]).max()
+            assert drift < (1e-13 if substeps == 1 else 1e-10)
         return np.array(points)
 
     coarse, fine = trajectory(1), trajectory(256)
-    # The bound stated in sim/kinematics.py: below 1e-6 in after 1000 steps.
-    assert np.abs(coarse[:, :2] - fine[:, :2]).max() < 1e-6
-    assert np.abs(coarse[:, 2] - fine[:, 2]).max() < 1e-7
+    # Backing amplifies rounding; the stated bound is 1e-8 in and 1e-9 rad.
+    assert np.abs(coarse[:, :2] - fine[:, :2]).max() < 1e-8
+    assert np.abs(coarse[:, 2] - fine[:, 2]).max() < 1e-9
 
 
-def test_exact_arc_matches_the_differential_equations():
-    """The closed-form truck arc agrees with RK4 on all four equations."""
-    state = np.array([L1, 0.0, 0.3, -0.2])
-    kinematics.drive(state, math.radians(45), -5.0, 0.05, L0, L1, 1)
+# Steering angles on both sides of atan(L0 / L1) = 32.47 deg, where the
+# hitch matrix switches from cos/sin to cosh/sinh, and straight.
+@pytest.mark.parametrize("phi_deg", [45.0, -45.0, 20.0, math.degrees(math.atan(L0 / L1)), 0.0])
+@pytest.mark.parametrize("v", [-5.0, 5.0])
+def test_exact_maps_match_the_differential_equations(phi_deg, v):
+    """The closed-form truck arc and hitch map agree with fine RK4 on all
+    four equations over 2 s."""
+    phi = math.radians(phi_deg)
+    state = _state(L1, 0.0, 0.3, -0.2)
+    for _ in range(40):
+        kinematics.drive(state, phi, v, 0.05, L0, L1, 1)
+    pose = _pose(state)
 
-    def f(s, phi=math.radians(45), v=-5.0):
+    def f(s):
         return np.array([v * math.cos(s[2]), v * math.sin(s[2]), v / L0 * math.tan(phi),
                          v / L1 * math.sin(s[2] - s[3])])
 
     s = np.array([L1, 0.0, 0.3, -0.2])
-    h = 0.05 / 1000
-    for _ in range(1000):
+    h = 2.0 / 4000
+    for _ in range(4000):
         k1 = f(s); k2 = f(s + h / 2 * k1); k3 = f(s + h / 2 * k2); k4 = f(s + h * k3)
         s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    np.testing.assert_allclose(state, s, atol=1e-10)
+    np.testing.assert_allclose(pose, s, atol=1e-10)
 
 
 @pytest.mark.parametrize("case", [1, 2])
