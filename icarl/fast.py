@@ -10,7 +10,7 @@ identical (``tests/test_fast.py``).
 from __future__ import annotations
 
 import numpy as np
-from sim.jit import kernel
+from sim.jit import step_kernel
 
 from icarl.learner import Learner, Params, act, learn
 from icarl.task import Task, bang_bang, judge
@@ -21,8 +21,9 @@ _RUNNING = 0
 _SUCCESS = 1
 
 
-@kernel
+@step_kernel
 def run_trials(
+    state: np.ndarray,
     p: Params,
     w_hitch: np.ndarray,
     w_goal: np.ndarray,
@@ -39,12 +40,14 @@ def run_trials(
     outcomes: np.ndarray,
     lengths: np.ndarray,
 ) -> None:
-    """Run ``len(initials)`` trials; write each outcome code and length."""
+    """Run ``len(initials)`` trials; write each outcome code and length.
+    ``state`` is the rig's state vector (scratch). Compiled without numba's
+    reference counting, like every kernel it calls, so that ``act`` inlines
+    into this loop with no per-step bookkeeping."""
     (goal_radius, hitch_limit, goal_limit, start_distance, speed, period,
      steering_angle, wheelbase, trailer_length) = (
         task_values[0], task_values[1], task_values[2], task_values[3], task_values[4],
         task_values[5], task_values[6], task_values[7], task_values[8])
-    state = np.zeros(kinematics.STATE_SIZE)
     # Bang-bang steering takes two values: their arc geometry is fixed.
     left = kinematics.steering_geometry(steering_angle, speed, period, wheelbase, trailer_length, substeps)
     right = kinematics.steering_geometry(-steering_angle, speed, period, wheelbase, trailer_length, substeps)
@@ -86,7 +89,7 @@ def run_fast(
     outcomes = np.zeros(n, dtype=np.int64)
     lengths = np.zeros(n, dtype=np.int64)
     run_trials(
-        learner.params, *learner.arrays(), learner.trial, np.ascontiguousarray(initials, dtype=np.float64),
+        np.zeros(kinematics.STATE_SIZE), learner.params, *learner.arrays(), learner.trial, np.ascontiguousarray(initials, dtype=np.float64),
         values, tc.max_steps, kc.substeps, outcomes, lengths,
     )
     learner.trial += n

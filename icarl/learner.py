@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from sim.jit import kernel, step_kernel
+from sim.jit import inline_step_kernel, kernel, step_kernel
 
 from icarl import network
 from icarl.config import SYSTEMS, Config, ConfigError
@@ -94,7 +94,7 @@ def select_many(
     return out
 
 
-@step_kernel
+@inline_step_kernel
 def act(
     p: Params,
     w_hitch: np.ndarray,
@@ -120,7 +120,7 @@ def act(
     return v[k], k
 
 
-@kernel
+@step_kernel
 def learn(
     p: Params,
     w_hitch: np.ndarray,
@@ -135,7 +135,8 @@ def learn(
     trial: int,
 ) -> None:
     """End of trial ``trial`` (0-based) after ``steps`` steps: output update,
-    cooperation, partition learning; then clear the eligibilities."""
+    cooperation, partition learning; then clear the eligibilities (which the
+    cooperation step uses as scratch space once the output update is done)."""
     network.settle(e, e_time, steps, p.decay)
     signal = 1.0 if success else -1.0
     sigma = network.schedule(p.sigma_start, p.sigma_end, p.sigma_tau, trial)
@@ -143,7 +144,7 @@ def learn(
     if p.system != BASELINE:
         beta = network.schedule(p.beta_start, p.beta_end, p.beta_tau, trial)
         width = network.width_schedule(p.wout_start, p.wout_end, p.wout_tau, trial)
-        network.smooth(v, p.size, width, beta)
+        network.smooth(v, p.size, width, beta, e)  # the eligibilities are spent: e is scratch
         if not success:
             count = min((steps + p.log_every - 1) // p.log_every, log.shape[0])
             if count > 0:

@@ -33,8 +33,18 @@ FULL_RUNS = 100
 TRIALS = 500
 
 
+def warm_up_interface() -> None:
+    """One interface-path trial per system, so that numba's compile (or cache
+    load) of the kernels it calls from Python is not timed."""
+    for system in SYSTEMS:
+        config = Config.defaults(system)
+        task, learner, rng = setup(system, 8, 1, config, 0)
+        run_trial(KinematicRig(task, config.kinematic), learner, task, task.sample_initial(rng))
+
+
 def per_core_rates(trials_fast: int, trials_interface: int) -> tuple[float, float]:
     """Steps per CPU second, fast and interface path, over the three systems."""
+    warm_up_interface()
     fast_steps = fast_time = slow_steps = slow_time = 0.0
     for system in SYSTEMS:
         for case in (1, 2):

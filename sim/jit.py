@@ -41,3 +41,10 @@ Compiled without numba's reference counting: with it, passing the learner's
 arrays costs each call about 50-75 ns of atomic increments and decrements,
 three times the arithmetic (measured with a loop of ``icarl.learner.act``:
 85 ns with, 20 ns without)."""
+
+inline_step_kernel = njit(cache=True, _nrt=False, inline="always")
+"""A :data:`step_kernel` that numba inlines into every compiled caller, for
+the per-step kernels that take many arguments (``icarl.learner.act`` takes the
+learner's constants and seven arrays): as a call, moving them costs about
+17 ns a step, a fifth of the fast path's whole step (measured by inlining
+``act``'s body by hand in the fast path's loop)."""

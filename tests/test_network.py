@@ -41,6 +41,21 @@ def test_select_2d_nearest_with_lowest_tie_break():
     assert network.select_2d(w, 2.0, 2.0) == 3
 
 
+@pytest.mark.parametrize("size", [2, 3, 4, 7, 8, 10])
+def test_select_2d_is_the_first_nearest_of_a_plain_scan(size):
+    """The two-lane scan picks what the first minimum of all distances picks,
+    on odd and even neuron counts, with ties on a coarse lattice."""
+    rng = np.random.default_rng(size)
+    for coarse in (False, True):
+        w = rng.uniform(-1, 1, (size * size, 2))
+        inputs = rng.uniform(-1.2, 1.2, (500, 2))
+        if coarse:  # many exact ties
+            w, inputs = np.round(w * 2) / 2, np.round(inputs * 4) / 4
+        for x0, x1 in inputs:
+            d = (w[:, 0] - x0) ** 2 + (w[:, 1] - x1) ** 2
+            assert network.select_2d(w, x0, x1) == int(np.argmin(d))
+
+
 def test_eligibility_fire_and_decay_match_the_per_step_rule():
     rng = np.random.default_rng(1)
     n, steps, inc, delta = 6, 300, 1.0, 0.97
@@ -89,16 +104,16 @@ def test_smoothing_with_neighborhood_mean():
     size = 3
     v = np.arange(1.0, 10.0)  # 3x3 grid, 1..9
     out = v.copy()
-    network.smooth(out, size, 1, 0.5)
+    network.smooth(out, size, 1, 0.5, np.empty(9))
     for i in range(9):
         hood = [u for u in range(9) if network.chebyshev(i, u, size) <= 1]
         want = 0.5 * v[i] + 0.5 * v[hood].mean()
         assert out[i] == pytest.approx(want)
     same = v.copy()
-    network.smooth(same, size, 1, 0.0)
+    network.smooth(same, size, 1, 0.0, np.empty(9))
     np.testing.assert_array_equal(same, v)
     full = v.copy()
-    network.smooth(full, size, 2, 1.0)
+    network.smooth(full, size, 2, 1.0, np.empty(9))
     np.testing.assert_allclose(full, np.full(9, 5.0))
 
 
