@@ -1,6 +1,6 @@
 """The kinematic rig: spec section 1's equations behind the robot interface.
 
-Dynamics: ``sim.kinematics`` (exact truck arc, Taylor series for the hitch). Readings are the
+Dynamics: ``sim.kinematics`` (exact per control period). Readings are the
 true hitch and goal angles (no noise). Start, action and termination follow
 the :class:`icarl.task.Task` the rig is built for; see ``icarl.robot`` for the
 contract.
