@@ -3,7 +3,8 @@
 Usage: python scripts/bench_mujoco.py [--trials N] [--seconds S]
 
 * physics: raw ``mujoco.mj_step`` on the rig's model while it backs with
-  bang-bang steering (what one control period costs inside MuJoCo);
+  bang-bang steering, restarted when the hitch passes the task's limit (what
+  one control period of a trial costs inside MuJoCo);
 * rig: ``MujocoRig.step`` control periods per second (servo, sensors, noise,
   judging), and the real-time factor (simulated s per wall s);
 * train: ``icarl train --rig mujoco`` for ``--trials`` trials (indexed size 8,
@@ -42,16 +43,22 @@ def main() -> None:
     period = task.config.control_period
     angle = task.steering_angle
 
-    # Physics alone: the rig's own model and data, stepped in C.
+    # Physics alone: the rig's own model and data, stepped in C. The servo
+    # setpoint swings between the steering limits, as in bang-bang trials, and
+    # a "trial" ends where a real one would fail, at the task's hitch limit:
+    # past it the hitch runs into its 120 deg stop, whose limit constraint is
+    # extra solver work that no trial ever pays.
     m, d = rig.physics.model.ptr, rig.physics.data.ptr
+    hitch = int(m.jnt_qposadr[m.joint("hitch").id])
     rig.reset(InitialConditions(0.0, 0.0))
     steps, started, cpu = 0, time.perf_counter(), time.process_time()
     while time.perf_counter() - started < args.seconds:
         for k in range(200):
-            # the servo setpoint swings between the steering limits, as in bang-bang trials
             d.ctrl[0] = rig.physics.slew_rate if (k // 10) % 2 else -rig.physics.slew_rate
             mujoco.mj_step(m, d, nstep=rig.substeps)
             steps += rig.substeps
+            if abs(d.qpos[hitch]) > task.hitch_limit:
+                break
         rig.reset(InitialConditions(0.0, 0.0))
     wall, cpu = time.perf_counter() - started, time.process_time() - cpu
     print(f"physics: {steps / wall:,.0f} mj_step/s wall, {steps / cpu:,.0f} per CPU s (timestep "
