@@ -1,6 +1,7 @@
 """The ``icarl`` command. Each subcommand lives in its own module, which
 provides ``add_parser(subparsers)`` and sets a ``handler`` returning the exit
-status."""
+status. Only the module of the command being run is imported: the others
+bring in MuJoCo, dm_control, rerun and OpenCV, which take about 1.5 s."""
 
 from __future__ import annotations
 
@@ -12,10 +13,18 @@ from icarl import __version__
 from icarl.config import ConfigError
 from icarl.errors import UserError
 
-COMMANDS = (
-    "icarl.train", "icarl.reproduce", "icarl.calibrate", "icarl.fidelity", "icarl.robot_analog",
-    "icarl.render", "hardware.emulator", "hardware.budget",
-)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "train": ("icarl.train", "train one learner for one run"),
+    "reproduce": ("icarl.reproduce", "run the paper's sweep"),
+    "calibrate": ("icarl.calibrate", "search the default schedules on case 1"),
+    "fidelity": ("icarl.fidelity", "compare the MuJoCo rig with the kinematic rig"),
+    "robot-analog": ("icarl.robot_analog", "the spec's physical-robot analog on the MuJoCo rig"),
+    "render": ("icarl.render", "write an MP4 of episodes of a trained learner"),
+    "emulate": ("hardware.emulator", "serve a simulated robot over a pseudo-terminal"),
+    "budget": ("hardware.budget", "on-board memory and operations per system and size"),
+}
+"""Command name -> (module, the one-line help ``icarl --help`` lists; the
+module's own parser must use the same, which a test checks)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -25,17 +34,29 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser with ``command``'s full subparser (every command's if
+    ``None``); each other command gets a placeholder with its one-line help,
+    so that its module is not imported."""
     parser = _Parser(prog="icarl", description="ICARL truck-and-trailer testbed")
     parser.add_argument("--version", action="version", version=f"icarl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
-    for name in COMMANDS:
-        importlib.import_module(name).add_parser(sub)
+    for name, (module, summary) in COMMANDS.items():
+        if command is None or name == command:
+            importlib.import_module(module).add_parser(sub)
+        else:
+            sub.add_parser(name, help=summary)
     return parser
 
 
+def _command(argv: list[str]) -> str:
+    """The command named on the line: its first word that is not an option."""
+    return next((word for word in argv if not word.startswith("-")), "")
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(_command(argv))
     ns = parser.parse_args(argv)
     try:
         return int(ns.handler(ns) or 0)

@@ -114,3 +114,25 @@ def test_interrupted_run_leaves_no_summary(tmp_path):
     proc.wait(timeout=60)
     assert proc.returncode == 130
     assert not (out / "summary.json").exists()
+
+
+def test_each_command_lists_the_help_its_own_parser_uses():
+    from icarl.cli import COMMANDS, build_parser
+
+    sub = next(a for a in build_parser(None)._actions if a.dest == "command")
+    listed = {action.dest: action.help for action in sub._choices_actions}
+    assert listed == {name: summary for name, (_, summary) in COMMANDS.items()}
+
+
+def test_help_and_usage_errors_import_no_simulator():
+    """Only the named command's module is imported: ``icarl --help`` and a
+    usage error of one command leave MuJoCo, rerun and OpenCV unloaded
+    (``budget`` needs none of them)."""
+    probe = ("import sys\nfrom icarl.cli import main\n"
+             "for argv in (['--help'], ['budget', '--bogus'], []):\n"
+             "    try:\n        main(argv)\n    except SystemExit as exit:\n        assert exit.code in (0, 2), exit.code\n"
+             "print(sorted(m for m in ('mujoco', 'rerun', 'cv2', 'dm_control') if m in sys.modules))\n")
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]"
+    assert "budget" in proc.stdout and "unrecognized arguments: --bogus" in proc.stderr
