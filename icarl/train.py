@@ -4,7 +4,9 @@ Trains a fresh learner for ``--trials`` trials through the robot interface,
 then writes a run directory:
 
 * ``summary.json``: system, size, case, rig, trials, seed,
-  ``ultimate_success_rate``, per-trial outcome and length, the full config;
+  ``ultimate_success_rate`` (over the last 50 completed trials: an aborted
+  trial is left out), per-trial outcome and length, the number ``aborted``,
+  the full config;
 * ``learner.npz``: the final learner state (``icarl.learner.Learner.load``);
 * ``learning_curve.png``: rolling success rate and trial lengths.
 
@@ -39,7 +41,7 @@ from icarl import __version__, checkpoint
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
 from icarl.io import ensure_writable_dir, write_json
-from icarl.metrics import ULTIMATE_WINDOW, ultimate_success_rate
+from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success_rate
 from icarl.outline import BodyGeometry
 from icarl.plots import learning_curve
 from icarl.recording import Recorder, check_record_every, check_record_path, recording_id_for
@@ -163,9 +165,9 @@ def train(args: TrainArgs) -> dict:
                 lengths.append(result.steps)
                 if len(outcomes) % every == 0 and len(outcomes) < args.trials:
                     save_checkpoint(initial_rng.bit_generator.state)
-                recent = outcomes[-ULTIMATE_WINDOW:]
-                rate = sum(o is Outcome.SUCCESS for o in recent) / len(recent)
-                bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={rate:.2f}")
+                completed = completed_successes(outcomes)
+                if completed.size:
+                    bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={ultimate_success_rate(completed):.2f}")
                 bar.update()
     except RigDisconnected as err:
         raise UserError(f"{err}; {len(outcomes)} finished trials and the learner saved in {out}; "
@@ -176,8 +178,9 @@ def train(args: TrainArgs) -> dict:
     name = "baseline" if args.system == "baseline" else f"{args.system} ICARL"
     learning_curve(out / "learning_curve.png", successes, np.array(lengths),
                    title=f"{name} size {args.size}, case {args.case}, seed {args.seed}")
+    completed = completed_successes(outcomes)
     summary = {
-        "ultimate_success_rate": ultimate_success_rate(successes),
+        "ultimate_success_rate": ultimate_success_rate(completed),
         "system": args.system,
         "size": args.size,
         "case": args.case,
@@ -187,6 +190,7 @@ def train(args: TrainArgs) -> dict:
         "outcomes": [o.name.lower() for o in outcomes],
         "successes": successes.tolist(),
         "lengths": lengths,
+        "aborted": len(outcomes) - completed.size,
         "elapsed_s": round(elapsed, 3),
         "version": __version__,
         "config": config.to_dict(),
@@ -207,6 +211,9 @@ def run_identity(args: TrainArgs, config: Config) -> dict:
 
 def run_command(args: TrainArgs) -> int:
     summary = train(args)
-    print(f"ultimate success rate: {summary['ultimate_success_rate']:.3f} "
-          f"(last {min(ULTIMATE_WINDOW, args.trials)} of {args.trials} trials); run written to {args.run_dir()}")
+    completed = args.trials - summary["aborted"]
+    over = f"last {min(ULTIMATE_WINDOW, completed)} of {args.trials} trials"
+    if summary["aborted"]:
+        over = f"last {min(ULTIMATE_WINDOW, completed)} of {completed} completed trials; {summary['aborted']} aborted"
+    print(f"ultimate success rate: {summary['ultimate_success_rate']:.3f} ({over}); run written to {args.run_dir()}")
     return 0

@@ -28,7 +28,7 @@ def test_train_writes_a_complete_run_directory(tmp_path, capsys):
         assert key in summary
     assert (summary["system"], summary["size"], summary["case"], summary["trials"], summary["seed"]) == \
         ("baseline", 4, 1, 30, 3)
-    assert len(summary["outcomes"]) == len(summary["lengths"]) == 30
+    assert len(summary["outcomes"]) == len(summary["lengths"]) == 30 and summary["aborted"] == 0
     assert summary["ultimate_success_rate"] == pytest.approx(np.mean(summary["successes"][-50:]))
     assert set(summary["outcomes"]) <= {"success", "failure"}
     learner = Learner.load(out / "learner.npz")
