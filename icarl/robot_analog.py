@@ -8,8 +8,8 @@ generator is seeded from ``mujoco.noise.seed`` in every run.
 
 Each run is an ``icarl train`` run written to ``OUT/SYSTEM/run-K/``; a run
 whose ``summary.json`` exists is reused, so an interrupted experiment resumes
-where it stopped (a run made with other settings or another config is an
-error, not reused; the model file's contents are not compared). Then the success rate is averaged over each block of 10
+where it stopped (a run made with other settings, another config or another
+model file, by its contents, is an error, not reused). Then the success rate is averaged over each block of 10
 trials and over the runs, and per block a two-tailed two-sample t test
 (Student's, equal variances, ``scipy.stats.ttest_ind``; significant at
 p < 0.05) compares the systems.
@@ -49,6 +49,15 @@ class AnalogArgs:
     progress: bool = True
 
 
+def _model_digest(rig: str, config: Config) -> str | None:
+    """What ``icarl train`` records as ``model_sha256`` for this rig."""
+    if rig != "mujoco":
+        return None
+    from sim.truck_physics import model_digest
+
+    return model_digest(config.mujoco.model)
+
+
 def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
     """Successes, shape (runs, trials), per system; reuses finished runs."""
     out: dict[str, np.ndarray] = {}
@@ -63,12 +72,14 @@ def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
                     summary = json.loads(summary_path.read_text())
                 except (OSError, json.JSONDecodeError):
                     summary = None  # unreadable: run it again
-                expected = json.loads(json.dumps(Config.load(args.config, system).to_dict()))
+                config = Config.load(args.config, system)
+                expected = json.loads(json.dumps(config.to_dict()))
                 if summary is not None and (summary.get("trials") != args.trials or summary.get("size") != args.size
                                             or summary.get("seed") != args.seed + k or summary.get("rig") != args.rig
-                                            or summary.get("config") != expected):
-                    raise UserError(f"{summary_path} is from a different experiment (trials, size, seed, rig "
-                                    "or config differ); choose another --out")
+                                            or summary.get("config") != expected
+                                            or summary.get("model_sha256") != _model_digest(args.rig, config)):
+                    raise UserError(f"{summary_path} is from a different experiment (trials, size, seed, rig, "
+                                    "config or model file differ); choose another --out")
             if summary is None:
                 summary = train(TrainArgs(system=system, size=args.size, case=1, trials=args.trials,
                                           seed=args.seed + k, rig=args.rig, config=args.config,

@@ -195,6 +195,8 @@ def train(args: TrainArgs) -> dict:
         "version": __version__,
         "config": config.to_dict(),
     }
+    if "model_sha256" in identity:
+        summary["model_sha256"] = identity["model_sha256"]
     if progress.resumes:
         summary["resumes"] = progress.resumes
     write_json(out / "summary.json", summary)
@@ -204,9 +206,15 @@ def train(args: TrainArgs) -> dict:
 
 def run_identity(args: TrainArgs, config: Config) -> dict:
     """What a checkpoint must agree on to be resumed by this command (the
-    rig's kind, not its port: a robot may come back on another device)."""
-    return {"system": args.system, "size": args.size, "case": args.case, "seed": args.seed,
-            "trials": args.trials, "rig": args.rig.split(":", 1)[0], "config": config.to_dict()}
+    rig's kind, not its port: a robot may come back on another device; on
+    the MuJoCo rig, the model file's contents as well as its name)."""
+    identity = {"system": args.system, "size": args.size, "case": args.case, "seed": args.seed,
+                "trials": args.trials, "rig": args.rig.split(":", 1)[0], "config": config.to_dict()}
+    if args.rig == "mujoco":
+        from sim.truck_physics import model_digest
+
+        identity["model_sha256"] = model_digest(config.mujoco.model)
+    return identity
 
 
 def run_command(args: TrainArgs) -> int:

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import sim.headless  # noqa: F401  (before mujoco and dm_control)
 
+import hashlib
 import math
 from pathlib import Path
 
@@ -64,6 +65,17 @@ class ModelError(UserError):
 def packaged_model() -> Path:
     """The model shipped in the ``sim.models`` package."""
     return models.path(MODEL_FILE)
+
+
+def model_digest(path: str | Path = "") -> str | None:
+    """SHA-256 of the MJCF file at ``path`` (default: the packaged one), so
+    that a run made with one model is not resumed or reused with an edited
+    one; ``None`` if the file cannot be read (loading it reports why). Files
+    the MJCF includes are not hashed: the packaged model includes none."""
+    try:
+        return hashlib.sha256(Path(path or packaged_model()).read_bytes()).hexdigest()
+    except OSError:
+        return None
 
 
 def missing_names(model: mujoco.MjModel) -> list[str]:

@@ -45,3 +45,21 @@ def test_short_experiment_runs_and_resumes(tmp_path):
     assert main(["robot-analog", "--out", str(tmp_path), "--runs", "2", "--trials", "10", "--no-progress",
                  "--config", str(other)]) == 2
     assert main(["robot-analog", "--out", str(tmp_path / "x"), "--runs", "1"]) == 2
+
+
+def test_a_run_made_with_another_model_file_is_not_reused(tmp_path, capsys):
+    from sim.truck_physics import packaged_model
+
+    model = tmp_path / "model.xml"
+    model.write_text(packaged_model().read_text())
+    config = tmp_path / "model.toml"
+    config.write_text(f'[mujoco]\nmodel = "{model}"\n')
+    argv = ["robot-analog", "--out", str(tmp_path / "out"), "--runs", "2", "--trials", "10", "--no-progress",
+            "--config", str(config)]
+    assert main(argv) == 0
+    assert main(argv) == 0  # same file: reused
+    # the same path, edited: its runs are not mixed with new ones
+    model.write_text(model.read_text().replace('<mujoco model="truck_trailer">', '<mujoco model="edited">'))
+    capsys.readouterr()
+    assert main(argv) == 2
+    assert "model file differ" in capsys.readouterr().err
