@@ -89,8 +89,8 @@ def run_fast(
     outcomes = np.zeros(n, dtype=np.int64)
     lengths = np.zeros(n, dtype=np.int64)
     run_trials(
-        np.zeros(kinematics.STATE_SIZE), learner.params, *learner.arrays(), learner.trial, np.ascontiguousarray(initials, dtype=np.float64),
-        values, tc.max_steps, kc.substeps, outcomes, lengths,
+        np.zeros(kinematics.STATE_SIZE), learner.params, *learner.arrays(), learner.trial,
+        np.ascontiguousarray(initials, dtype=np.float64), values, tc.max_steps, kc.substeps, outcomes, lengths,
     )
     learner.trial += n
     return outcomes, lengths

@@ -67,8 +67,8 @@ def select_2d(weights: np.ndarray, x0: float, x1: float) -> int:
     Two running minima, over the even and the odd neurons, merged at the end
     (the smaller distance, the lower index on a tie), and kept with selects
     instead of branches: a branch per neuron mispredicts at every new minimum,
-    and one chain of selects waits on itself. At size 8 this takes about 53 ns
-    instead of 72 for the plain scan (random inputs, this project's machine)."""
+    and one chain of selects waits on itself (``tests/test_network.py``
+    checks the result against the first minimum of a plain scan)."""
     n = weights.shape[0]
     a, b = weights[0, 0] - x0, weights[0, 1] - x1
     d0, k0 = a * a + b * b, 0

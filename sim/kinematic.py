@@ -75,4 +75,5 @@ class KinematicRig(Rig):
     def pose(self) -> Pose:
         rx, ry = kinematics.trailer_point(self.state, self.config.trailer_length)
         x, y, th0 = (float(v) for v in self.state[:3])
-        return Pose(x, y, th0, th0 - float(kinematics.hitch(self.state)), float(rx), float(ry), float(self.goal[0]), float(self.goal[1]))
+        th1 = th0 - float(kinematics.hitch(self.state))
+        return Pose(x, y, th0, th1, float(rx), float(ry), float(self.goal[0]), float(self.goal[1]))

@@ -176,6 +176,14 @@ def sense(
 
 
 @step_kernel
+def set_pose(state: np.ndarray, x: float, y: float, th0: float, hitch_angle: float) -> None:
+    """Fill ``state`` from a pose: hitch point (x, y), truck heading, hitch angle."""
+    state[0], state[1], state[2] = x, y, th0
+    state[3], state[4] = math.cos(th0), math.sin(th0)
+    state[5], state[6] = math.sin(0.5 * hitch_angle), math.cos(0.5 * hitch_angle)
+
+
+@step_kernel
 def place(
     state: np.ndarray,
     hitch_angle: float,
@@ -189,11 +197,3 @@ def place(
     set_pose(state, trailer_length, 0.0, hitch_angle, hitch_angle)
     direction = math.pi + goal_angle
     return start_distance * math.cos(direction), start_distance * math.sin(direction)
-
-
-@step_kernel
-def set_pose(state: np.ndarray, x: float, y: float, th0: float, hitch_angle: float) -> None:
-    """Fill ``state`` from a pose: hitch point (x, y), truck heading, hitch angle."""
-    state[0], state[1], state[2] = x, y, th0
-    state[3], state[4] = math.cos(th0), math.sin(th0)
-    state[5], state[6] = math.sin(0.5 * hitch_angle), math.cos(0.5 * hitch_angle)
