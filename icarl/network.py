@@ -64,8 +64,9 @@ def select_2d(weights: np.ndarray, x0: float, x1: float) -> int:
     """The neuron whose 2-vector weight is nearest (x0, x1) in the Euclidean
     norm; ties go to the lowest coordinate (row first, then column).
 
-    Two running minima, over the even and the odd neurons, merged at the end
-    (the smaller distance, the lower index on a tie), and kept with selects
+    Two running minima, over alternate neurons (0, 1, 3, 5, ... and 2, 4,
+    6, ...), merged at the end (the smaller distance, the lower index on a
+    tie), and kept with selects
     instead of branches: a branch per neuron mispredicts at every new minimum,
     and one chain of selects waits on itself (``tests/test_network.py``
     checks the result against the first minimum of a plain scan)."""

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from icarl import NUMERICS
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.io import atomic_path, ensure_writable_dir, write_json
@@ -73,13 +74,20 @@ def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
                 except (OSError, json.JSONDecodeError):
                     summary = None  # unreadable: run it again
                 config = Config.load(args.config, system)
-                expected = json.loads(json.dumps(config.to_dict()))
-                if summary is not None and (summary.get("trials") != args.trials or summary.get("size") != args.size
-                                            or summary.get("seed") != args.seed + k or summary.get("rig") != args.rig
-                                            or summary.get("config") != expected
-                                            or summary.get("model_sha256") != _model_digest(args.rig, config)):
-                    raise UserError(f"{summary_path} is from a different experiment (trials, size, seed, rig, "
-                                    "config or model file differ); choose another --out")
+                if summary is not None:
+                    wanted = {
+                        "trials": (summary.get("trials"), args.trials),
+                        "size": (summary.get("size"), args.size),
+                        "seed": (summary.get("seed"), args.seed + k),
+                        "rig": (summary.get("rig"), args.rig),
+                        "config": (summary.get("config"), json.loads(json.dumps(config.to_dict()))),
+                        "model file": (summary.get("model_sha256"), _model_digest(args.rig, config)),
+                        "numerics version": (summary.get("numerics", 1), NUMERICS),
+                    }
+                    differ = [name for name, (got, want) in wanted.items() if got != want]
+                    if differ:
+                        raise UserError(f"{summary_path} is from a different experiment ({', '.join(differ)} "
+                                        "differ); choose another --out")
             if summary is None:
                 summary = train(TrainArgs(system=system, size=args.size, case=1, trials=args.trials,
                                           seed=args.seed + k, rig=args.rig, config=args.config,

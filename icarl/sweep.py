@@ -21,6 +21,7 @@ from typing import Callable, Iterable, Iterator
 import numpy as np
 from tqdm import tqdm
 
+from icarl import NUMERICS
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.fast import run_fast
@@ -166,6 +167,10 @@ class SweepStore:
             raise UserError(f"cannot write to output directory {self.root}: {err.strerror or err}") from None
         stored = self.load_settings()
         if stored is not None:
+            numerics = json.loads((self.root / "sweep.json").read_text()).get("numerics", 1)
+            if numerics != NUMERICS:
+                raise UserError(f"{self.root} holds a sweep made by numerics version {numerics}, not {NUMERICS} "
+                                "(the results of this version differ): use another --out rather than mix sweeps")
             for name in ("runs", "trials", "seed"):
                 if getattr(stored, name) != getattr(settings, name):
                     raise UserError(
@@ -179,7 +184,7 @@ class SweepStore:
                                 {**stored.configs, **settings.configs})
         try:
             write_json(self.root / "sweep.json", {
-                "runs": settings.runs, "trials": settings.trials, "seed": settings.seed,
+                "numerics": NUMERICS, "runs": settings.runs, "trials": settings.trials, "seed": settings.seed,
                 "configs": {s: c.to_dict() for s, c in sorted(settings.configs.items())},
             })
         except OSError as err:

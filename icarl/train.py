@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from icarl import __version__, checkpoint
+from icarl import NUMERICS, __version__, checkpoint
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
 from icarl.io import ensure_writable_dir, write_json
@@ -180,7 +180,8 @@ def train(args: TrainArgs) -> dict:
                    title=f"{name} size {args.size}, case {args.case}, seed {args.seed}")
     completed = completed_successes(outcomes)
     summary = {
-        "ultimate_success_rate": ultimate_success_rate(completed),
+        # None (JSON null) when every trial was aborted: there is no rate
+        "ultimate_success_rate": ultimate_success_rate(completed) if completed.size else None,
         "system": args.system,
         "size": args.size,
         "case": args.case,
@@ -193,6 +194,7 @@ def train(args: TrainArgs) -> dict:
         "aborted": len(outcomes) - completed.size,
         "elapsed_s": round(elapsed, 3),
         "version": __version__,
+        "numerics": NUMERICS,
         "config": config.to_dict(),
     }
     if "model_sha256" in identity:
@@ -209,7 +211,8 @@ def run_identity(args: TrainArgs, config: Config) -> dict:
     rig's kind, not its port: a robot may come back on another device; on
     the MuJoCo rig, the model file's contents as well as its name)."""
     identity = {"system": args.system, "size": args.size, "case": args.case, "seed": args.seed,
-                "trials": args.trials, "rig": args.rig.split(":", 1)[0], "config": config.to_dict()}
+                "trials": args.trials, "rig": args.rig.split(":", 1)[0], "config": config.to_dict(),
+                "numerics": NUMERICS}
     if args.rig == "mujoco":
         from sim.truck_physics import model_digest
 
@@ -223,5 +226,7 @@ def run_command(args: TrainArgs) -> int:
     over = f"last {min(ULTIMATE_WINDOW, completed)} of {args.trials} trials"
     if summary["aborted"]:
         over = f"last {min(ULTIMATE_WINDOW, completed)} of {completed} completed trials; {summary['aborted']} aborted"
-    print(f"ultimate success rate: {summary['ultimate_success_rate']:.3f} ({over}); run written to {args.run_dir()}")
+    rate = summary["ultimate_success_rate"]
+    shown = "none, every trial was aborted" if rate is None else f"{rate:.3f} ({over})"
+    print(f"ultimate success rate: {shown}; run written to {args.run_dir()}")
     return 0

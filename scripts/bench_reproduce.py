@@ -5,7 +5,7 @@ Prints:
 1. rig-steps per second on one core for the compiled fast path
    (``icarl.fast.run_fast``) and for the step-by-step interface path
    (``KinematicRig`` + ``Learner.act`` + ``run_trial``), on the same runs, and
-   their ratio;
+   their ratio; and the fast path's ns per step of each system and case;
 2. the wall time of a fixed slice of the default sweep: every one of its 54
    cells with ``--slice-runs`` runs instead of 100, on ``--workers`` processes;
 3. the projected time of the full default sweep (100 runs per cell) on this
@@ -42,10 +42,12 @@ def warm_up_interface() -> None:
         run_trial(KinematicRig(task, config.kinematic), learner, task, task.sample_initial(rng))
 
 
-def per_core_rates(trials_fast: int, trials_interface: int) -> tuple[float, float]:
-    """Steps per CPU second, fast and interface path, over the three systems."""
+def per_core_rates(trials_fast: int, trials_interface: int) -> tuple[float, float, dict[tuple[str, int], float]]:
+    """Steps per CPU second, fast and interface path, over the three systems
+    at size 8 in both cases; and the fast path's ns per step of each."""
     warm_up_interface()
     fast_steps = fast_time = slow_steps = slow_time = 0.0
+    each = {}
     for system in SYSTEMS:
         for case in (1, 2):
             config = Config.defaults(system)
@@ -53,8 +55,10 @@ def per_core_rates(trials_fast: int, trials_interface: int) -> tuple[float, floa
             initials = task.sample_initials(rng, trials_fast)
             t = time.process_time()
             _, lengths = run_fast(learner, task, initials, config.kinematic)
-            fast_time += time.process_time() - t
+            spent = time.process_time() - t
+            fast_time += spent
             fast_steps += lengths.sum()
+            each[system, case] = 1e9 * spent / lengths.sum()
 
             task, learner, rng = setup(system, 8, case, config, 1)
             rig = KinematicRig(task, config.kinematic)
@@ -62,7 +66,7 @@ def per_core_rates(trials_fast: int, trials_interface: int) -> tuple[float, floa
             for _ in range(trials_interface):
                 slow_steps += run_trial(rig, learner, task, task.sample_initial(rng)).steps
             slow_time += time.process_time() - t
-    return fast_steps / fast_time, slow_steps / slow_time
+    return fast_steps / fast_time, slow_steps / slow_time, each
 
 
 def sweep_slice(runs: int, workers: int) -> tuple[float, int]:
@@ -85,7 +89,9 @@ def main() -> None:
 
     warm_up()
     print(f"machine: {os.cpu_count()} CPUs, {args.workers} workers")
-    fast, slow = per_core_rates(args.trials_fast, args.trials_interface)
+    fast, slow, each = per_core_rates(args.trials_fast, args.trials_interface)
+    for (system, case), ns in each.items():
+        print(f"  fast path, {system} size 8 case {case}: {ns:5.0f} ns/step")
     print(f"fast path:      {fast / 1e6:8.2f} M rig-steps/s per core ({1e9 / fast:6.0f} ns/step)")
     print(f"interface path: {slow / 1e6:8.4f} M rig-steps/s per core ({1e9 / slow:6.0f} ns/step)")
     print(f"ratio:          {fast / slow:8.0f}x")

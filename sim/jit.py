@@ -45,6 +45,7 @@ three times the arithmetic (measured with a loop of ``icarl.learner.act``:
 inline_step_kernel = njit(cache=True, _nrt=False, inline="always")
 """A :data:`step_kernel` that numba inlines into every compiled caller, for
 the per-step kernels that take many arguments (``icarl.learner.act`` takes the
-learner's constants and seven arrays): as a call, moving them costs about
-17 ns a step, a fifth of the fast path's whole step (measured by inlining
-``act``'s body by hand in the fast path's loop)."""
+learner's 23 constants and seven arrays, which a call must move every step).
+Inlining pays only in a caller compiled without reference counting too
+(``icarl.fast.run_trials``): in one with it, the inlined body's arrays are
+counted, which costs more than the call saved."""

@@ -28,12 +28,16 @@ angle.
   M = [[-b/2, a/2], [-a/2, b/2]]. Over a period q is multiplied by the
   constant matrix exp(h M) (closed form, since M^2 = (b^2 - a^2) / 4 I).
 
-Bang-bang steering takes two values, so each period is two fixed rotations
-of (cos th0, sin th0) and one fixed 2 x 2 product for q, with no
-trigonometric call; sensing (:func:`sense`) takes two arctangents and a square
-root. ``substeps`` splits a period into equal sub-periods of the same exact
-maps, which changes only the rounding (``tests/test_kinematics.py`` checks
-the maps against RK4 on the equations above).
+Bang-bang steering takes two values, so the fast path computes their maps
+once per run (:func:`steering_geometry`) and then each period is two fixed
+rotations of (cos th0, sin th0) and one fixed 2 x 2 product for q, with no
+trigonometric call (the step-by-step rig, :func:`drive`, recomputes the map
+of its steering angle every period); sensing (:func:`sense`) takes two
+arctangents and a square root. ``substeps`` splits a period into equal
+sub-periods of the same exact maps, which changes only the rounding:
+``tests/test_kinematics.py`` asserts that one and 256 sub-periods agree
+within 1e-8 in and 1e-9 rad after 1000 bang-bang periods, and checks the
+maps against fine RK4 on the equations above within 1e-10.
 
 State vector (:data:`STATE_SIZE` entries)::
 

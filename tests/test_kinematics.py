@@ -87,7 +87,7 @@ def test_substeps_change_only_the_rounding():
         return np.array(points)
 
     coarse, fine = trajectory(1), trajectory(256)
-    # Backing amplifies rounding; the stated bound is 1e-8 in and 1e-9 rad.
+    # Backing amplifies rounding; the bound stated in sim/kinematics.py.
     assert np.abs(coarse[:, :2] - fine[:, :2]).max() < 1e-8
     assert np.abs(coarse[:, 2] - fine[:, 2]).max() < 1e-9
 

@@ -1,6 +1,7 @@
 """``icarl reproduce``: outputs, determinism, resume after a kill, bad input."""
 
 import csv
+import json
 import signal
 import subprocess
 import sys
@@ -131,6 +132,12 @@ def test_refuses_to_mix_sweeps(tmp_path):
     longer = [*SMALL[:-1], "31"]  # --trials 31
     r = icarl("reproduce", *longer, "--out", str(out), "--no-progress")
     assert r.returncode == 2 and "trials=30, not 31" in r.stderr and "use another --out" in r.stderr
+    # a sweep made before the numbers changed (its sweep.json has no or an older numerics version)
+    settings = json.loads((out / "sweep.json").read_text())
+    del settings["numerics"]
+    (out / "sweep.json").write_text(json.dumps(settings))
+    r = icarl("reproduce", *SMALL, "--out", str(out), "--no-progress")
+    assert r.returncode == 2 and "numerics version 1" in r.stderr and "use another --out" in r.stderr
 
 
 def test_corrupt_cell_file_is_named(tmp_path):

@@ -62,4 +62,4 @@ def test_a_run_made_with_another_model_file_is_not_reused(tmp_path, capsys):
     model.write_text(model.read_text().replace('<mujoco model="truck_trailer">', '<mujoco model="edited">'))
     capsys.readouterr()
     assert main(argv) == 2
-    assert "model file differ" in capsys.readouterr().err
+    assert "(model file differ)" in capsys.readouterr().err
