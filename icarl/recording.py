@@ -44,6 +44,13 @@ map and the input trajectory are kept for every trial.
 is killed, the writer finishes what it was sent and closes the file; if both
 are killed, the file still reads back up to the last flushed trial (it lacks
 only the footer index that a clean close writes).
+
+**Resume.** A resumed ``icarl train --record`` keeps what was recorded: the
+old file is set aside as ``PATH.before-resume``, the new recording starts
+with its temporal data for the trials the checkpoint holds (later trials
+are run again), and the set-aside file is removed once that copy is flushed
+(:class:`Resume`). If the run dies before then, the next resume starts again
+from the set-aside file.
 """
 
 from __future__ import annotations
@@ -59,6 +66,7 @@ from typing import Sequence
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import rerun as rr
 import rerun.blueprint as rrb
 
@@ -121,6 +129,30 @@ def check_record_path(path: str | Path) -> Path:
     except OSError as err:
         raise UserError(f"--record {path}: cannot write: {err.strerror or err}") from None
     return path
+
+
+@dataclass(frozen=True)
+class Resume:
+    """Where a resumed run's recording picks up: the file of the earlier
+    recording (``None``: nothing to carry over), and the run's finished
+    trials: their successes (1/0) and the observations each took (steps + 1)."""
+
+    previous: str | None
+    successes: tuple[int, ...]
+    observations: tuple[int, ...]
+
+    @classmethod
+    def set_aside(cls, path: Path, outcomes: Sequence[Outcome], lengths: Sequence[int]) -> "Resume":
+        """Move ``path``'s recording aside (unless an earlier resume that died
+        already did) and describe the finished trials."""
+        previous = path.with_name(path.name + ".before-resume")
+        if not previous.exists():
+            if path.exists() and path.stat().st_size > 0:
+                path.replace(previous)
+            else:
+                previous = None
+        return cls(None if previous is None else str(previous),
+                   tuple(int(o is Outcome.SUCCESS) for o in outcomes), tuple(n + 1 for n in lengths))
 
 
 def check_record_every(every: int) -> int:
@@ -237,6 +269,7 @@ class Recorder:
         record_every: int = 1,
         application_id: str = APPLICATION_ID,
         world: bool = True,
+        resume: Resume | None = None,
     ) -> None:
         self.path = check_record_path(path)
         self.task = task
@@ -244,8 +277,8 @@ class Recorder:
         self.record_every = check_record_every(record_every)
         self.world = world  # False for a rig without ground truth (a serial robot)
         self.labels = tuple(labels)
-        self.trial = 0
-        self.next_step = 0
+        self.trial = 0 if resume is None else len(resume.successes)
+        self.next_step = 0 if resume is None else sum(resume.observations)
         self._track = Track(self.labels[0])
         self._world_trial = True
         self._eligibility_sum = math.nan
@@ -253,7 +286,7 @@ class Recorder:
             path=str(self.path), application_id=application_id, recording_id=recording_id, labels=self.labels,
             geometry=geometry or BodyGeometry(), goal_radius=task.config.goal_radius,
             control_period=task.config.control_period, start_distance=task.config.start_distance,
-            learner=None if learner is None else _learner_shape(learner),
+            learner=None if learner is None else _learner_shape(learner), resume=resume,
         )
         # A fresh interpreter, not multiprocessing: forking a process with
         # threads is unsafe, and multiprocessing's spawn re-runs the caller's
@@ -400,6 +433,7 @@ class _WriterSetup:
     control_period: float
     start_distance: float
     learner: dict | None
+    resume: Resume | None = None
 
 
 def _writer_main(read_fd: int, write_fd: int) -> None:
@@ -451,6 +485,28 @@ class _Writer:
         self.stream.save(setup.path, default_blueprint=blueprint(self.labels, setup.learner is not None,
                                                                  setup.start_distance))
         self._log_static()
+        if setup.resume is not None:
+            self.successes = list(setup.resume.successes)
+            if setup.resume.previous is not None:
+                self._carry(Path(setup.resume.previous), len(setup.resume.successes))
+
+    def _carry(self, previous: Path, trials: int) -> None:
+        """Copy the temporal data of trials ``0..trials-1`` from an earlier
+        recording of this run (its static data is logged afresh), flush, and
+        remove the earlier file: the copy now holds it."""
+        chunks = []
+        for chunk in rr.chunk.RrdReader(previous).stream().to_chunks():
+            if chunk.is_static or "trial" not in chunk.timeline_names:
+                continue
+            batch = chunk.to_record_batch()
+            kept = batch.filter(pc.less(batch.column("trial"), trials))
+            if kept.num_rows == batch.num_rows:
+                chunks.append(chunk)
+            elif kept.num_rows:
+                chunks.extend(rr.chunk.Chunk.from_record_batch(kept, entity_path=chunk.entity_path))
+        self.stream.send_chunks(chunks)
+        self.stream.flush()
+        previous.unlink()
 
     def close(self) -> None:
         self.stream.flush()

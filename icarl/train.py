@@ -44,7 +44,7 @@ from icarl.io import ensure_writable_dir, write_json
 from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success_rate
 from icarl.outline import BodyGeometry
 from icarl.plots import learning_curve
-from icarl.recording import Recorder, check_record_every, check_record_path, recording_id_for
+from icarl.recording import Recorder, Resume, check_record_every, check_record_path, recording_id_for
 from icarl.rigs import make_rig
 from icarl.robot import Outcome, RigDisconnected
 from icarl.run import check_run, setup
@@ -134,10 +134,12 @@ def train(args: TrainArgs) -> dict:
     recorder = None
     if args.record is not None:
         # The world view is ground truth, which a serial robot (protocol v1) does not report.
+        resume = Resume.set_aside(Path(args.record), outcomes, lengths) if resumed is not None else None
         recorder = Recorder(args.record, task, learner=learner, record_every=args.record_every,
                             world=not args.rig.startswith("serial:"),
                             geometry=BodyGeometry(wheelbase=config.kinematic.wheelbase),
-                            recording_id=recording_id_for(args.system, args.size, args.case, args.seed, args.rig))
+                            recording_id=recording_id_for(args.system, args.size, args.case, args.seed, args.rig),
+                            resume=resume)
     started = time.perf_counter() - progress.elapsed_s
     bar = tqdm(total=args.trials, initial=len(outcomes), unit="trial", disable=not args.progress, dynamic_ncols=True,
                mininterval=0.5, desc=f"{args.system} size {args.size} case {args.case}")

@@ -4,6 +4,7 @@ summary.json."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import signal
@@ -293,6 +294,46 @@ def test_killed_run_leaves_a_readable_recording(tmp_path: Path) -> None:
     world = {row["trial"] for row in read_entity(rrd, "/world/rig/trailer_path")}
     assert set(range(len(trials) - 1)) <= world
     assert len(read_entity(rrd, "/input/partition/hitch_weights")) >= len(trials) - 1
+
+
+def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
+    """Kill a recording run (and its writer) past its first checkpoint, rerun
+    the command: the one recording holds every trial once, on continuous
+    timelines, with the run's outcomes; the trials recorded after the
+    checkpoint, which the resumed run repeats, are not kept twice."""
+    rrd = tmp_path / "run.rrd"
+    cmd = [sys.executable, "-m", "icarl.cli", "train", "--trials", "300", "--no-progress",
+           "--out", str(tmp_path / "run"), "--record", str(rrd)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        seen = 0
+        while seen < 60:  # a checkpoint is written every 50 trials
+            assert proc.poll() is None, proc.stderr.read().decode()
+            assert time.monotonic() < deadline, "the run recorded too little in 120 s"
+            time.sleep(0.3)
+            try:
+                seen = len(read_entity(rrd, "/scalars/success"))
+            except Exception:  # the writer is mid-message; read again
+                seen = 0
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    saved = json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"]
+    assert 50 <= saved <= len(read_entity(rrd, "/scalars/success"))  # usually fewer: some are run again
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "resuming" in done.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    rows = read_entity(rrd, "/scalars/success")
+    assert [row["trial"] for row in rows] == list(range(300))
+    assert [int(row["Scalars:scalars"][0]) for row in rows] == summary["successes"]
+    lengths = summary["lengths"]
+    ends = np.cumsum(np.array(lengths) + 1) - 1  # each trial's last observation on the step timeline
+    assert [row["step"] for row in rows] == ends.tolist()
+    assert [row["Scalars:scalars"][0] for row in read_entity(rrd, "/scalars/trial_length")] == lengths
+    assert {row["trial"] for row in read_entity(rrd, "/world/rig/trailer_path")} == set(range(300))
+    assert not (tmp_path / "run.rrd.before-resume").exists()
 
 
 def one_line_error(capsys, argv: list[str]) -> str:
