@@ -366,6 +366,22 @@ class Recorder:
         self._send(("learner", trial, self.next_step + result.steps, int(result.outcome is Outcome.SUCCESS),
                     result.steps, np.asarray(readings, dtype=np.float64), float(eligibility_sum), state))
 
+    def sync(self, timeout: float = 60.0) -> None:
+        """Return once the writer has written and flushed everything sent so
+        far. ``icarl train`` calls this before each checkpoint, so that the
+        recording never lags behind what a resume will start from."""
+        self._send(("sync",))
+        try:
+            while self._replies.poll(timeout):
+                kind, text = self._replies.recv()
+                if kind == "synced":
+                    return
+                if kind == "error":
+                    raise UserError(f"recording {self.path}: {text}")
+        except (EOFError, OSError):
+            pass
+        raise UserError(f"recording {self.path}: the writer did not confirm the file was flushed")
+
     def close(self) -> None:
         """Wait for the writer to write everything and close the file (with
         its footer index); :class:`UserError` if the writer failed."""
@@ -458,6 +474,9 @@ def _writer_main(read_fd: int, write_fd: int) -> None:
                 break
             if kind == "flush":
                 writer.stream.flush()
+            elif kind == "sync":
+                writer.stream.flush()
+                replies.send(("synced", ""))
             elif kind == "world":
                 writer.world(*message[1:])
             elif kind == "learner":

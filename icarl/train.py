@@ -145,9 +145,20 @@ def train(args: TrainArgs) -> dict:
                mininterval=0.5, desc=f"{args.system} size {args.size} case {args.case}")
 
     def save_checkpoint(rng_state: dict) -> None:
+        """Save the run so far; with a recording, first wait until it holds
+        every trial the checkpoint does. A failed recording still lets the
+        checkpoint be saved, and is reported after."""
+        problem = None
+        if recorder is not None:
+            try:
+                recorder.sync()
+            except UserError as err:
+                problem = err
         progress.rng_state = rng_state
         progress.elapsed_s = time.perf_counter() - started
         checkpoint.save(out, identity, learner, progress)
+        if problem is not None:
+            raise problem
 
     try:
         with rig, bar, recorder or contextlib.nullcontext():
@@ -159,7 +170,10 @@ def train(args: TrainArgs) -> dict:
                 except BaseException:
                     # the unfinished trial is dropped (no update) and redrawn on resume
                     learner.abort_trial()
-                    save_checkpoint(before)
+                    try:
+                        save_checkpoint(before)
+                    except UserError:
+                        pass  # a failed recording; the interruption is what to report
                     raise
                 if recorder is not None:
                     recorder.end_trial(result)

@@ -305,22 +305,18 @@ def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
     cmd = [sys.executable, "-m", "icarl.cli", "train", "--trials", "300", "--no-progress",
            "--out", str(tmp_path / "run"), "--record", str(rrd)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    checkpoint = tmp_path / "run" / "checkpoint.json"
     try:
         deadline = time.monotonic() + 120
-        seen = 0
-        while seen < 60:  # a checkpoint is written every 50 trials
+        while not checkpoint.exists():  # written after trial 50; kill the run just after it
             assert proc.poll() is None, proc.stderr.read().decode()
-            assert time.monotonic() < deadline, "the run recorded too little in 120 s"
-            time.sleep(0.3)
-            try:
-                seen = len(read_entity(rrd, "/scalars/success"))
-            except Exception:  # the writer is mid-message; read again
-                seen = 0
+            assert time.monotonic() < deadline, "no checkpoint in 120 s"
+            time.sleep(0.02)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-    saved = json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"]
-    assert 50 <= saved <= len(read_entity(rrd, "/scalars/success"))  # usually fewer: some are run again
+    assert json.loads(checkpoint.read_text())["trials_done"] == 50
+    assert len(read_entity(rrd, "/scalars/success")) >= 49  # the last trial or two may not be flushed
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "resuming" in done.stderr
