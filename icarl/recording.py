@@ -366,21 +366,26 @@ class Recorder:
         self._send(("learner", trial, self.next_step + result.steps, int(result.outcome is Outcome.SUCCESS),
                     result.steps, np.asarray(readings, dtype=np.float64), float(eligibility_sum), state))
 
-    def sync(self, timeout: float = 60.0) -> None:
+    def sync(self) -> None:
         """Return once the writer has written and flushed everything sent so
-        far. ``icarl train`` calls this before each checkpoint, so that the
-        recording never lags behind what a resume will start from."""
+        far (however long a backlog takes, while the writer lives). ``icarl
+        train`` calls this before each checkpoint, so that the recording never
+        lags behind what a resume will start from."""
         self._send(("sync",))
         try:
-            while self._replies.poll(timeout):
-                kind, text = self._replies.recv()
-                if kind == "synced":
-                    return
-                if kind == "error":
-                    raise UserError(f"recording {self.path}: {text}")
+            while True:
+                if self._replies.poll(1.0):
+                    kind, text = self._replies.recv()
+                    if kind == "synced":
+                        return
+                    if kind == "error":
+                        raise UserError(f"recording {self.path}: {text}")
+                elif self._writer.poll() is not None:
+                    break
         except (EOFError, OSError):
             pass
-        raise UserError(f"recording {self.path}: the writer did not confirm the file was flushed")
+        status = self._writer.wait()
+        raise UserError(f"recording {self.path}: {self._writer_error() or f'writer exited with status {status}'}")
 
     def close(self) -> None:
         """Wait for the writer to write everything and close the file (with
@@ -513,17 +518,18 @@ class _Writer:
         """Copy the temporal data of trials ``0..trials-1`` from an earlier
         recording of this run (its static data is logged afresh), flush, and
         remove the earlier file: the copy now holds it."""
-        chunks = []
-        for chunk in rr.chunk.RrdReader(previous).stream().to_chunks():
-            if chunk.is_static or "trial" not in chunk.timeline_names:
-                continue
-            batch = chunk.to_record_batch()
-            kept = batch.filter(pc.less(batch.column("trial"), trials))
-            if kept.num_rows == batch.num_rows:
-                chunks.append(chunk)
-            elif kept.num_rows:
-                chunks.extend(rr.chunk.Chunk.from_record_batch(kept, entity_path=chunk.entity_path))
-        self.stream.send_chunks(chunks)
+        def kept_chunks():  # streamed: an earlier recording can be large
+            for chunk in rr.chunk.RrdReader(previous).stream().to_chunks():
+                if chunk.is_static or "trial" not in chunk.timeline_names:
+                    continue
+                batch = chunk.to_record_batch()
+                kept = batch.filter(pc.less(batch.column("trial"), trials))
+                if kept.num_rows == batch.num_rows:
+                    yield chunk
+                elif kept.num_rows:
+                    yield from rr.chunk.Chunk.from_record_batch(kept, entity_path=chunk.entity_path)
+
+        self.stream.send_chunks(kept_chunks())
         self.stream.flush()
         previous.unlink()
 

@@ -133,9 +133,9 @@ def train(args: TrainArgs) -> dict:
     rig = make_rig(args.rig, task, config)
     recorder = None
     if args.record is not None:
-        # The world view is ground truth, which a serial robot (protocol v1) does not report.
         resume = Resume.set_aside(Path(args.record), outcomes, lengths) if resumed is not None else None
         recorder = Recorder(args.record, task, learner=learner, record_every=args.record_every,
+                            # the world view is ground truth, which a serial robot (protocol v1) does not report
                             world=not args.rig.startswith("serial:"),
                             geometry=BodyGeometry(wheelbase=config.kinematic.wheelbase),
                             recording_id=recording_id_for(args.system, args.size, args.case, args.seed, args.rig),
