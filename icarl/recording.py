@@ -50,7 +50,10 @@ old file is set aside as ``PATH.before-resume``, the new recording starts
 with its temporal data for the trials the checkpoint holds (later trials
 are run again), and the set-aside file is removed once that copy is flushed
 (:class:`Resume`). If the run dies before then, the next resume starts again
-from the set-aside file.
+from the set-aside file. ``icarl train`` syncs with the writer before each
+checkpoint, so the recording never holds fewer trials than the checkpoint.
+An earlier file that cannot be read back is kept as ``PATH.unreadable``
+(see :meth:`_Writer._carry`).
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ import math
 import os
 import subprocess
 import sys
+import warnings
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -141,11 +145,16 @@ class Resume:
     successes: tuple[int, ...]
     observations: tuple[int, ...]
 
+    @staticmethod
+    def aside(path: Path) -> Path:
+        """Where ``path``'s earlier recording waits while a resume copies it."""
+        return path.with_name(path.name + ".before-resume")
+
     @classmethod
     def set_aside(cls, path: Path, outcomes: Sequence[Outcome], lengths: Sequence[int]) -> "Resume":
         """Move ``path``'s recording aside (unless an earlier resume that died
         already did) and describe the finished trials."""
-        previous = path.with_name(path.name + ".before-resume")
+        previous = cls.aside(path)
         if not previous.exists():
             if path.exists() and path.stat().st_size > 0:
                 path.replace(previous)
@@ -407,8 +416,14 @@ class Recorder:
     def __enter__(self) -> "Recorder":
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type | None, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+            return
+        try:  # another error is on its way out (Ctrl-C, a lost robot): it is the one to report
+            self.close()
+        except UserError as err:
+            print(f"icarl: {err}", file=sys.stderr)
 
     # -- internals ----------------------------------------------------------
 
@@ -517,9 +532,13 @@ class _Writer:
     def _carry(self, previous: Path, trials: int) -> None:
         """Copy the temporal data of trials ``0..trials-1`` from an earlier
         recording of this run (its static data is logged afresh), flush, and
-        remove the earlier file: the copy now holds it."""
-        def kept_chunks():  # streamed: an earlier recording can be large
-            for chunk in rr.chunk.RrdReader(previous).stream().to_chunks():
+        remove the earlier file: the copy now holds it. An earlier file that
+        cannot be read (cut off inside a message when both processes were
+        killed mid-write) or that holds another run's recording is kept,
+        renamed ``.unreadable``, and the new recording starts at the resumed
+        trial, with a one-line warning."""
+        def kept_chunks():  # chunk by chunk: an earlier recording can be large
+            for chunk in reader.stream():
                 if chunk.is_static or "trial" not in chunk.timeline_names:
                     continue
                 batch = chunk.to_record_batch()
@@ -529,7 +548,21 @@ class _Writer:
                 elif kept.num_rows:
                     yield from rr.chunk.Chunk.from_record_batch(kept, entity_path=chunk.entity_path)
 
-        self.stream.send_chunks(kept_chunks())
+        try:
+            # a killed run's file lacks its footer index, which is expected here
+            warnings.filterwarnings("ignore", message="RRD file has no footer")
+            reader = rr.chunk.RrdReader(previous)
+            ids = sorted(entry.recording_id for entry in reader.recordings())
+            if ids != [self.setup.recording_id]:
+                raise ValueError(f"it holds recording {', '.join(ids) or '(none)'}, not {self.setup.recording_id}")
+            self.stream.send_chunks(kept_chunks())
+        except Exception as err:  # rerun reports a bad file in several exception types
+            kept = previous.with_name(previous.name.replace(".before-resume", ".unreadable"))
+            previous.replace(kept)
+            detail = str(err).splitlines()[0] if str(err) else type(err).__name__
+            print(f"icarl train: warning: cannot carry the earlier recording over ({detail}); kept as {kept}; "
+                  f"{self.setup.path} starts at trial {trials}", file=sys.stderr)
+            return
         self.stream.flush()
         previous.unlink()
 

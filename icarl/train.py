@@ -133,7 +133,14 @@ def train(args: TrainArgs) -> dict:
     rig = make_rig(args.rig, task, config)
     recorder = None
     if args.record is not None:
-        resume = Resume.set_aside(Path(args.record), outcomes, lengths) if resumed is not None else None
+        resume = None
+        if resumed is not None:
+            resume = Resume.set_aside(Path(args.record), outcomes, lengths)
+            if resume.previous is None and outcomes:
+                print(f"icarl train: {args.record} holds no earlier recording of this run; the recording starts "
+                      f"at trial {len(outcomes)}", file=sys.stderr)
+        else:
+            Resume.aside(Path(args.record)).unlink(missing_ok=True)  # left by another run
         recorder = Recorder(args.record, task, learner=learner, record_every=args.record_every,
                             # the world view is ground truth, which a serial robot (protocol v1) does not report
                             world=not args.rig.startswith("serial:"),

@@ -296,11 +296,9 @@ def test_killed_run_leaves_a_readable_recording(tmp_path: Path) -> None:
     assert len(read_entity(rrd, "/input/partition/hitch_weights")) >= len(trials) - 1
 
 
-def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
-    """Kill a recording run (and its writer) past its first checkpoint, rerun
-    the command: the one recording holds every trial once, on continuous
-    timelines, with the run's outcomes; the trials recorded after the
-    checkpoint, which the resumed run repeats, are not kept twice."""
+def _killed_after_first_checkpoint(tmp_path: Path) -> tuple[list[str], Path]:
+    """Start a 300-trial recording run and SIGKILL it and its writer just
+    after its first checkpoint (trial 50); return the command and the file."""
     rrd = tmp_path / "run.rrd"
     cmd = [sys.executable, "-m", "icarl.cli", "train", "--trials", "300", "--no-progress",
            "--out", str(tmp_path / "run"), "--record", str(rrd)]
@@ -308,7 +306,7 @@ def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
     checkpoint = tmp_path / "run" / "checkpoint.json"
     try:
         deadline = time.monotonic() + 120
-        while not checkpoint.exists():  # written after trial 50; kill the run just after it
+        while not checkpoint.exists():
             assert proc.poll() is None, proc.stderr.read().decode()
             assert time.monotonic() < deadline, "no checkpoint in 120 s"
             time.sleep(0.02)
@@ -316,10 +314,23 @@ def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
     assert json.loads(checkpoint.read_text())["trials_done"] == 50
-    assert len(read_entity(rrd, "/scalars/success")) >= 49  # the last trial or two may not be flushed
+    # the checkpoint waited for the recording: it holds at least those trials
+    assert len(read_entity(rrd, "/scalars/success")) >= 50
+    return cmd, rrd
+
+
+def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
+    """Kill a recording run (and its writer) past its first checkpoint, rerun
+    the command: the one recording holds every trial once, on continuous
+    timelines, with the run's outcomes; the trials recorded after the
+    checkpoint, which the resumed run repeats, are not kept twice."""
+    stale = tmp_path / "run.rrd.before-resume"
+    stale.write_bytes(b"left by another run")  # a fresh run discards it
+    cmd, rrd = _killed_after_first_checkpoint(tmp_path)
+    assert not stale.exists()
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert "resuming" in done.stderr
+    assert "resuming" in done.stderr and "warning" not in done.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     rows = read_entity(rrd, "/scalars/success")
     assert [row["trial"] for row in rows] == list(range(300))
@@ -329,7 +340,22 @@ def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
     assert [row["step"] for row in rows] == ends.tolist()
     assert [row["Scalars:scalars"][0] for row in read_entity(rrd, "/scalars/trial_length")] == lengths
     assert {row["trial"] for row in read_entity(rrd, "/world/rig/trailer_path")} == set(range(300))
-    assert not (tmp_path / "run.rrd.before-resume").exists()
+    assert not stale.exists()
+
+
+def test_resume_over_an_unreadable_recording_warns_and_keeps_it(tmp_path: Path) -> None:
+    """A file cut inside a message cannot be read back: the resume says so in
+    one line, keeps the file, and records from the checkpoint on."""
+    cmd, rrd = _killed_after_first_checkpoint(tmp_path)
+    data = rrd.read_bytes()
+    rrd.write_bytes(data[:-100])  # cut inside the last message
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    warning = [line for line in done.stderr.splitlines() if "warning" in line]
+    assert len(warning) == 1 and "cannot carry the earlier recording over" in warning[0]
+    assert "starts at trial 50" in warning[0]
+    assert (tmp_path / "run.rrd.unreadable").read_bytes() == data[:-100]
+    assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(50, 300))
 
 
 def one_line_error(capsys, argv: list[str]) -> str:
