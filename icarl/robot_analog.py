@@ -31,7 +31,7 @@ from icarl import NUMERICS
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.io import atomic_path, ensure_writable_dir, write_json
-from icarl.train import TrainArgs, train
+from icarl.train import TrainArgs, rig_model_digest, train
 
 SYSTEMS = ("baseline", "indexed")
 
@@ -48,15 +48,6 @@ class AnalogArgs:
     rig: str = "mujoco"
     config: Path | None = None
     progress: bool = True
-
-
-def _model_digest(rig: str, config: Config) -> str | None:
-    """What ``icarl train`` records as ``model_sha256`` for this rig."""
-    if rig != "mujoco":
-        return None
-    from sim.truck_physics import model_digest
-
-    return model_digest(config.mujoco.model)
 
 
 def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
@@ -81,7 +72,7 @@ def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
                         "seed": (summary.get("seed"), args.seed + k),
                         "rig": (summary.get("rig"), args.rig),
                         "config": (summary.get("config"), json.loads(json.dumps(config.to_dict()))),
-                        "model file": (summary.get("model_sha256"), _model_digest(args.rig, config)),
+                        "model file": (summary.get("model_sha256"), rig_model_digest(args.rig, config)),
                         "numerics version": (summary.get("numerics", 1), NUMERICS),
                     }
                     differ = [name for name, (got, want) in wanted.items() if got != want]

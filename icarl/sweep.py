@@ -48,12 +48,14 @@ class Cell:
 
 @dataclass
 class Settings:
-    """What makes two sweeps comparable: same trials, runs, seed and configs."""
+    """What makes two sweeps comparable: same trials, runs, seed, configs and
+    numerics version (:data:`icarl.NUMERICS`; a sweep.json without one is 1)."""
 
     runs: int
     trials: int
     seed: int
     configs: dict[str, Config] = field(default_factory=dict)
+    numerics: int = NUMERICS
 
     def config_hash(self, system: str) -> str:
         text = json.dumps(self.configs[system].to_dict(), sort_keys=True)
@@ -167,10 +169,10 @@ class SweepStore:
             raise UserError(f"cannot write to output directory {self.root}: {err.strerror or err}") from None
         stored = self.load_settings()
         if stored is not None:
-            numerics = json.loads((self.root / "sweep.json").read_text()).get("numerics", 1)
-            if numerics != NUMERICS:
-                raise UserError(f"{self.root} holds a sweep made by numerics version {numerics}, not {NUMERICS} "
-                                "(the results of this version differ): use another --out rather than mix sweeps")
+            if stored.numerics != settings.numerics:
+                raise UserError(f"{self.root} holds a sweep made by numerics version {stored.numerics}, not "
+                                f"{settings.numerics} (the results of this version differ): use another --out "
+                                "rather than mix sweeps")
             for name in ("runs", "trials", "seed"):
                 if getattr(stored, name) != getattr(settings, name):
                     raise UserError(
@@ -184,7 +186,7 @@ class SweepStore:
                                 {**stored.configs, **settings.configs})
         try:
             write_json(self.root / "sweep.json", {
-                "numerics": NUMERICS, "runs": settings.runs, "trials": settings.trials, "seed": settings.seed,
+                "numerics": settings.numerics, "runs": settings.runs, "trials": settings.trials, "seed": settings.seed,
                 "configs": {s: c.to_dict() for s, c in sorted(settings.configs.items())},
             })
         except OSError as err:
@@ -197,7 +199,8 @@ class SweepStore:
         try:
             data = json.loads(path.read_text())
             return Settings(int(data["runs"]), int(data["trials"]), int(data["seed"]),
-                            {s: Config.from_dict(c) for s, c in data["configs"].items()})
+                            {s: Config.from_dict(c) for s, c in data["configs"].items()},
+                            int(data.get("numerics", 1)))
         except (OSError, ValueError, KeyError, TypeError) as err:
             raise UserError(f"{path} is not a sweep description: {err}") from None
 

@@ -129,6 +129,7 @@ def train(args: TrainArgs) -> dict:
         initial_rng.bit_generator.state = progress.rng_state
         print(f"icarl train: resuming {out} after {len(progress.outcomes)} of {args.trials} trials", file=sys.stderr)
     outcomes, lengths = progress.outcomes, progress.lengths
+    completed = completed_successes(outcomes).tolist()  # grown as trials finish, for the progress bar
     every = 1 if args.rig.startswith("serial:") else CHECKPOINT_EVERY
     rig = make_rig(args.rig, task, config)
     recorder = None
@@ -188,9 +189,10 @@ def train(args: TrainArgs) -> dict:
                 lengths.append(result.steps)
                 if len(outcomes) % every == 0 and len(outcomes) < args.trials:
                     save_checkpoint(initial_rng.bit_generator.state)
-                completed = completed_successes(outcomes)
-                if completed.size:
-                    bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={ultimate_success_rate(completed):.2f}")
+                if result.outcome is not Outcome.ABORTED:
+                    completed.append(int(result.outcome is Outcome.SUCCESS))
+                    rate = ultimate_success_rate(np.array(completed[-ULTIMATE_WINDOW:]))
+                    bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={rate:.2f}")
                 bar.update()
     except RigDisconnected as err:
         raise UserError(f"{err}; {len(outcomes)} finished trials and the learner saved in {out}; "
@@ -201,7 +203,7 @@ def train(args: TrainArgs) -> dict:
     name = "baseline" if args.system == "baseline" else f"{args.system} ICARL"
     learning_curve(out / "learning_curve.png", successes, np.array(lengths),
                    title=f"{name} size {args.size}, case {args.case}, seed {args.seed}")
-    completed = completed_successes(outcomes)
+    completed = np.array(completed, dtype=int)
     summary = {
         # None (JSON null) when every trial was aborted: there is no rate
         "ultimate_success_rate": ultimate_success_rate(completed) if completed.size else None,
@@ -237,10 +239,18 @@ def run_identity(args: TrainArgs, config: Config) -> dict:
                 "trials": args.trials, "rig": args.rig.split(":", 1)[0], "config": config.to_dict(),
                 "numerics": NUMERICS}
     if args.rig == "mujoco":
-        from sim.truck_physics import model_digest
-
-        identity["model_sha256"] = model_digest(config.mujoco.model)
+        identity["model_sha256"] = rig_model_digest(args.rig, config)
     return identity
+
+
+def rig_model_digest(rig: str, config: Config) -> str | None:
+    """The model file's SHA-256 that runs on ``rig`` record (the MuJoCo rig's
+    MJCF; ``None`` for rigs without a model file)."""
+    if rig != "mujoco":
+        return None
+    from sim.truck_physics import model_digest
+
+    return model_digest(config.mujoco.model)
 
 
 def run_command(args: TrainArgs) -> int:
