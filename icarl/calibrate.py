@@ -38,9 +38,10 @@ import numpy as np
 
 from icarl.config import SYSTEMS, Config, apply_overrides, validate
 from icarl.errors import UserError
-from icarl.io import atomic_path
+from icarl.io import atomic_path, ensure_writable_dir
 from icarl.report import PAPER_CASE1
 from icarl.reproduce import parse_sizes, parse_systems
+from icarl.run import check_seed
 from icarl.sweep import Cell, Settings, SweepStore, default_workers, sweep
 
 CASE = 1
@@ -189,13 +190,16 @@ def evaluate(args: CalibrateArgs, system: str, index: int, stage: str, params: d
 
 
 def calibrate(args: CalibrateArgs) -> dict[str, Evaluation]:
-    if min(args.candidates, args.runs, args.confirm, args.confirm_runs, args.trials) < 1:
-        raise UserError("--candidates, --runs, --confirm, --confirm-runs and --trials must be at least 1")
+    for flag, value in (("--candidates", args.candidates), ("--runs", args.runs), ("--confirm", args.confirm),
+                        ("--confirm-runs", args.confirm_runs), ("--trials", args.trials), ("--workers", args.workers)):
+        if value < 1:
+            raise UserError(f"{flag} must be at least 1, got {value}")
+    check_seed(args.seed)
     bad = [n for n in args.sizes if n not in PAPER_CASE1]
     if bad:
         raise UserError(f"the paper's table has sizes 2..10 only, not {bad[0]}")
     try:
-        args.out.mkdir(parents=True, exist_ok=True)
+        ensure_writable_dir(args.out)
     except OSError as err:
         raise UserError(f"cannot write to output directory {args.out}: {err.strerror or err}") from None
     everything: list[Evaluation] = []

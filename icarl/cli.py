@@ -49,6 +49,21 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespace:
+    """Parse ``argv``; an unknown option is reported by the command it was
+    given to (``icarl train: error: unrecognized arguments: ...``), not by
+    ``icarl`` as a whole."""
+    if not _command(argv):
+        strays = [word for word in argv if word not in ("-h", "--help", "--version")]
+        if strays:
+            parser.error(f"unrecognized arguments: {' '.join(strays)}")
+    ns, extra = parser.parse_known_args(argv)
+    if extra:
+        subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        subparsers.choices[ns.command].error(f"unrecognized arguments: {' '.join(extra)}")
+    return ns
+
+
 def _command(argv: list[str]) -> str:
     """The command named on the line: its first word that is not an option."""
     return next((word for word in argv if not word.startswith("-")), "")
@@ -57,12 +72,15 @@ def _command(argv: list[str]) -> str:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = build_parser(_command(argv))
-    ns = parser.parse_args(argv)
+    ns = _parse(parser, argv)
     try:
         return int(ns.handler(ns) or 0)
     except (UserError, ConfigError) as err:
         print(f"icarl {ns.command}: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:  # the machine's, not the input's: a full disk, a file system gone read-only
+        print(f"icarl {ns.command}: error: {err}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"icarl {ns.command}: interrupted", file=sys.stderr)
         return 130

@@ -203,28 +203,54 @@ def _checked(value: Any, kind: Any, where: str) -> Any:
     raise ConfigError(f"'{where}' must be {want}, got {type(value).__name__} {value!r}")
 
 
+MAX_STEPS = 32767
+"""The largest ``task.max_steps``: sweeps store trial lengths as 16-bit integers."""
+MAX_WIDTH = 1000.0
+"""The largest neighborhood width a schedule may take; any width at or above
+a map's size (at most 100) already covers all of it."""
+MAX_LOG_LENGTH = 1_000_000
+"""The largest state log (entries); a log longer than ``task.max_steps`` is never filled."""
+
+
+def _positive(value: float) -> bool:
+    return math.isfinite(value) and value > 0
+
+
 def validate(config: Config) -> None:
-    """Reject values that type-check but make no sense."""
-    lc = config.learner
+    """Reject values that type-check but make no sense. Every check is
+    written so that NaN fails it, and infinities fail where they would
+    overflow or stall a run (``tau`` alone may be ``inf``: a constant schedule)."""
+    lc, tc, kc = config.learner, config.task, config.kinematic
     checks = [
         (0.0 <= lc.eligibility_decay <= 1.0, "learner.eligibility_decay must be in [0, 1]"),
-        (lc.eligibility_increment > 0, "learner.eligibility_increment must be positive"),
-        (lc.initial_output_weight > 0, "learner.initial_output_weight must be positive"),
-        (lc.initial_input_weight > 0, "learner.initial_input_weight must be positive"),
+        (_positive(lc.eligibility_increment), "learner.eligibility_increment must be positive and finite"),
+        (_positive(lc.initial_output_weight), "learner.initial_output_weight must be positive and finite"),
+        (_positive(lc.initial_input_weight), "learner.initial_input_weight must be positive and finite"),
+        (_positive(lc.gamma), "learner.gamma must be positive and finite"),
         (lc.log_every >= 1, "learner.log_every must be at least 1"),
-        (lc.log_length >= 1, "learner.log_length must be at least 1"),
-        (config.task.goal_radius > 0, "task.goal_radius must be positive"),
-        (config.task.start_distance > config.task.goal_radius, "task.start_distance must exceed task.goal_radius"),
-        (config.task.max_steps >= 1, "task.max_steps must be at least 1"),
-        (config.task.control_period > 0, "task.control_period must be positive"),
-        (0 < config.task.steering_angle_deg < 90, "task.steering_angle_deg must be in (0, 90)"),
-        (config.kinematic.substeps >= 1, "kinematic.substeps must be at least 1"),
-        (config.kinematic.wheelbase > 0 and config.kinematic.trailer_length > 0, "kinematic lengths must be positive"),
+        (1 <= lc.log_length <= MAX_LOG_LENGTH, f"learner.log_length must be in [1, {MAX_LOG_LENGTH}]"),
+        (_positive(tc.goal_radius), "task.goal_radius must be positive and finite"),
+        (math.isfinite(tc.start_distance) and tc.start_distance > tc.goal_radius,
+         "task.start_distance must be finite and exceed task.goal_radius"),
+        (1 <= tc.max_steps <= MAX_STEPS, f"task.max_steps must be in [1, {MAX_STEPS}]"),
+        (_positive(tc.control_period), "task.control_period must be positive and finite"),
+        (math.isfinite(tc.speed) and tc.speed < 0, "task.speed must be negative and finite (in/s: the rig backs)"),
+        (0 < tc.steering_angle_deg < 90, "task.steering_angle_deg must be in (0, 90)"),
+        (kc.substeps >= 1, "kinematic.substeps must be at least 1"),
+        (_positive(kc.wheelbase) and _positive(kc.trailer_length), "kinematic lengths must be positive and finite"),
     ]
     for name in ("sigma", "alpha", "input_neighborhood", "output_neighborhood", "beta"):
         sched = getattr(lc, name)
         checks.append((sched.tau > 0, f"learner.{name}.tau must be positive"))
-        checks.append((sched.start >= 0 and sched.end >= 0, f"learner.{name} must be non-negative"))
+        checks.append((0 <= sched.start < math.inf and 0 <= sched.end < math.inf,
+                       f"learner.{name} must be non-negative and finite"))
+    for name in ("alpha", "beta"):  # a rate past 1 overshoots: beta mixes, alpha moves weights past the input
+        sched = getattr(lc, name)
+        checks.append((sched.start <= 1 and sched.end <= 1, f"learner.{name} must be in [0, 1]"))
+    for name in ("input_neighborhood", "output_neighborhood"):
+        sched = getattr(lc, name)
+        checks.append((sched.start <= MAX_WIDTH and sched.end <= MAX_WIDTH,
+                       f"learner.{name} must be at most {MAX_WIDTH:g}"))
     checks.extend((False, message) for message in mujoco_problems(config.mujoco))
     for ok, message in checks:
         if not ok:

@@ -250,11 +250,13 @@ def figure(path: Path, traces: dict) -> None:
 
 
 def validate(args: FidelityArgs) -> None:
-    check_run(args.system, args.size, args.case)
-    if args.trials < 0 or args.train_trials < 1:
-        raise UserError("--trials must be non-negative and --train-trials at least 1")
-    if not args.duration > 0:
-        raise UserError(f"--duration must be positive, got {args.duration}")
+    check_run(args.system, args.size, args.case, args.seed)
+    if args.trials < 0:
+        raise UserError(f"--trials must be non-negative, got {args.trials}")
+    if args.train_trials < 1:
+        raise UserError(f"--train-trials must be at least 1, got {args.train_trials}")
+    if not (args.duration > 0 and math.isfinite(args.duration)):
+        raise UserError(f"--duration must be positive and finite, got {args.duration}")
     if not (args.hitch_tol > 0 and args.position_tol > 0):
         raise UserError("--hitch-tol and --position-tol must be positive")
     if args.record is not None:

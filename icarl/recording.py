@@ -127,11 +127,14 @@ def check_record_path(path: str | Path) -> Path:
         raise UserError(f"--record {path}: folder {path.parent} does not exist")
     if not path.parent.is_dir():
         raise UserError(f"--record {path}: {path.parent} is not a folder")
+    existed = path.exists()
     try:
         with open(path, "ab"):
             pass
     except OSError as err:
         raise UserError(f"--record {path}: cannot write: {err.strerror or err}") from None
+    if not existed:
+        path.unlink()  # the test leaves nothing behind if the command then stops on another error
     return path
 
 

@@ -11,8 +11,22 @@ from icarl.task import Task
 RIG_NAMES = ("kinematic", "mujoco", "serial:PORT")
 
 
+def check_rig(name: str) -> None:
+    """Reject a rig name (or serial options) that :func:`make_rig` would
+    refuse, before a command creates anything."""
+    if name in ("kinematic", "mujoco"):
+        return
+    if name.startswith("serial:"):
+        from hardware.serial_rig import parse_rig_name
+
+        parse_rig_name(name)
+        return
+    raise UserError(f"unknown rig {name!r}: choose one of {', '.join(RIG_NAMES)}")
+
+
 def make_rig(name: str, task: Task, config: Config) -> Rig:
     """The rig called ``name`` running ``task``."""
+    check_rig(name)
     if name == "kinematic":
         from sim.kinematic import KinematicRig
 
@@ -21,9 +35,7 @@ def make_rig(name: str, task: Task, config: Config) -> Rig:
         from sim.mujoco_rig import MujocoRig
 
         return MujocoRig(task, config.mujoco)
-    if name.startswith("serial:"):
-        from hardware.serial_rig import SerialRig, parse_rig_name
+    from hardware.serial_rig import SerialRig, parse_rig_name
 
-        port, options = parse_rig_name(name)
-        return SerialRig(task, port, options)
-    raise UserError(f"unknown rig {name!r}: choose one of {', '.join(RIG_NAMES)}")
+    port, options = parse_rig_name(name)
+    return SerialRig(task, port, options)

@@ -16,14 +16,32 @@ from icarl.learner import Learner
 from icarl.task import Task
 
 
-def check_run(system: str, size: int, case: int) -> None:
-    """The command-line checks of a run's system, size and case."""
+MIN_SIZE, MAX_SIZE = 2, 100
+"""The sizes (units per input dimension) every command accepts."""
+
+
+def check_size(size: int, flag: str = "--size") -> int:
+    if not MIN_SIZE <= size <= MAX_SIZE:
+        raise UserError(f"{flag} must be in {MIN_SIZE}..{MAX_SIZE}, got {size}")
+    return size
+
+
+def check_seed(seed: int, flag: str = "--seed") -> int:
+    """Seeds feed ``numpy.random.SeedSequence``, which takes non-negative integers."""
+    if seed < 0:
+        raise UserError(f"{flag} must be non-negative, got {seed}")
+    return seed
+
+
+def check_run(system: str, size: int, case: int, seed: int | None = None) -> None:
+    """The command-line checks of a run's system, size, case and seed."""
     if system not in SYSTEMS:
         raise UserError(f"unknown system {system!r}: choose one of {', '.join(SYSTEMS)}")
     if case not in (1, 2):
         raise UserError(f"unknown case {case}: choose 1 or 2")
-    if size < 2:
-        raise UserError(f"--size must be at least 2, got {size}")
+    check_size(size)
+    if seed is not None:
+        check_seed(seed)
 
 
 def setup(

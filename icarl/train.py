@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import sys
 import time
 from dataclasses import dataclass
@@ -45,7 +46,7 @@ from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success
 from icarl.outline import BodyGeometry
 from icarl.plots import learning_curve
 from icarl.recording import Recorder, Resume, check_record_every, check_record_path, recording_id_for
-from icarl.rigs import make_rig
+from icarl.rigs import check_rig, make_rig
 from icarl.robot import Outcome, RigDisconnected
 from icarl.run import check_run, setup
 from icarl.trial import run_trial
@@ -99,9 +100,10 @@ def _fields(ns: argparse.Namespace) -> dict:
 
 
 def validate(args: TrainArgs) -> None:
-    check_run(args.system, args.size, args.case)
+    check_run(args.system, args.size, args.case, args.seed)
     if args.trials < 1:
         raise UserError(f"--trials must be at least 1, got {args.trials}")
+    check_rig(args.rig)
     check_record_every(args.record_every)
     if args.record is not None:
         check_record_path(args.record)
@@ -111,13 +113,19 @@ def train(args: TrainArgs) -> dict:
     """Run the training described by ``args``; return the summary written."""
     validate(args)
     config = Config.load(args.config, args.system)
+    identity = run_identity(args, config)
+    if identity.get("model_sha256", "") is None:  # before anything is created
+        raise UserError(f"MuJoCo model not found: {config.mujoco.model}")
     out = args.run_dir()
+    conflict = finished_run_conflict(out, identity)
+    if conflict:
+        raise UserError(f"{out} holds a finished run of another experiment ({conflict}): "
+                        f"give another --out, or delete {out / 'summary.json'}")
     try:
         ensure_writable_dir(out)
     except OSError as err:
         raise UserError(f"cannot write to output directory {out}: {err.strerror or err}") from None
     task, learner, initial_rng = setup(args.system, args.size, args.case, config, args.seed)
-    identity = run_identity(args, config)
     try:
         resumed = checkpoint.load(out, identity)
     except ValueError as err:
@@ -185,6 +193,9 @@ def train(args: TrainArgs) -> dict:
                     raise
                 if recorder is not None:
                     recorder.end_trial(result)
+                if result.outcome is Outcome.ABORTED:
+                    tqdm.write(f"icarl train: trial {len(outcomes)} aborted: {result.message or 'no reason given'}",
+                               file=sys.stderr)
                 outcomes.append(result.outcome)
                 lengths.append(result.steps)
                 if len(outcomes) % every == 0 and len(outcomes) < args.trials:
@@ -241,6 +252,26 @@ def run_identity(args: TrainArgs, config: Config) -> dict:
     if args.rig == "mujoco":
         identity["model_sha256"] = rig_model_digest(args.rig, config)
     return identity
+
+
+def finished_run_conflict(out: Path, identity: dict) -> str | None:
+    """What differs between the run ``identity`` describes and a finished
+    run already in ``out`` (its ``summary.json``); ``None`` if there is none
+    or it is the same run, which a rerun overwrites with identical results."""
+    path = out / "summary.json"
+    if not path.is_file():
+        return None
+    try:
+        summary = json.loads(path.read_text())
+        if not isinstance(summary, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        return f"its summary.json cannot be read: {err}"
+    theirs = {key: summary.get(key) for key in identity}
+    if isinstance(theirs.get("rig"), str):
+        theirs["rig"] = theirs["rig"].split(":", 1)[0]
+    differ = [key for key in identity if theirs[key] != identity[key]]
+    return ", ".join(f"{key} differs" for key in differ) or None
 
 
 def rig_model_digest(rig: str, config: Config) -> str | None:

@@ -79,4 +79,6 @@ def problems(config: MujocoConfig) -> list[str]:
             out.append(f"mujoco.noise.{name} must be positive, got {getattr(n, name)}")
     if n.latency_periods < 0:
         out.append(f"mujoco.noise.latency_periods must be non-negative, got {n.latency_periods}")
+    if n.seed < 0:
+        out.append(f"mujoco.noise.seed must be non-negative, got {n.seed}")
     return out

@@ -73,3 +73,27 @@ def test_claims_reject_what_inverts_the_table():
     fading = {**flat, 9: 0.86, 10: 0.83}
     assert not meets_claims(fading, "indexed")
     assert meets_claims({2: 0.5}, "direct")  # nothing to check
+
+
+@pytest.mark.parametrize("flags,message", [
+    (["--candidates", "0"], "--candidates must be at least 1, got 0"),
+    (["--confirm-runs", "0"], "--confirm-runs must be at least 1, got 0"),
+    (["--workers", "0"], "--workers must be at least 1, got 0"),
+    (["--seed", "-1"], "--seed must be non-negative, got -1"),
+])
+def test_bad_flags_are_one_line_errors(tmp_path, capsys, flags, message):
+    from icarl.cli import main
+
+    assert main(["calibrate", "--out", str(tmp_path / "c"), "--no-progress", *flags]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err
+    assert not (tmp_path / "c").exists()
+
+
+def test_an_out_that_is_a_file_is_refused(tmp_path, capsys):
+    from icarl.cli import main
+
+    blocker = tmp_path / "afile"
+    blocker.write_text("")
+    assert main(["calibrate", "--out", str(blocker), "--no-progress", "--candidates", "1"]) == 2
+    assert "exists and is not a directory" in capsys.readouterr().err

@@ -68,11 +68,14 @@ def test_default_run_learns_baseline(tmp_path):
     (["--system", "fancy"], "unknown system 'fancy'"),
     (["--case", "3"], "unknown case 3"),
     (["--rig", "warp"], "unknown rig 'warp'"),
-    (["--size", "1"], "--size must be at least 2"),
+    (["--size", "1"], "--size must be in 2..100, got 1"),
+    (["--size", "101"], "--size must be in 2..100, got 101"),
+    (["--seed", "-1"], "--seed must be non-negative, got -1"),
+    (["--rig", "serial:/dev/null?timeout=0"], "serial timeouts must be positive"),
     (["--trials", "0"], "--trials must be at least 1"),
     (["--trials", "-4"], "--trials must be at least 1"),
     (["--size", "many"], "invalid int value"),
-    (["--bogus"], "unrecognized arguments"),
+    (["--bogus"], "icarl train: error: unrecognized arguments: --bogus"),
 ])
 def test_bad_input_one_line_exit_2(tmp_path, args, match):
     r = icarl("train", "--trials", "2", "--out", str(tmp_path / "x"), "--no-progress", *args)
@@ -80,6 +83,54 @@ def test_bad_input_one_line_exit_2(tmp_path, args, match):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and match in lines[0], r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_a_bad_rig_or_record_path_creates_nothing(tmp_path):
+    """The flags are checked before the run directory or the recording file exists."""
+    r = icarl("train", "--rig", "warp", "--out", str(tmp_path / "x"), "--record", str(tmp_path / "x.rrd"))
+    assert r.returncode == 2 and "unknown rig 'warp'" in r.stderr
+    assert not (tmp_path / "x").exists() and not (tmp_path / "x.rrd").exists()
+    r = icarl("train", "--rig", "mujoco", "--out", str(tmp_path / "x"), "--config", str(_config(
+        tmp_path, f'[mujoco]\nmodel = "{tmp_path / "missing.xml"}"\n')))
+    assert r.returncode == 2 and f"MuJoCo model not found: {tmp_path / 'missing.xml'}" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
+
+
+def _config(tmp_path, text):
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_finished_run_is_not_overwritten_by_another(tmp_path):
+    out = str(tmp_path / "run")
+    base = ["train", "--system", "baseline", "--size", "4", "--trials", "5", "--out", out, "--no-progress"]
+    assert icarl(*base).returncode == 0
+    first = (tmp_path / "run" / "summary.json").read_text()
+    r = icarl(*base[:-3], "--seed", "1", "--out", out, "--no-progress")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "holds a finished run of another experiment (seed differs)" in r.stderr
+    assert (tmp_path / "run" / "summary.json").read_text() == first
+    again = icarl(*base)  # the same run: recomputed, identical
+    assert again.returncode == 0
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["outcomes"] == json.loads(first)["outcomes"]
+
+
+def test_a_failing_file_system_is_one_line_exit_1(tmp_path):
+    """An OSError past the input checks (here: the figure's place is taken
+    by a directory) is the machine's problem: one line, exit 1."""
+    out = tmp_path / "run"
+    (out / "learning_curve.png").mkdir(parents=True)
+    r = icarl("train", "--system", "baseline", "--size", "4", "--trials", "3", "--out", str(out), "--no-progress")
+    assert r.returncode == 1, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("icarl train: error:") and "learning_curve.png" in lines[0]
+    assert "Traceback" not in r.stderr
+
+
+def test_unknown_option_before_any_command():
+    r = icarl("-x")
+    assert r.returncode == 2 and r.stderr.strip() == "icarl: error: unrecognized arguments: -x"
 
 
 def test_unwritable_output_path(tmp_path):

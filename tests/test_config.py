@@ -1,5 +1,7 @@
 """Config defaults and strict TOML loading."""
 
+import re
+
 import pytest
 
 from icarl.config import Config, ConfigError, default_learner_config
@@ -49,12 +51,35 @@ def test_round_trip_through_dict():
     ("[learner]\nsigma = 3\n", "'learner.sigma' must be a table"),
     ("[learner]\neligibility_decay = 1.5\n", "eligibility_decay must be in"),
     ("[learner\n", "malformed config file"),
+    # NaN compares false with everything; each check must still fail on it
+    ("[task]\nspeed = nan\n", "task.speed must be negative and finite"),
+    ("[task]\nspeed = 5.0\n", "task.speed must be negative"),
+    ("[task]\ncontrol_period = inf\n", "task.control_period must be positive and finite"),
+    ("[task]\nstart_distance = inf\n", "task.start_distance must be finite"),
+    ("[task]\nmax_steps = 40000\n", "task.max_steps must be in [1, 32767]"),
+    ("[kinematic]\nwheelbase = inf\n", "kinematic lengths must be positive and finite"),
+    ("[learner]\ngamma = nan\n", "learner.gamma must be positive and finite"),
+    ("[learner]\ngamma = -1.0\n", "learner.gamma must be positive and finite"),
+    ("[learner]\ninitial_input_weight = inf\n", "learner.initial_input_weight must be positive and finite"),
+    ("[learner]\neligibility_increment = inf\n", "learner.eligibility_increment must be positive and finite"),
+    ("[learner]\nlog_length = 99999999999\n", "learner.log_length must be in [1, 1000000]"),
+    ("[learner.sigma]\nstart = nan\n", "learner.sigma must be non-negative and finite"),
+    ("[learner.alpha]\nstart = 1.5\n", "learner.alpha must be in [0, 1]"),
+    ("[learner.beta]\nend = 2.0\n", "learner.beta must be in [0, 1]"),
+    ("[learner.input_neighborhood]\nstart = 1e300\n", "learner.input_neighborhood must be at most 1000"),
+    ("[mujoco.noise]\nseed = -1\n", "mujoco.noise.seed must be non-negative"),
 ])
 def test_bad_files_are_rejected_with_the_key_named(tmp_path, text, match):
-    with pytest.raises(ConfigError, match=match):
+    with pytest.raises(ConfigError, match=re.escape(match)):
         Config.load(write(tmp_path, text), "indexed")
 
 
 def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match="not found"):
         Config.load(tmp_path / "nope.toml", "indexed")
+
+
+def test_a_constant_schedule_is_allowed(tmp_path):
+    """tau = inf holds a schedule at its start for ever."""
+    config = Config.load(write(tmp_path, "[learner.sigma]\ntau = inf\n"), "indexed")
+    assert config.learner.sigma(10**6) == config.learner.sigma.start

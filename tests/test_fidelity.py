@@ -80,9 +80,17 @@ def test_closed_loop_success_rates_agree_within_10_points(report):
     assert abs(c["mujoco"]["mean_length"] - c["kinematic"]["mean_length"]) < 0.1 * c["kinematic"]["mean_length"]
 
 
-def test_bad_flags_exit_2(tmp_path, capsys):
-    assert main(["fidelity", "--out", str(tmp_path), "--duration", "0"]) == 2
-    assert "--duration" in capsys.readouterr().err
+@pytest.mark.parametrize("flags,message", [
+    (["--duration", "0"], "--duration must be positive and finite, got 0.0"),
+    (["--duration", "inf"], "--duration must be positive and finite, got inf"),
+    (["--trials", "-1"], "--trials must be non-negative, got -1"),
+    (["--train-trials", "0"], "--train-trials must be at least 1, got 0"),
+    (["--seed", "-2"], "--seed must be non-negative, got -2"),
+])
+def test_bad_flags_exit_2(tmp_path, capsys, flags, message):
+    assert main(["fidelity", "--out", str(tmp_path), *flags]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err
 
 
 def test_record_overlays_both_rigs_per_closed_loop_trial(tmp_path):

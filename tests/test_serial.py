@@ -270,3 +270,15 @@ def test_link_never_replaces_a_real_file(tmp_path, capsys):
     assert main(["emulate", "--link", str(precious)]) == 2
     assert "is not a symlink" in capsys.readouterr().err
     assert precious.read_text() == "keep me"
+
+
+def test_train_says_why_a_trial_was_aborted(tmp_path, capsys):
+    """The line goes dead mid-trial: the aborted trial's reason is printed,
+    then the lost robot ends the run with a resumable checkpoint."""
+    with emulator(Faults(drop=1.0, faults_after=30)) as em:
+        code = main(["train", "--rig", f"serial:{em.device}?timeout=0.03&reset_timeout=0.03&retries=2&abort_limit=2",
+                     "--trials", "3", "--seed", str(SEED), "--out", str(tmp_path / "run"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "icarl train: trial 0 aborted: no valid reply to " in err
+    assert "rerun the same command to resume" in err.splitlines()[-1]
