@@ -34,6 +34,7 @@ from icarl import network
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
 from icarl.learner import Learner
+from icarl.reproduce import parse_sizes, parse_systems
 from icarl.task import Task
 
 INPUTS = 2
@@ -138,25 +139,11 @@ def markdown(rows: list[Budget]) -> str:
     return "\n".join(lines)
 
 
-def _sizes(text: str) -> list[int]:
-    try:
-        if "-" in text:
-            lo, hi = (int(v) for v in text.split("-", 1))
-            sizes = list(range(lo, hi + 1))
-        else:
-            sizes = [int(v) for v in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"sizes must look like 2-10 or 5,8, got {text!r}") from None
-    if not sizes or min(sizes) < 2:
-        raise argparse.ArgumentTypeError("sizes must be at least 2")
-    return sizes
-
-
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("budget", help="on-board memory and operations per system and size",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--systems", default=",".join(SYSTEMS), help="comma-separated systems (default all)")
-    p.add_argument("--sizes", type=_sizes, default=list(range(2, 11)), help="e.g. 2-10 (default) or 5,8")
+    p.add_argument("--sizes", default="2-10", help="e.g. 2-10 (default) or 5,8")
     p.add_argument("--embedded", action="store_true",
                    help="the robot's configuration: log every 5th state, 200 entries, float32 numbers")
     p.add_argument("--number", choices=tuple(NUMBERS), help="bytes per stored number (default float64; "
@@ -167,17 +154,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_command(ns: argparse.Namespace) -> int:
-    systems = [s for s in ns.systems.split(",") if s]
-    for system in systems:
-        if system not in SYSTEMS:
-            raise UserError(f"unknown system {system!r}: choose from {', '.join(SYSTEMS)}")
+    # reproduce's parsers: the same flags read the same way (ranges, repeats, an empty list)
+    systems, sizes = parse_systems(ns.systems), parse_sizes(ns.sizes)
     number = ns.number or ("float32" if ns.embedded else "float64")
     rows = []
     for system in systems:
         config = Config.load(ns.config, system)
         if ns.embedded:
             config = embedded_config(config)
-        rows += [budget(system, size, config, number) for size in ns.sizes]
+        rows += [budget(system, size, config, number) for size in sizes]
     if ns.json:
         print(json.dumps([dataclasses.asdict(r) for r in rows], indent=2))
     else:

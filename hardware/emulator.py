@@ -34,6 +34,7 @@ from hardware import protocol as P
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.robot import InitialConditions, Observation, Outcome, Rig
+from icarl.run import check_seed
 from icarl.task import Task
 
 _OUTCOME_STATUS = {
@@ -64,8 +65,10 @@ class Faults:
         for name in ("drop", "corrupt", "duplicate", "latency_prob", "garbage", "oversize"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise UserError(f"--{name.replace('_', '-')} must be a probability in [0, 1]")
-        if self.latency < 0 or self.disconnect_after < 0 or self.faults_after < 0:
-            raise UserError("--latency and --disconnect-after must be non-negative")
+        for name in ("latency", "disconnect_after", "faults_after"):
+            value = getattr(self, name)
+            if not value >= 0:  # NaN too
+                raise UserError(f"--{name.replace('_', '-')} must be non-negative, got {value}")
 
 
 @dataclass
@@ -351,6 +354,8 @@ def run_command(ns: argparse.Namespace) -> int:
                     disconnect_after=ns.disconnect_after, faults_after=ns.faults_after,
                     seed=ns.fault_seed)
     faults.validate()
+    check_seed(ns.seed)
+    check_seed(ns.fault_seed, "--fault-seed")
     rig, task = build(ns.rig, ns.case, ns.config)
     emulator = Emulator(rig, task, faults, seed=ns.seed, version=ns.protocol_version, realtime=ns.realtime)
     name = emulator.device

@@ -83,7 +83,12 @@ def parse_rig_name(name: str) -> tuple[str, SerialOptions]:
         raise UserError(f"serial rig must be named serial:PORT (e.g. serial:/dev/ttyUSB0), got {name!r}")
     port, _, query = name[len("serial:"):].partition("?")
     options = SerialOptions()
-    for key, values in urllib.parse.parse_qs(query, keep_blank_values=True, strict_parsing=bool(query)).items():
+    try:
+        fields = urllib.parse.parse_qs(query, keep_blank_values=True, strict_parsing=bool(query))
+    except ValueError:  # a field without "=", or an empty one (a doubled or trailing &)
+        raise UserError(f"serial options must look like key=value&key=value (e.g. timeout=0.5&retries=5), "
+                        f"got {query!r}") from None
+    for key, values in fields.items():
         if key not in SerialOptions.__dataclass_fields__:
             raise UserError(f"unknown serial option {key!r}: choose from {', '.join(SerialOptions.__dataclass_fields__)}")
         kind = type(getattr(options, key))

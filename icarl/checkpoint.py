@@ -15,9 +15,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from icarl.io import write_json
 from icarl.learner import Learner
@@ -67,23 +70,96 @@ def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | 
         return None
     try:
         data = json.loads(path.read_text())
-        slot = run_dir / data["learner_file"]
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise _corrupt(path, f"not readable JSON ({err})") from None
+    if not isinstance(data, dict):
+        raise _corrupt(path, f"not a JSON object but {type(data).__name__}")
+    try:
         if data["identity"] != identity:
-            diff = sorted(k for k in set(identity) | set(data["identity"])
-                          if identity.get(k) != data["identity"].get(k))
+            theirs = data["identity"] if isinstance(data["identity"], dict) else {}
+            diff = sorted(k for k in set(identity) | set(theirs) if identity.get(k) != theirs.get(k))
             raise ValueError(f"{path} belongs to another run (differs in {', '.join(diff)}); "
                              "rerun with the same options, or choose another --out")
-        if data["learner_file"] not in SLOTS or _sha256(slot) != data["learner_sha256"]:
-            raise ValueError(f"{path} does not match its learner file {slot.name}")
-        learner = Learner.load(slot)
-        outcomes = [Outcome[name.upper()] for name in data["outcomes"]]
-        progress = Progress(outcomes, [int(n) for n in data["lengths"]], data["rng_state"],
-                            float(data["elapsed_s"]), int(data["resumes"]))
-    except (OSError, KeyError, TypeError, json.JSONDecodeError) as err:
-        raise ValueError(f"damaged checkpoint in {run_dir}: {err}") from None
-    if len(progress.outcomes) != len(progress.lengths) or progress.rng_state is None:
-        raise ValueError(f"damaged checkpoint in {run_dir}: inconsistent progress")
+        problem = _progress_problem(data, identity)
+        if problem:
+            raise _corrupt(path, problem)
+        slot = run_dir / data["learner_file"]
+        if _sha256(slot) != data["learner_sha256"]:
+            raise _corrupt(path, f"it does not match its learner file {slot.name}")
+    except KeyError as err:
+        raise _corrupt(path, f"it has no {err}") from None
+    except OSError as err:
+        raise _corrupt(path, f"cannot read its learner file: {err.strerror or err}") from None
+    learner = Learner.load(slot)
+    progress = Progress([Outcome[name.upper()] for name in data["outcomes"]], list(data["lengths"]),
+                        data["rng_state"], float(data["elapsed_s"]), data["resumes"])
     return learner, progress
+
+
+FINISHED = tuple(o.name.lower() for o in Outcome if o is not Outcome.RUNNING)
+"""The outcomes a finished trial can have, as :func:`save` writes them."""
+
+
+def _corrupt(path: Path, problem: str) -> ValueError:
+    return ValueError(f"{path} is corrupt: {problem}; delete it to start the run again")
+
+
+def _count(value: Any) -> bool:
+    """A JSON whole number >= 0 (``true`` and ``"3"`` are not)."""
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _progress_problem(data: dict[str, Any], identity: dict[str, Any]) -> str | None:
+    """What is wrong with the progress fields of a checkpoint's JSON, or
+    ``None``: each is checked here, so that a damaged one is reported by name
+    rather than failing somewhere in the resumed run."""
+    if data["learner_file"] not in SLOTS:
+        return f"learner_file {json.dumps(data['learner_file'])} is not one of {', '.join(SLOTS)}"
+    if not isinstance(data["learner_sha256"], str):
+        return "learner_sha256 is not a string"
+    outcomes, lengths, done = data["outcomes"], data["lengths"], data["trials_done"]
+    if not isinstance(outcomes, list):
+        return "outcomes is not a list"
+    if not isinstance(lengths, list):
+        return "lengths is not a list"
+    for i, name in enumerate(outcomes):
+        if name not in FINISHED:
+            return f"outcomes[{i}] is not an outcome ({', '.join(FINISHED)})"
+    for i, n in enumerate(lengths):
+        if not _count(n):
+            return f"lengths[{i}] is not a whole number of steps"
+    if not _count(done):
+        return "trials_done is not a whole number"
+    if not len(outcomes) == len(lengths) == done:
+        return f"trials_done ({done}), outcomes ({len(outcomes)}) and lengths ({len(lengths)}) disagree"
+    trials = identity.get("trials")
+    if isinstance(trials, int) and done > trials:
+        return f"trials_done ({done}) is more than the run's {trials} trials"
+    elapsed = data["elapsed_s"]
+    if isinstance(elapsed, bool) or not isinstance(elapsed, (int, float)) or not 0 <= elapsed < math.inf:
+        return "elapsed_s is not a number of seconds"
+    if not _count(data["resumes"]):
+        return "resumes is not a whole number"
+    if not _is_pcg64_state(data["rng_state"]):
+        return "rng_state is not a PCG64 generator state"
+    return None
+
+
+def _is_pcg64_state(state: Any) -> bool:
+    """Whether ``state`` is a ``PCG64.state`` that the generator takes back
+    exactly (numpy rounds a float and fails late on some other values)."""
+    if not isinstance(state, dict) or state.get("bit_generator") != "PCG64":
+        return False
+    inner = state.get("state")
+    if not isinstance(inner, dict) or not all(_count(inner.get(k)) and inner[k] < 2**128 for k in ("state", "inc")):
+        return False
+    if state.get("has_uint32") not in (0, 1) or not (_count(state.get("uinteger")) and state["uinteger"] < 2**32):
+        return False
+    try:
+        np.random.PCG64().state = state
+    except (TypeError, ValueError, KeyError, OverflowError):
+        return False
+    return True
 
 
 def remove(run_dir: Path) -> None:

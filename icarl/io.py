@@ -6,8 +6,12 @@ import contextlib
 import json
 import os
 import tempfile
+import zipfile
+import zlib
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterable, Iterator
+
+import numpy as np
 
 
 @contextlib.contextmanager
@@ -30,6 +34,37 @@ def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
 def write_json(path: str | Path, data: Any) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(data, indent=2) + "\n")
+
+
+def read_npz(path: str | Path, names: Iterable[str]) -> dict[str, np.ndarray]:
+    """The arrays ``names`` of the ``.npz`` file at ``path``. Raises
+    ``FileNotFoundError`` if there is no file, and ``ValueError`` saying what
+    is wrong (empty, not a valid .npz file, an array missing) otherwise:
+    numpy's own message for a file that is not a zip archive advises
+    ``allow_pickle=``, which is the wrong advice for a damaged file."""
+    path, names = Path(path), tuple(names)
+    try:
+        if path.stat().st_size == 0:
+            raise ValueError("the file is empty")
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):  # a bare .npy array
+            raise ValueError("not a valid .npz file")
+        with loaded as data:
+            missing = [name for name in names if name not in data.files]
+            if missing:
+                raise ValueError(f"it has no array {missing[0]!r}")
+            return {name: data[name] for name in names}
+    except FileNotFoundError:
+        raise
+    except ValueError as err:
+        if "allow_pickle" in str(err):  # numpy's word for "not a zip file", or an object array
+            raise ValueError("not a valid .npz file") from None
+        raise
+    # A file cut short fails in the zip directory, one damaged inside in zlib or a CRC check.
+    except (zipfile.BadZipFile, zlib.error, EOFError):
+        raise ValueError("not a valid .npz file") from None
+    except OSError as err:
+        raise ValueError(f"cannot read it: {err.strerror or err}") from None
 
 
 def ensure_writable_dir(path: str | Path) -> Path:

@@ -28,7 +28,7 @@ from sim.jit import inline_step_kernel, kernel, step_kernel
 
 from icarl import network
 from icarl.config import SYSTEMS, Config, ConfigError
-from icarl.io import atomic_path
+from icarl.io import atomic_path, read_npz
 
 BASELINE, DIRECT, INDEXED = 0, 1, 2
 SYSTEM_CODES = {name: code for code, name in enumerate(SYSTEMS)}
@@ -284,26 +284,26 @@ class Learner:
     def load(cls, path: str | Path) -> "Learner":
         """Read a state written by :meth:`save`; raises ``ValueError`` if the
         file is missing pieces or not a learner state."""
+        learner = cls.__new__(cls)
         try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
-                arrays = {name: data[name] for name in _ARRAYS}
+            # read_npz words a cut-short, empty or non-zip file for a user (numpy's advice is allow_pickle=)
+            arrays = read_npz(path, ("meta", *_ARRAYS))
+            meta = json.loads(str(arrays.pop("meta")))
+            config = Config.from_dict(meta["config"])
+            learner.system = meta["system"]
+            learner.size = int(meta["size"])
+            learner.input_bounds = tuple(meta["input_bounds"])
+            learner.config = config
+            learner.trial = int(meta["trial"])
+            learner.t = int(meta["t"])
+            learner.learning = bool(meta["learning"])
+            learner.params = make_params(learner.system, learner.size, learner.input_bounds, config)
         except FileNotFoundError:
             raise
-        except (KeyError, ValueError, OSError, json.JSONDecodeError) as err:
+        except (KeyError, TypeError, ValueError) as err:  # json's and Config's errors are ValueErrors
             raise ValueError(f"{path} is not a learner state: {err}") from None
-        config = Config.from_dict(meta["config"])
-        learner = cls.__new__(cls)
-        learner.system = meta["system"]
-        learner.size = int(meta["size"])
-        learner.input_bounds = tuple(meta["input_bounds"])
-        learner.config = config
-        learner.trial = int(meta["trial"])
-        learner.t = int(meta["t"])
-        learner.learning = bool(meta["learning"])
         for name, value in arrays.items():
             setattr(learner, name, value)
-        learner.params = make_params(learner.system, learner.size, learner.input_bounds, config)
         return learner
 
 

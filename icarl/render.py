@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -99,9 +100,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def load_run(run: Path) -> tuple[Learner, dict]:
     """The saved learner and summary of a run directory; :class:`UserError`
     naming what is missing or broken."""
-    run = Path(run)
-    if not run.is_dir():
-        raise UserError(f"run directory {run} does not exist")
+    run = check_run_dir(run)
     state = run / "learner.npz"
     if not state.is_file():
         raise UserError(f"{run} has no learner state ({state.name}): train one with icarl train --out {run}")
@@ -119,15 +118,37 @@ def load_run(run: Path) -> tuple[Learner, dict]:
     return learner, {"case": case, "rig": rig}
 
 
+def check_run_dir(run: Path) -> Path:
+    run = Path(run)
+    if not run.exists():
+        raise UserError(f"run directory {run} does not exist")
+    if not run.is_dir():
+        raise UserError(f"run directory {run} is not a directory")
+    return run
+
+
 def validate(args: RenderArgs) -> None:
+    """Every check that needs no filming, so that a bad flag or an unwritable
+    --out stops the command before the episodes are run, not after."""
     if args.episodes < 1:
         raise UserError(f"--episodes must be at least 1, got {args.episodes}")
     if not args.fps > 0:
         raise UserError(f"--fps must be positive, got {args.fps}")
     if args.width < 16 or args.height < 16 or args.width % 2 or args.height % 2:
         raise UserError(f"--width and --height must be even and at least 16, got {args.width}x{args.height}")
-    if not args.out_path().parent.is_dir():
-        raise UserError(f"--out {args.out_path()}: folder {args.out_path().parent} does not exist")
+    check_run_dir(args.run)  # before --out, whose default lies inside it
+    out = args.out_path()
+    if out.is_dir():
+        raise UserError(f"--out {out}: is a directory, give a file name such as {out / 'episodes.mp4'}")
+    if not out.parent.exists():
+        raise UserError(f"--out {out}: folder {out.parent} does not exist")
+    if not out.parent.is_dir():
+        raise UserError(f"--out {out}: {out.parent} is not a folder")
+    try:
+        with tempfile.NamedTemporaryFile(dir=out.parent, prefix=f".{out.name}."):  # as atomic_path will
+            pass
+    except OSError as err:
+        raise UserError(f"--out {out}: cannot write in {out.parent}: {err.strerror or err}") from None
 
 
 class TopDownView:

@@ -6,7 +6,8 @@ processes. Finished cells are saved atomically under ``DIR/cells/``; rerun
 the same command with the same ``--out`` after an interruption and only the
 missing cells are computed, with results identical to an uninterrupted sweep.
 Then ``DIR`` gets ``results.csv``, ``results.md`` and the learning-curve
-figures (``icarl.report``). ``--from DIR`` remakes those from disk alone.
+figures (``icarl.report``). ``--from DIR`` remakes those from disk alone,
+and so takes none of the flags that describe a sweep.
 """
 
 from __future__ import annotations
@@ -18,10 +19,12 @@ from pathlib import Path
 
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
-from icarl.report import write_report
+from icarl.run import MAX_SIZE, MIN_SIZE, check_seed
 from icarl.sweep import Cell, Settings, SweepStore, default_workers, sweep
 
-MAX_SIZE = 100
+SWEEP_FLAGS = ("cases", "systems", "sizes", "runs", "trials", "seed", "workers", "config", "out")
+"""The flags that describe a sweep. ``--from`` remakes the report of a sweep
+already made, so it refuses them rather than ignore them."""
 
 
 @dataclass
@@ -50,15 +53,15 @@ def parse_sizes(text: str) -> list[int]:
             if "-" in part:
                 lo, hi = (int(x) for x in part.split("-", 1))
                 if hi < lo:
-                    raise ValueError
+                    raise UserError(f"--sizes range {part.strip()} is reversed: write {hi}-{lo}")
                 sizes.extend(range(lo, hi + 1))
             else:
                 sizes.append(int(part))
     except ValueError:
         raise UserError(f"--sizes must look like 2-10 or 5,8, got {text!r}") from None
-    bad = [s for s in sizes if not 2 <= s <= MAX_SIZE]
+    bad = [s for s in sizes if not MIN_SIZE <= s <= MAX_SIZE]
     if bad:
-        raise UserError(f"--sizes must lie in 2..{MAX_SIZE}, got {bad[0]}")
+        raise UserError(f"--sizes must lie in {MIN_SIZE}..{MAX_SIZE}, got {bad[0]}")
     return sorted(set(sizes))
 
 
@@ -85,27 +88,38 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     d = ReproduceArgs()
     p = subparsers.add_parser("reproduce", help="run the paper's sweep", description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--cases", default="1,2", help="cases, e.g. 1 or 1,2 (default 1,2)")
-    p.add_argument("--systems", default=",".join(SYSTEMS), help="systems, comma-separated (default all three)")
-    p.add_argument("--sizes", default="2-10", help="sizes, e.g. 2-10 or 5,8 (default 2-10)")
-    p.add_argument("--runs", type=int, default=d.runs, help=f"runs per cell (default {d.runs})")
-    p.add_argument("--trials", type=int, default=d.trials, help=f"trials per run (default {d.trials})")
-    p.add_argument("--seed", type=int, default=d.seed, help=f"root seed (default {d.seed})")
-    p.add_argument("--workers", type=int, default=d.workers, help=f"worker processes (default: all cores, {d.workers})")
-    p.add_argument("--config", type=Path, help="TOML overrides applied to every system's defaults")
-    p.add_argument("--out", type=Path, default=d.out, help=f"sweep directory (default {d.out})")
+    # The sweep flags have no argparse default (SUPPRESS: absent unless given), so
+    # that --from can tell them apart from flags left out; _handle fills in ReproduceArgs'.
+    none = argparse.SUPPRESS
+    p.add_argument("--cases", default=none, help="cases, e.g. 1 or 1,2 (default 1,2)")
+    p.add_argument("--systems", default=none, help="systems, comma-separated (default all three)")
+    p.add_argument("--sizes", default=none, help="sizes, e.g. 2-10 or 5,8 (default 2-10)")
+    p.add_argument("--runs", type=int, default=none, help=f"runs per cell (default {d.runs})")
+    p.add_argument("--trials", type=int, default=none, help=f"trials per run (default {d.trials})")
+    p.add_argument("--seed", type=int, default=none, help=f"root seed (default {d.seed})")
+    p.add_argument("--workers", type=int, default=none, help=f"worker processes (default: all cores, {d.workers})")
+    p.add_argument("--config", type=Path, default=none, help="TOML overrides applied to every system's defaults")
+    p.add_argument("--out", type=Path, default=none, help=f"sweep directory (default {d.out})")
     p.add_argument("--from", dest="source", type=Path, help="remake the report from this sweep directory; run nothing")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.set_defaults(handler=_handle)
 
 
 def _handle(ns: argparse.Namespace) -> int:
+    given = [name for name in SWEEP_FLAGS if hasattr(ns, name)]
     if ns.source is not None:
+        if given:
+            raise UserError(f"--from remakes the report of {ns.source} as it is; it takes no "
+                            + ", ".join(f"--{name}" for name in given))
         return report_only(ns.source)
+    d = ReproduceArgs()
     args = ReproduceArgs(
-        cases=parse_cases(ns.cases), systems=parse_systems(ns.systems), sizes=parse_sizes(ns.sizes),
-        runs=ns.runs, trials=ns.trials, seed=ns.seed, workers=ns.workers, config=ns.config,
-        out=ns.out, progress=ns.progress,
+        cases=parse_cases(getattr(ns, "cases", "1,2")),
+        systems=parse_systems(getattr(ns, "systems", ",".join(SYSTEMS))),
+        sizes=parse_sizes(getattr(ns, "sizes", "2-10")),
+        runs=getattr(ns, "runs", d.runs), trials=getattr(ns, "trials", d.trials), seed=getattr(ns, "seed", d.seed),
+        workers=getattr(ns, "workers", d.workers), config=getattr(ns, "config", d.config),
+        out=getattr(ns, "out", d.out), progress=ns.progress,
     )
     reproduce(args)
     return 0
@@ -118,24 +132,39 @@ def settings_for(args: ReproduceArgs) -> Settings:
         raise UserError(f"--trials must be at least 1, got {args.trials}")
     if args.workers < 1:
         raise UserError(f"--workers must be at least 1, got {args.workers}")
+    check_seed(args.seed)
     return Settings(args.runs, args.trials, args.seed,
                     {s: Config.load(args.config, s) for s in args.systems})
 
 
 def reproduce(args: ReproduceArgs) -> list[Path]:
+    from icarl.report import write_report  # scipy.stats: 0.6 s that budget, which imports the parsers, need not pay
+
     settings = settings_for(args)
     store = SweepStore(args.out)
+    # Counted before the sweep, which computes exactly the cells without a file
+    loaded = sum(store.has(c) for c in args.cells())
     started = time.perf_counter()
     results = sweep(store, args.cells(), settings, args.workers, args.progress, desc="reproduce")
     elapsed = time.perf_counter() - started
-    # The report covers every cell on disk; those just run are already loaded.
-    loaded = {r.cell: r for r in results}
-    written = write_report(args.out, [loaded.get(c) or store.load(c) for c in store.stored_cells()])
-    print(f"{len(results)} cells in {elapsed:.1f} s; wrote " + ", ".join(str(p) for p in written))
+    # The report covers every cell on disk; those of this sweep are in memory already.
+    done = {r.cell: r for r in results}
+    written = write_report(args.out, [done.get(c) or store.load(c) for c in store.stored_cells()])
+    print(f"{cells_done(len(results) - loaded, loaded, args.out)} in {elapsed:.1f} s; wrote "
+          + ", ".join(str(p) for p in written))
     return written
 
 
+def cells_done(computed: int, loaded: int, out: Path) -> str:
+    """``"34 cells computed, 20 loaded from DIR,"``: a resumed sweep's time
+    is that of the cells it computed, so it says how many were on disk already."""
+    done = f"{computed} cell{'' if computed == 1 else 's'} computed"
+    return f"{done}, {loaded} loaded from {out}," if loaded else done
+
+
 def report_only(source: Path) -> int:
+    from icarl.report import write_report
+
     store = SweepStore(source)
     if store.load_settings() is None or not store.stored_cells():
         raise UserError(f"{source} holds no sweep (no sweep.json or no cells)")

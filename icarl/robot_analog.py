@@ -9,7 +9,8 @@ generator is seeded from ``mujoco.noise.seed`` in every run.
 Each run is an ``icarl train`` run written to ``OUT/SYSTEM/run-K/``; a run
 whose ``summary.json`` exists is reused, so an interrupted experiment resumes
 where it stopped (a run made with other settings, another config or another
-model file, by its contents, is an error, not reused). Then the success rate is averaged over each block of 10
+model file, by its contents, is an error, not reused; so is a summary that
+cannot be read). Then the success rate is averaged over each block of 10
 trials and over the runs, and per block a two-tailed two-sample t test
 (Student's, equal variances, ``scipy.stats.ttest_ind``; significant at
 p < 0.05) compares the systems.
@@ -31,6 +32,8 @@ from icarl import NUMERICS
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.io import atomic_path, ensure_writable_dir, write_json
+from icarl.rigs import check_rig
+from icarl.run import check_seed, check_size
 from icarl.train import TrainArgs, rig_model_digest, train
 
 SYSTEMS = ("baseline", "indexed")
@@ -57,28 +60,7 @@ def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
         rows = []
         for k in range(args.runs):
             run_dir = Path(args.out) / system / f"run-{k}"
-            summary_path = run_dir / "summary.json"
-            summary = None
-            if summary_path.exists():
-                try:
-                    summary = json.loads(summary_path.read_text())
-                except (OSError, json.JSONDecodeError):
-                    summary = None  # unreadable: run it again
-                config = Config.load(args.config, system)
-                if summary is not None:
-                    wanted = {
-                        "trials": (summary.get("trials"), args.trials),
-                        "size": (summary.get("size"), args.size),
-                        "seed": (summary.get("seed"), args.seed + k),
-                        "rig": (summary.get("rig"), args.rig),
-                        "config": (summary.get("config"), json.loads(json.dumps(config.to_dict()))),
-                        "model file": (summary.get("model_sha256"), rig_model_digest(args.rig, config)),
-                        "numerics version": (summary.get("numerics", 1), NUMERICS),
-                    }
-                    differ = [name for name, (got, want) in wanted.items() if got != want]
-                    if differ:
-                        raise UserError(f"{summary_path} is from a different experiment ({', '.join(differ)} "
-                                        "differ); choose another --out")
+            summary = finished_run(run_dir / "summary.json", args, system, k)
             if summary is None:
                 summary = train(TrainArgs(system=system, size=args.size, case=1, trials=args.trials,
                                           seed=args.seed + k, rig=args.rig, config=args.config,
@@ -86,6 +68,47 @@ def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
             rows.append(np.array(summary["successes"], dtype=float))
         out[system] = np.array(rows)
     return out
+
+
+def finished_run(path: Path, args: AnalogArgs, system: str, k: int) -> dict | None:
+    """The summary of run ``k`` of ``system`` if ``path`` holds it, ``None``
+    if there is none yet. A summary that cannot be read, or of a run made
+    with other settings, is a :class:`UserError`: rerunning would overwrite
+    a run that may not be this experiment's to replace."""
+    if not path.exists():
+        return None
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise UserError(f"{path} is not a run summary: {err}; delete it to run that run again") from None
+    if not isinstance(summary, dict):
+        raise UserError(f"{path} is not a run summary: not a JSON object but {type(summary).__name__}; "
+                        "delete it to run that run again")
+    config = Config.load(args.config, system)
+    wanted = {
+        "trials": (summary.get("trials"), args.trials),
+        "size": (summary.get("size"), args.size),
+        "seed": (summary.get("seed"), args.seed + k),
+        "rig": (summary.get("rig"), args.rig),
+        "config": (summary.get("config"), json.loads(json.dumps(config.to_dict()))),
+        "model file": (summary.get("model_sha256"), rig_model_digest(args.rig, config)),
+        "numerics version": (summary.get("numerics", 1), NUMERICS),
+    }
+    differ = [name for name, (got, want) in wanted.items() if got != want]
+    if differ:
+        verb = "differs" if len(differ) == 1 else "differ"
+        raise UserError(f"{path} is from a different experiment ({', '.join(differ)} {verb}); choose another --out")
+    successes = summary.get("successes")
+    problem = None
+    if not isinstance(successes, list):
+        problem = f"successes is {json.dumps(successes)[:20]}, not a list"
+    elif len(successes) != args.trials:
+        problem = f"successes has {len(successes)} entries, not {args.trials}"
+    elif any(s not in (0, 1) for s in successes):
+        problem = "successes holds values other than 0 and 1"
+    if problem:
+        raise UserError(f"{path} is not a run summary: {problem}; delete it to run that run again")
+    return summary
 
 
 def block_stats(successes: dict[str, np.ndarray], block: int, alpha: float) -> dict:
@@ -136,11 +159,21 @@ def figure(path: Path, report: dict) -> None:
     plt.close(fig)
 
 
-def robot_analog(args: AnalogArgs) -> dict:
+def validate(args: AnalogArgs) -> None:
+    """The command's own flags, checked before the runs already in ``--out``
+    are compared with them: a bad flag is reported as such, not as a
+    different experiment."""
     if args.runs < 2:
         raise UserError(f"--runs must be at least 2 for a t test, got {args.runs}")
     if args.block < 1 or args.trials < args.block or args.trials % args.block:
         raise UserError(f"--trials ({args.trials}) must be a positive multiple of --block ({args.block})")
+    check_size(args.size)
+    check_seed(args.seed)
+    check_rig(args.rig)
+
+
+def robot_analog(args: AnalogArgs) -> dict:
+    validate(args)
     try:
         ensure_writable_dir(args.out)
     except OSError as err:

@@ -5,7 +5,8 @@ A *cell* is every run of one (case, system, size). Run ``r`` of a cell draws
 its seed from ``SeedSequence([seed, case, system code, size, r])``, so its
 result does not depend on which worker ran it, in what order, or whether the
 sweep was interrupted. Each finished cell is written atomically to
-``DIR/cells/``; a cell whose file exists is not run again.
+``DIR/cells/``; a cell whose file exists is not run again (a damaged one is
+an error, :meth:`SweepStore.load`).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import hashlib
 import json
 import multiprocessing
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
@@ -25,7 +27,7 @@ from icarl import NUMERICS
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.fast import run_fast
-from icarl.io import atomic_path, write_json
+from icarl.io import atomic_path, read_npz, write_json
 from icarl.learner import SYSTEM_CODES
 from icarl.metrics import ULTIMATE_WINDOW
 from icarl.robot import Outcome
@@ -198,10 +200,23 @@ class SweepStore:
             return None
         try:
             data = json.loads(path.read_text())
-            return Settings(int(data["runs"]), int(data["trials"]), int(data["seed"]),
-                            {s: Config.from_dict(c) for s, c in data["configs"].items()},
-                            int(data.get("numerics", 1)))
-        except (OSError, ValueError, KeyError, TypeError) as err:
+            if not isinstance(data, dict):
+                raise ValueError(f"not a JSON object but {type(data).__name__}")
+            numbers = {name: _whole_number(data, name) for name in ("runs", "trials", "seed")}
+            numerics = _whole_number({"numerics": 1, **data}, "numerics")
+            configs = data["configs"]
+            if not isinstance(configs, dict):
+                raise ValueError(f"configs must be an object of system: config, got {type(configs).__name__}")
+            for system, config in configs.items():
+                if system not in SYSTEM_CODES:
+                    raise ValueError(f"configs names an unknown system {system!r}")
+                if not isinstance(config, dict):
+                    raise ValueError(f"configs.{system} must be an object, got {type(config).__name__}")
+            return Settings(numbers["runs"], numbers["trials"], numbers["seed"],
+                            {s: Config.from_dict(c) for s, c in configs.items()}, numerics)
+        except KeyError as err:
+            raise UserError(f"{path} is not a sweep description: it has no {err}") from None
+        except (OSError, ValueError) as err:  # json's and Config's errors are ValueErrors
             raise UserError(f"{path} is not a sweep description: {err}") from None
 
     def path(self, cell: Cell) -> Path:
@@ -218,19 +233,44 @@ class SweepStore:
             )
 
     def load(self, cell: Cell) -> CellResult:
+        """The saved cell; a damaged file is a :class:`UserError`, not
+        recomputed: it may be the only copy of hours of runs, or a sign of a
+        failing disk, so deleting it is the user's call."""
         path = self.path(cell)
         try:
-            with np.load(path, allow_pickle=False) as data:
-                return CellResult(cell, data["successes"], data["lengths"])
-        except (OSError, ValueError, KeyError) as err:
-            raise UserError(f"corrupt cell file {path} ({err}): delete it to recompute that cell") from None
+            arrays = read_npz(path, ("successes", "lengths"))
+            successes, lengths = arrays["successes"], arrays["lengths"]
+            if successes.ndim != 2 or successes.shape != lengths.shape:
+                raise ValueError(f"successes {successes.shape} and lengths {lengths.shape} "
+                                 "are not one (runs, trials) table")
+        except (OSError, ValueError) as err:
+            raise UserError(f"corrupt cell file {path} ({err}); delete it and rerun the sweep to recompute "
+                            "that cell") from None
+        return CellResult(cell, successes, lengths)
 
     def stored_cells(self) -> list[Cell]:
+        """The cells saved here. A file whose name is not exactly a cell's
+        name (a copy, a rename) is not part of the sweep and is passed over."""
         cells = []
         for path in sorted(self.cells_dir.glob("case*-*-size*.npz")):
-            case, system, size = path.stem.split("-")
-            cells.append(Cell(int(case[4:]), system, int(size[4:])))
+            match = _CELL_NAME.fullmatch(path.stem)
+            if match is None or match["system"] not in SYSTEM_CODES:
+                continue
+            cell = Cell(int(match["case"]), match["system"], int(match["size"]))
+            if cell.name == path.stem:  # not case01 or size2: another spelling is not this cell's file
+                cells.append(cell)
         return cells
+
+
+_CELL_NAME = re.compile(r"case(?P<case>[0-9]+)-(?P<system>[a-z]+)-size(?P<size>[0-9]+)")
+
+
+def _whole_number(data: dict, name: str) -> int:
+    """``data[name]``, which must be a JSON integer (``true`` and ``"2"`` are not)."""
+    value = data[name]
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise ValueError(f"{name} must be a whole number, got {json.dumps(value)}")
+    return value
 
 
 def sweep(
@@ -245,9 +285,16 @@ def sweep(
     the results of all of ``cells``."""
     cells = list(cells)
     store.prepare(settings)
-    missing = [c for c in cells if not store.has(c)]
-    run_cells(missing, settings, workers, lambda r: store.save(r, settings), progress, desc)
-    return [store.load(c) for c in cells]
+    # The finished cells are read first, so that a damaged one stops the sweep before any work
+    results = {c: store.load(c) for c in cells if store.has(c)}
+    missing = [c for c in cells if c not in results]
+
+    def on_cell(result: CellResult) -> None:
+        store.save(result, settings)
+        results[result.cell] = result
+
+    run_cells(missing, settings, workers, on_cell, progress, desc)
+    return [results[c] for c in cells]
 
 
 def default_workers() -> int:

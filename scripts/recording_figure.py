@@ -15,7 +15,9 @@ per-trial scalars, and the readings against ground truth.
 from __future__ import annotations
 
 import argparse
+import warnings
 from pathlib import Path
+from typing import NoReturn
 
 import matplotlib
 
@@ -37,9 +39,30 @@ def main() -> None:
     parser.add_argument("--trial", type=int)
     ns = parser.parse_args()
     rrd = ns.rrd
-    paths = entity_paths(rrd)
-    trucks = read_entity(rrd, "/world/rig/truck")
-    trial = ns.trial if ns.trial is not None else trucks[-1]["trial"]
+
+    def fail(problem: str) -> NoReturn:
+        # one line and status 2, as the icarl commands report bad input
+        parser.exit(2, f"{parser.prog}: error: {problem}\n")
+
+    if not rrd.is_file():
+        fail(f"{rrd} does not exist" if not rrd.exists() else f"{rrd} is not a file")
+    try:
+        with warnings.catch_warnings():
+            # a file cut short has no footer: rerun warns, then reads it (or fails below)
+            warnings.filterwarnings("ignore", message="RRD file has no footer")
+            paths = entity_paths(rrd)
+            trucks = read_entity(rrd, "/world/rig/truck")
+    except (RuntimeError, ValueError, OSError) as err:  # rerun's exceptions for a file it cannot decode
+        detail = (str(err).splitlines() or [type(err).__name__])[0].replace(f"Failed to read RRD file at {rrd}: ", "")
+        fail(f"cannot read {rrd} as a Rerun recording: {detail}")
+    filmed = sorted({r["trial"] for r in trucks})
+    if not filmed:
+        fail(f"{rrd} holds no world view (/world/rig/truck): not an icarl train recording, or one of a serial rig")
+    trial = ns.trial if ns.trial is not None else filmed[-1]
+    if trial not in filmed:
+        gaps = len(filmed) < filmed[-1] - filmed[0] + 1  # recorded with --record-every N
+        fail(f"--trial {trial} is not in {rrd}: it holds the world view of {len(filmed)} trials from {filmed[0]} "
+             f"to {filmed[-1]}{' (not every one)' if gaps else ''}")
     rows = [r for r in trucks if r["trial"] == trial]
     trailers = [r for r in read_entity(rrd, "/world/rig/trailer") if r["trial"] == trial]
     path = [r for r in read_entity(rrd, "/world/rig/trailer_path") if r["trial"] == trial][-1]

@@ -57,3 +57,23 @@ def test_cli_markdown_and_json(capsys):
     assert rows[0]["state_log_bytes"] == 200 * 2 * 4 and rows[0]["number"] == "float32"
     assert main(["budget", "--systems", "nope"]) == 2
     assert "unknown system 'nope'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--sizes", "5-2"], "--sizes range 5-2 is reversed: write 2-5"),
+    (["--sizes", "1-4"], "--sizes must lie in 2..100, got 1"),
+    (["--sizes", "five"], "--sizes must look like 2-10 or 5,8, got 'five'"),
+    (["--systems", ""], "--systems is empty"),
+    (["--systems", ","], "--systems is empty"),
+])
+def test_bad_sizes_and_systems_are_one_line_errors(capsys, args, message):
+    assert main(["budget", *args]) == 2
+    captured = capsys.readouterr()
+    assert captured.err == f"icarl budget: error: {message}\n" and not captured.out
+
+
+def test_repeated_systems_and_sizes_give_one_row_each(capsys):
+    assert main(["budget", "--systems", "indexed,baseline,indexed", "--sizes", "3,2-3", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [(r["system"], r["size"]) for r in rows] == [("baseline", 2), ("baseline", 3), ("indexed", 2),
+                                                         ("indexed", 3)]

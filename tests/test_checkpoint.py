@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from icarl import checkpoint
+from icarl.cli import main
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.run import setup
@@ -69,5 +70,64 @@ def test_damaged_checkpoint_is_refused(tmp_path):
     with pytest.raises(UserError, match="does not match its learner file"):
         train(a)
     (a.run_dir() / checkpoint.PROGRESS).write_text("{")
-    with pytest.raises(UserError, match="damaged checkpoint"):
+    with pytest.raises(UserError, match="checkpoint.json is corrupt: not readable JSON"):
         train(a)
+
+
+def _rng_state_field(value):
+    def edit(data):
+        data["rng_state"]["state"]["state"] = value
+    return edit
+
+
+@pytest.mark.parametrize("edit,problem", [
+    (lambda d: d.__setitem__("rng_state", {"bit_generator": "MT19937", "state": {}}),
+     "rng_state is not a PCG64 generator state"),
+    (lambda d: d.__setitem__("rng_state", None), "rng_state is not a PCG64 generator state"),
+    (_rng_state_field(1.5), "rng_state is not a PCG64 generator state"),
+    (_rng_state_field(-1), "rng_state is not a PCG64 generator state"),
+    (lambda d: d["outcomes"].__setitem__(2, "won"), "outcomes[2] is not an outcome (success, failure, aborted)"),
+    (lambda d: d["outcomes"].__setitem__(1, "running"), "outcomes[1] is not an outcome"),
+    (lambda d: d["outcomes"].__setitem__(0, 1), "outcomes[0] is not an outcome"),
+    (lambda d: d["lengths"].__setitem__(1, "12"), "lengths[1] is not a whole number of steps"),
+    (lambda d: d["lengths"].__setitem__(0, -3), "lengths[0] is not a whole number of steps"),
+    (lambda d: d.__setitem__("elapsed_s", "soon"), "elapsed_s is not a number of seconds"),
+    (lambda d: d.__setitem__("resumes", None), "resumes is not a whole number"),
+    (lambda d: d["lengths"].pop(), "trials_done (3), outcomes (3) and lengths (2) disagree"),
+    (lambda d: d.__setitem__("trials_done", 4), "trials_done (4), outcomes (3) and lengths (3) disagree"),
+    (lambda d: d.update(trials_done=13, outcomes=(d["outcomes"] * 5)[:13], lengths=(d["lengths"] * 5)[:13]),
+     "trials_done (13) is more than the run's 12 trials"),
+    (lambda d: d.__setitem__("learner_file", "learner.npz"), "learner_file \"learner.npz\" is not one of"),
+    (lambda d: d.pop("lengths"), "it has no 'lengths'"),
+    (lambda d: d.clear() or d.update(identity=[]), "belongs to another run"),
+])
+def test_garbage_in_a_checkpoint_is_a_one_line_error(tmp_path, capsys, edit, problem):
+    a = args(tmp_path, "run")
+    partial_run(a, 3)
+    path = a.run_dir() / checkpoint.PROGRESS
+    data = json.loads(path.read_text())
+    edit(data)
+    path.write_text(json.dumps(data))
+    argv = ["train", "--system", a.system, "--size", str(a.size), "--case", str(a.case), "--trials", str(a.trials),
+            "--seed", str(a.seed), "--out", str(a.run_dir()), "--no-progress"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert problem in err, err
+    if "another run" not in problem:
+        assert f"{path} is corrupt: " in err and err.rstrip().endswith("delete it to start the run again"), err
+    # nothing was run or overwritten: the checkpoint is as it was left
+    assert json.loads(path.read_text()) == data
+    assert not (a.run_dir() / "summary.json").exists()
+
+
+def test_a_checkpoint_that_is_not_an_object_is_a_one_line_error(tmp_path, capsys):
+    a = args(tmp_path, "run")
+    partial_run(a, 3)
+    path = a.run_dir() / checkpoint.PROGRESS
+    path.write_text("[1, 2]")
+    assert main(["train", "--system", a.system, "--size", str(a.size), "--trials", str(a.trials),
+                 "--seed", str(a.seed), "--out", str(a.run_dir()), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"icarl train: error: {path} is corrupt: not a JSON object but list; "
+                   "delete it to start the run again\n")

@@ -123,6 +123,26 @@ def test_load_rejects_a_file_that_is_not_a_learner(tmp_path):
         Learner.load(junk)
 
 
+def test_load_words_a_damaged_file_for_a_user(tmp_path):
+    good = tmp_path / "good.npz"
+    make("indexed").save(good)
+    data = good.read_bytes()
+    for name, content, problem in [("cut.npz", data[:len(data) // 2], "not a valid .npz file"),
+                                   ("empty.npz", b"", "the file is empty"),
+                                   ("junk.npz", b"not a zip", "not a valid .npz file")]:
+        path = tmp_path / name
+        path.write_bytes(content)
+        with pytest.raises(ValueError) as caught:
+            Learner.load(path)
+        # numpy's own words for a non-zip file advise allow_pickle=, no help with a damaged file
+        assert str(caught.value) == f"{path} is not a learner state: {problem}"
+    np.savez(tmp_path / "partial.npz", meta=np.array("{}"), w_hitch=np.zeros(3))
+    with pytest.raises(ValueError, match="partial.npz is not a learner state: it has no array 'w_goal'"):
+        Learner.load(tmp_path / "partial.npz")
+    with pytest.raises(FileNotFoundError):
+        Learner.load(tmp_path / "missing.npz")
+
+
 def test_invalid_system_and_size():
     with pytest.raises(ConfigError, match="unknown system"):
         make("fancy")

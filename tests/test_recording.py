@@ -406,3 +406,39 @@ def test_selected_neurons_are_the_ones_act_fires(tmp_path: Path) -> None:
             before = learner.e.copy()
             assert learner.act(h, g) == learner.v[k]
             assert np.flatnonzero(learner.e != before).tolist() == [k]
+
+
+FIGURE = Path(__file__).resolve().parent.parent / "scripts" / "recording_figure.py"
+
+
+def figure_script(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(FIGURE), *args], capture_output=True, text=True)
+
+
+def figure_error(args: list[str], message: str) -> None:
+    r = figure_script(*args)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith(f"recording_figure.py: error: {message}") and r.stderr.count("\n") == 1, r.stderr
+    assert "Traceback" not in r.stderr and "Warning" not in r.stderr
+
+
+def test_recording_figure_names_a_file_that_is_not_a_recording(tmp_path: Path) -> None:
+    png = tmp_path / "fig.png"
+    not_rrd = tmp_path / "notes.txt"
+    not_rrd.write_text("not a recording\n")
+    figure_error([str(not_rrd), str(png)], f"cannot read {not_rrd} as a Rerun recording: ")
+    rrd, *_ = run_recorded(tmp_path, "indexed", trials=2)
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(rrd.read_bytes()[:300])  # rerun warns of the missing footer, then fails: one line all the same
+    figure_error([str(cut), str(png)], f"cannot read {cut} as a Rerun recording: ")
+    assert not png.exists()
+
+
+def test_recording_figure_names_a_trial_the_recording_lacks(tmp_path: Path) -> None:
+    rrd, *_ = run_recorded(tmp_path, "indexed", trials=7, record_every=3)  # world views of trials 0, 3, 6
+    png = tmp_path / "fig.png"
+    figure_error([str(rrd), str(png), "--trial", "2"],
+                 f"--trial 2 is not in {rrd}: it holds the world view of 3 trials from 0 to 6 (not every one)")
+    assert not png.exists()
+    r = figure_script(str(rrd), str(png), "--trial", "3")
+    assert r.returncode == 0 and png.read_bytes()[:4] == b"\x89PNG", r.stderr

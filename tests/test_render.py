@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 from pathlib import Path
 
 import cv2
@@ -96,3 +98,63 @@ def decode_first_kinematic_frame(run_dir: Path, tmp_path: Path) -> np.ndarray:
     out = tmp_path / "kin.mp4"
     render(RenderArgs(run=run_dir, out=out, episodes=1, seed=5, width=320, height=240, rig="kinematic"))
     return decode(out)[0]
+
+
+def one_line_error(capsys, argv: list[str]) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+def unwritable_dir(tmp_path: Path) -> Path:
+    """A directory no file can be made in: a read-only one, or for root (whom
+    permission bits do not stop) sysfs, which takes no new files from anyone."""
+    locked = tmp_path / "locked"
+    locked.mkdir(exist_ok=True)
+    locked.chmod(0o500)
+    if os.access(locked, os.W_OK):
+        locked.chmod(0o700)
+        locked = Path("/sys")
+    return locked
+
+
+def test_bad_out_is_refused_before_filming(run_dir: Path, tmp_path: Path, capsys) -> None:
+    err = one_line_error(capsys, ["render", str(run_dir), "--out", str(tmp_path)])
+    assert err == f"icarl render: error: --out {tmp_path}: is a directory, give a file name such as " \
+                  f"{tmp_path / 'episodes.mp4'}\n"
+    locked = unwritable_dir(tmp_path)
+    try:
+        err = one_line_error(capsys, ["render", str(run_dir), "--out", str(locked / "ep.mp4")])
+        assert f"--out {locked / 'ep.mp4'}: cannot write in {locked}: " in err
+    finally:
+        if locked != Path("/sys"):
+            locked.chmod(0o700)
+    (tmp_path / "file").write_text("")
+    err = one_line_error(capsys, ["render", str(run_dir), "--out", str(tmp_path / "file" / "ep.mp4")])
+    assert f"{tmp_path / 'file'} is not a folder" in err
+    assert not list(tmp_path.rglob("*.mp4*")) and not list(tmp_path.rglob(".ep.mp4*"))
+
+
+def test_a_run_directory_that_is_missing_or_a_file_is_named(tmp_path: Path, capsys) -> None:
+    err = one_line_error(capsys, ["render", str(tmp_path / "nodir")])
+    assert err == f"icarl render: error: run directory {tmp_path / 'nodir'} does not exist\n"
+    (tmp_path / "run.txt").write_text("")
+    err = one_line_error(capsys, ["render", str(tmp_path / "run.txt"), "--out", str(tmp_path / "ep.mp4")])
+    assert err == f"icarl render: error: run directory {tmp_path / 'run.txt'} is not a directory\n"
+
+
+@pytest.mark.parametrize("damage,problem", [
+    (lambda data: data[:200], "not a valid .npz file"),  # cut short
+    (lambda data: b"", "the file is empty"),
+    (lambda data: b"not a zip archive", "not a valid .npz file"),
+])
+def test_a_damaged_learner_state_is_the_promised_one_line_error(run_dir: Path, tmp_path: Path, capsys,
+                                                                damage, problem) -> None:
+    run = tmp_path / "run"
+    shutil.copytree(run_dir, run, ignore=shutil.ignore_patterns("*.mp4"))
+    state = run / "learner.npz"
+    state.write_bytes(damage(state.read_bytes()))
+    err = one_line_error(capsys, ["render", str(run)])
+    assert err == f"icarl render: error: {state} is not a learner state: {problem}\n"
+    assert not list(run.glob("*.mp4"))

@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -114,12 +115,14 @@ def test_killed_sweep_resumes_to_identical_results(tmp_path):
     (["--cases", "3"], "unknown case '3'"),
     (["--runs", "0"], "--runs must be at least 1"),
     (["--trials", "0"], "--trials must be at least 1"),
+    (["--seed", "-1"], "--seed must be non-negative, got -1"),
 ])
 def test_bad_input(tmp_path, args, match):
     r = icarl("reproduce", *SMALL, "--out", str(tmp_path / "x"), "--no-progress", *args)
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and match in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
+    assert not (tmp_path / "x").exists()  # refused before a sweep.json is written
 
 
 def test_refuses_to_mix_sweeps(tmp_path):
@@ -152,3 +155,124 @@ def test_corrupt_cell_file_is_named(tmp_path):
 def test_from_a_directory_without_a_sweep(tmp_path):
     r = icarl("reproduce", "--from", str(tmp_path))
     assert r.returncode == 2 and "holds no sweep" in r.stderr
+
+
+TINY = ["--cases", "1", "--systems", "baseline", "--sizes", "2", "--runs", "2", "--trials", "5", "--workers", "1"]
+
+
+def one_line_error(r):
+    """The stderr of a command that must have failed on bad input."""
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
+    return r.stderr
+
+
+@pytest.fixture(scope="module")
+def tiny_sweep(tmp_path_factory):
+    """A one-cell sweep, copied by each test that damages it."""
+    out = tmp_path_factory.mktemp("tiny") / "sweep"
+    assert main(["reproduce", *TINY, "--out", str(out), "--no-progress"]) == 0
+    return out
+
+
+def copy_of(sweep_dir, tmp_path):
+    import shutil
+
+    return Path(shutil.copytree(sweep_dir, tmp_path / "sweep"))
+
+
+@pytest.mark.parametrize("damage,problem", [
+    (lambda p: p.write_bytes(p.read_bytes()[:100]), "not a valid .npz file"),  # cut short
+    (lambda p: p.write_bytes(b""), "the file is empty"),
+    (lambda p: p.write_bytes(b"garbage, not a zip"), "not a valid .npz file"),
+    (lambda p: np.savez(p.with_suffix(""), successes=np.zeros((2, 5), np.uint8)), "it has no array 'lengths'"),
+    (lambda p: np.savez(p.with_suffix(""), successes=np.zeros((2, 5)), lengths=np.zeros((2, 4))),
+     "successes (2, 5) and lengths (2, 4) are not one (runs, trials) table"),
+])
+def test_damaged_cell_file_is_a_one_line_error_when_resuming_and_from(tiny_sweep, tmp_path, damage, problem):
+    out = copy_of(tiny_sweep, tmp_path)
+    victim = out / "cells" / "case1-baseline-size02.npz"
+    damage(victim)
+    damaged = victim.read_bytes()
+    for argv in (["reproduce", "--from", str(out)], ["reproduce", *TINY, "--out", str(out), "--no-progress"]):
+        err = one_line_error(icarl(*argv))
+        assert f"corrupt cell file {victim} ({problem}); delete it and rerun the sweep to recompute that cell" in err
+        assert "allow_pickle" not in err
+    assert victim.read_bytes() == damaged  # reported, not replaced
+
+
+def test_a_damaged_cell_stops_a_resumed_sweep_before_it_computes(tiny_sweep, tmp_path):
+    out = copy_of(tiny_sweep, tmp_path)
+    (out / "cells" / "case1-baseline-size02.npz").write_bytes(b"")
+    err = one_line_error(icarl("reproduce", *TINY[:4], "--sizes", "2,3", *TINY[6:], "--out", str(out),
+                               "--no-progress"))
+    assert "corrupt cell file" in err
+    assert not (out / "cells" / "case1-baseline-size03.npz").exists()
+
+
+def test_files_that_are_not_cell_names_are_passed_over(tiny_sweep, tmp_path):
+    out = copy_of(tiny_sweep, tmp_path)
+    before = (out / "results.csv").read_text()
+    cell = (out / "cells" / "case1-baseline-size02.npz").read_bytes()
+    for name in ("case1-foo-size02", "case1-base-line-size02", "case1-baseline-size02x", "case01-baseline-size02",
+                 "case1-baseline-size2", "caseX-baseline-size02"):
+        (out / "cells" / f"{name}.npz").write_bytes(cell)
+    (out / "cells" / "case1-direct-size03.npz").write_bytes(b"")  # a real cell name: it is read, and reported
+    assert "case1-direct-size03.npz" in one_line_error(icarl("reproduce", "--from", str(out)))
+    (out / "cells" / "case1-direct-size03.npz").unlink()
+    r = icarl("reproduce", "--from", str(out))
+    assert r.returncode == 0, r.stderr
+    assert (out / "results.csv").read_text() == before
+    assert SweepStore(out).stored_cells() == [Cell(1, "baseline", 2)]
+
+
+@pytest.mark.parametrize("text,problem", [
+    ('{"runs": 2, "trials": 5, "seed": 0, "configs": [1]}', "configs must be an object of system: config, got list"),
+    ('{"runs": "2", "trials": 5, "seed": 0, "configs": {}}', 'runs must be a whole number, got "2"'),
+    ('{"runs": 2, "trials": 5.5, "seed": 0, "configs": {}}', "trials must be a whole number, got 5.5"),
+    ('{"runs": 2, "trials": 5, "seed": true, "configs": {}}', "seed must be a whole number, got true"),
+    ('{"runs": 2, "trials": 5, "seed": 0, "numerics": "2", "configs": {}}', 'numerics must be a whole number'),
+    ('{"runs": 2, "trials": 5, "seed": 0, "configs": {"baseline": 3}}', "configs.baseline must be an object, got int"),
+    ('{"runs": 2, "trials": 5, "seed": 0, "configs": {"fancy": {}}}', "configs names an unknown system 'fancy'"),
+    ('{"runs": 2, "trials": 5, "seed": 0}', "it has no 'configs'"),
+    ('[2, 5, 0]', "not a JSON object but list"),
+])
+def test_sweep_json_of_the_wrong_shape_is_a_one_line_error(tiny_sweep, tmp_path, text, problem):
+    out = copy_of(tiny_sweep, tmp_path)
+    (out / "sweep.json").write_text(text)
+    for argv in (["reproduce", "--from", str(out)], ["reproduce", *TINY, "--out", str(out), "--no-progress"]):
+        err = one_line_error(icarl(*argv))
+        assert f"{out / 'sweep.json'} is not a sweep description: {problem}" in err
+    assert (out / "sweep.json").read_text() == text  # not rewritten
+
+
+def test_a_resumed_sweep_says_how_many_cells_it_computed_and_loaded(tiny_sweep, tmp_path):
+    out = copy_of(tiny_sweep, tmp_path)
+    more = [*TINY[:4], "--sizes", "2,3", *TINY[6:], "--out", str(out), "--no-progress"]
+    r = icarl("reproduce", *more)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(f"1 cell computed, 1 loaded from {out}, in "), r.stdout
+    r = icarl("reproduce", *more)
+    assert r.stdout.startswith(f"0 cells computed, 2 loaded from {out}, in "), r.stdout
+    r = icarl("reproduce", *[*TINY[:4], "--sizes", "2,3", *TINY[6:]], "--out", str(tmp_path / "new"), "--no-progress")
+    assert r.stdout.startswith("2 cells computed in "), r.stdout
+
+
+@pytest.mark.parametrize("flags", [["--runs", "3"], ["--trials", "5"], ["--sizes", "2"], ["--cases", "1"],
+                                   ["--systems", "baseline"], ["--seed", "0"], ["--config", "x.toml"],
+                                   ["--workers", "1"], ["--out", "elsewhere"], ["--runs", "3", "--seed", "1"]])
+def test_from_takes_no_sweep_flags(tiny_sweep, flags):
+    err = one_line_error(icarl("reproduce", "--from", str(tiny_sweep), *flags))
+    given = ", ".join(f for f in flags if f.startswith("--"))
+    assert f"--from remakes the report of {tiny_sweep} as it is; it takes no {given}" in err
+
+
+def test_from_alone_and_with_no_progress_still_work(tiny_sweep):
+    for extra in ([], ["--no-progress"]):
+        r = icarl("reproduce", "--from", str(tiny_sweep), *extra)
+        assert r.returncode == 0 and r.stdout.startswith("wrote "), r.stderr
+
+
+def test_reversed_size_range_is_named(tmp_path):
+    err = one_line_error(icarl("reproduce", "--sizes", "5-2", "--out", str(tmp_path / "x")))
+    assert "--sizes range 5-2 is reversed: write 2-5" in err

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -62,4 +64,60 @@ def test_a_run_made_with_another_model_file_is_not_reused(tmp_path, capsys):
     model.write_text(model.read_text().replace('<mujoco model="truck_trailer">', '<mujoco model="edited">'))
     capsys.readouterr()
     assert main(argv) == 2
-    assert "(model file differ)" in capsys.readouterr().err
+    assert "(model file differs)" in capsys.readouterr().err
+
+
+KINEMATIC = ["robot-analog", "--rig", "kinematic", "--runs", "2", "--trials", "10", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def kinematic_out(tmp_path_factory):
+    """A finished two-run experiment on the kinematic rig, copied by each test that edits it."""
+    out = tmp_path_factory.mktemp("analog") / "out"
+    assert main([*KINEMATIC, "--out", str(out)]) == 0
+    return out
+
+
+def one_line_error(capsys, argv):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+@pytest.mark.parametrize("edit,problem", [
+    (lambda s: "[1, 2]", "is not a run summary: not a JSON object but list; delete it to run that run again"),
+    (lambda s: "null", "is not a run summary: not a JSON object but NoneType"),
+    (lambda s: "{", "is not a run summary: Expecting property name"),
+    (lambda s: json.dumps({**s, "successes": s["successes"][:7]}),
+     "is not a run summary: successes has 7 entries, not 10; delete it to run that run again"),
+    (lambda s: json.dumps({**s, "successes": "1111111111"}),
+     "is not a run summary: successes is \"1111111111\", not a list"),
+    (lambda s: json.dumps({**s, "successes": [2] * 10}),
+     "is not a run summary: successes holds values other than 0 and 1"),
+])
+def test_an_unreadable_earlier_summary_is_a_one_line_error(kinematic_out, tmp_path, capsys, edit, problem):
+    out = Path(shutil.copytree(kinematic_out, tmp_path / "out"))
+    path = out / "indexed" / "run-1" / "summary.json"
+    text = edit(json.loads(path.read_text()))
+    path.write_text(text)
+    err = one_line_error(capsys, [*KINEMATIC, "--out", str(out)])
+    assert f"{path} {problem}" in err
+    assert path.read_text() == text  # reported, not run again over it
+
+
+@pytest.mark.parametrize("flags,message", [
+    (["--size", "1"], "--size must be in 2..100, got 1"),
+    (["--seed", "-1"], "--seed must be non-negative, got -1"),
+    (["--rig", "kinematik"], "unknown rig 'kinematik'"),
+])
+def test_bad_flags_are_reported_before_the_runs_in_out(kinematic_out, capsys, flags, message):
+    err = one_line_error(capsys, [*KINEMATIC, "--out", str(kinematic_out), *flags])
+    assert message in err and "different experiment" not in err
+
+
+def test_a_different_experiment_names_what_differs_in_good_grammar(kinematic_out, capsys):
+    err = one_line_error(capsys, [*KINEMATIC[:-3], "--trials", "20", "--no-progress", "--out", str(kinematic_out)])
+    assert "is from a different experiment (trials differs); choose another --out" in err
+    err = one_line_error(capsys, [*KINEMATIC, "--size", "3", "--seed", "1", "--out", str(kinematic_out)])
+    assert "is from a different experiment (size, seed differ); choose another --out" in err

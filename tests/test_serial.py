@@ -282,3 +282,27 @@ def test_train_says_why_a_trial_was_aborted(tmp_path, capsys):
     assert code == 2
     assert "icarl train: trial 0 aborted: no valid reply to " in err
     assert "rerun the same command to resume" in err.splitlines()[-1]
+
+
+@pytest.mark.parametrize("query", ["timeout", "timeout=1&&retries=2", "timeout=0.5&", "&retries=2"])
+def test_malformed_serial_options_are_a_one_line_error(tmp_path, capsys, query):
+    with pytest.raises(UserError, match="serial options must look like key=value&key=value"):
+        parse_rig_name(f"serial:/dev/ttyUSB0?{query}")
+    assert main(["train", "--rig", f"serial:/dev/ttyUSB0?{query}", "--trials", "2", "--out", str(tmp_path / "run"),
+                 "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err == ("icarl train: error: serial options must look like key=value&key=value "
+                   f"(e.g. timeout=0.5&retries=5), got {query!r}\n")
+
+
+@pytest.mark.parametrize("flag,value", [("--faults-after", "-1"), ("--disconnect-after", "-2"),
+                                        ("--latency", "-0.5"), ("--latency", "nan")])
+def test_each_negative_emulator_count_names_its_flag(capsys, flag, value):
+    assert main(["emulate", flag, value]) == 2
+    assert capsys.readouterr().err == f"icarl emulate: error: {flag} must be non-negative, got {value}\n"
+
+
+@pytest.mark.parametrize("flag", ["--seed", "--fault-seed"])
+def test_a_negative_emulator_seed_is_named(capsys, flag):
+    assert main(["emulate", flag, "-1"]) == 2
+    assert capsys.readouterr().err == f"icarl emulate: error: {flag} must be non-negative, got -1\n"
