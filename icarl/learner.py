@@ -201,7 +201,9 @@ class Learner:
         code = SYSTEM_CODES[system]
         empty = np.zeros(0)
         if code == BASELINE:
-            centres = -1.0 + (2.0 * np.arange(size) + 1.0) / size
+            # (2i + 1 - size) / size, not -1 + (2i + 1) / size: exactly antisymmetric
+            # at every size, so a rule symmetric in the inputs reads the same off either half
+            centres = (2.0 * np.arange(size) + 1.0 - size) / size
             self.w_hitch, self.w_goal = centres.copy(), centres.copy()
             self.w_grid = np.zeros((0, 2))
         elif code == INDEXED:

@@ -46,6 +46,15 @@ def test_baseline_partition_is_fixed_equal_width_boxes():
     np.testing.assert_allclose(b.w_hitch, [-0.75, -0.25, 0.25, 0.75])
 
 
+def test_baseline_box_centres_are_exactly_antisymmetric():
+    """A rule symmetric in the inputs must read the same off both halves of
+    the grid (the spec's 6 x 6 sanity fact hangs on an exact tie at h = -g)."""
+    for size in range(2, 101):
+        centres = make("baseline", size=size).w_hitch
+        np.testing.assert_array_equal(centres, -centres[::-1])
+        np.testing.assert_allclose(np.diff(centres), 2.0 / size, rtol=1e-12)
+
+
 def test_baseline_output_neurons_learn_alone():
     """No cooperation: a failure changes only the neurons that fired."""
     b = make("baseline", size=4)

@@ -49,6 +49,7 @@ def grid_rate(case, size, trials=250):
     u = rule(hitch_c[:, None], goal_c[None, :])
     # The rule's boundary h = -g runs through centres of symmetric grids
     # (case 1 at 4 x 4: h = 22.5, g = -22.5); such a tie steers toward the goal.
+    # It is an exact tie because the centres are exactly antisymmetric.
     u = np.where(u == 0.0, np.sign(goal_c)[None, :] + 0.0 * u, u)
     learner.v[:] = np.where(u >= 0, 1.0, -1.0).ravel()
     learner.learning = False
@@ -60,11 +61,10 @@ def grid_rate(case, size, trials=250):
 
 
 @pytest.mark.parametrize("case,size,low,high", [
-    (1, 4, 0.97, 1.0), (1, 8, 0.97, 1.0), (2, 4, 0.97, 1.0), (2, 6, 0.97, 1.0), (2, 8, 0.97, 1.0),
+    (1, 4, 0.97, 1.0), (1, 6, 0.97, 1.0), (1, 8, 0.97, 1.0), (2, 4, 0.97, 1.0), (2, 6, 0.97, 1.0), (2, 8, 0.97, 1.0),
     (1, 3, 0.80, 0.95), (2, 3, 0.0, 0.05), (1, 2, 0.0, 0.12), (2, 2, 0.0, 0.12),
 ])
 def test_rule_read_off_a_grid(case, size, low, high):
     """The spec: ~100% at 4, 6 and 8; ~88% (case 1) and ~1% (case 2) at 3;
-    ~5% and ~1% at 2. (Case 1 at 6 x 6 measures ~79% here, failing on the
-    goal-angle bound near the goal; see docs/results.md.)"""
+    ~5% and ~1% at 2."""
     assert low <= grid_rate(case, size) <= high
