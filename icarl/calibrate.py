@@ -57,7 +57,8 @@ COMMON: dict[str, list[Any]] = {
 }
 ICARL: dict[str, list[Any]] = {
     "learner.initial_input_weight": [0.1, 0.5, 1.0],
-    "learner.alpha.start": [0.3, 0.6, 1.0],
+    # The spec: alpha and beta start near 1 and decay over trials.
+    "learner.alpha.start": [0.8, 0.9, 1.0],
     "learner.alpha.end": [0.0, 0.02, 0.1],
     "learner.alpha.tau": [30.0, 100.0, 300.0],
     "learner.gamma": [0.5, 1.0, 2.0],
@@ -68,7 +69,7 @@ ICARL: dict[str, list[Any]] = {
     "learner.output_neighborhood.start": [1.0, 2.0, 3.0],
     "learner.output_neighborhood.end": [0.0, 1.0],
     "learner.output_neighborhood.tau": [30.0, 100.0, 300.0],
-    "learner.beta.start": [0.1, 0.3, 0.6, 0.9],
+    "learner.beta.start": [0.8, 0.9, 1.0],
     "learner.beta.end": [0.0, 0.05],
     "learner.beta.tau": [30.0, 100.0, 300.0],
 }

@@ -111,17 +111,15 @@ _CALIBRATED = {
     ),
     # Candidate 0: the starting point was the best set that keeps the claims.
     "direct": lambda: LearnerConfig(),
-    # Candidate 7 of the search.
+    # Candidate 31 of the search.
     "indexed": lambda: LearnerConfig(
-        initial_input_weight=0.1,
-        initial_output_weight=0.1,
+        initial_output_weight=1.0,
         eligibility_decay=0.995,
-        gamma=2.0,
-        sigma=Schedule(0.01, 0.003, 300.0),
-        alpha=Schedule(0.3, 0.0, 100.0),
-        input_neighborhood=Schedule(2.0, 0.0, 300.0),
-        output_neighborhood=Schedule(3.0, 0.0, 100.0),
-        beta=Schedule(0.3, 0.05, 100.0),
+        sigma=Schedule(0.1, 0.1 * 0.1, 300.0),  # end: the drawn fraction 0.1 of start
+        alpha=Schedule(1.0, 0.1, 300.0),
+        input_neighborhood=Schedule(1.0, 0.0, 100.0),
+        output_neighborhood=Schedule(1.0, 0.0, 300.0),
+        beta=Schedule(0.9, 0.0, 30.0),
     ),
 }
 
