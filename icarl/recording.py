@@ -496,7 +496,9 @@ def _writer_main(read_fd: int, write_fd: int) -> None:
             if kind == "close":
                 break
             if kind == "flush":
-                writer.stream.flush()
+                # started, not waited for: a trial's data reaches the file within
+                # moments without the writer stalling on every trial (sync waits)
+                writer.stream.flush(timeout_sec=0)
             elif kind == "sync":
                 writer.stream.flush()
                 replies.send(("synced", ""))
