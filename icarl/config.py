@@ -72,7 +72,10 @@ class LearnerConfig:
     eligibility_increment: float = 1.0
     """I: added to a neuron's eligibility each time it fires."""
     eligibility_decay: float = 0.98
-    """delta: every eligibility is multiplied by this every time step."""
+    """delta: every eligibility is multiplied by this every time step. A
+    neuron fires, then the step's decay applies, so a firing at step t counts
+    I delta^(t_end - t) when a trial of t_end steps ends: delta = 0 leaves
+    nothing for the output update to learn from."""
     sigma: Schedule = field(default_factory=lambda: Schedule(0.05, 0.005, 150.0))
     """Output learning rate sigma(T)."""
     alpha: Schedule = field(default_factory=lambda: Schedule(1.0, 0.05, 100.0))

@@ -78,7 +78,10 @@ def run_fast(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Train ``learner`` in place on the kinematic rig over the trials whose
     initial (hitch, goal) angles are the rows of ``initials``. Returns the
-    outcome codes (``Outcome``) and lengths per trial."""
+    outcome codes (``Outcome``) and lengths per trial. The learner must be
+    between trials and learning: every trial here ends with an update."""
+    if not learner.learning or learner.t != 0:
+        raise ValueError("run_fast needs a learner between trials (t = 0) that is learning")
     kc = kinematic or KinematicConfig()
     tc = task.config
     values = np.array([

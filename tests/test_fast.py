@@ -37,3 +37,19 @@ def test_fast_path_continues_a_run_in_chunks():
     first, _ = run_fast(b, task, initials[:30])
     second, _ = run_fast(b, task, initials[30:])
     assert whole.tolist() == first.tolist() + second.tolist()
+
+
+def test_fast_path_refuses_a_learner_it_would_misuse():
+    """Every fast-path trial learns from step 0: a frozen learner, or one in
+    the middle of a trial, would silently be treated as neither."""
+    config = Config.defaults("indexed")
+    task, learner, rng = setup("indexed", 5, 1, config, 2)
+    initials = task.sample_initials(rng, 3)
+    learner.learning = False
+    with pytest.raises(ValueError, match="learning"):
+        run_fast(learner, task, initials)
+    learner.learning = True
+    learner.act(0.1, 0.2)
+    with pytest.raises(ValueError, match="between trials"):
+        run_fast(learner, task, initials)
+    assert learner.trial == 0
