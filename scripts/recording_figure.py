@@ -46,6 +46,8 @@ def main() -> None:
 
     if not rrd.is_file():
         fail(f"{rrd} does not exist" if not rrd.exists() else f"{rrd} is not a file")
+    if not ns.out.parent.is_dir():
+        fail(f"cannot write {ns.out}: folder {ns.out.parent} does not exist")
     try:
         with warnings.catch_warnings():
             # a file cut short has no footer: rerun warns, then reads it (or fails below)
@@ -141,7 +143,10 @@ def main() -> None:
         ax.plot(t, both[:, 1], color="k", ls="--", lw=0.8, label=f"{name} truth")
     ax.set_xlabel("sim_time (s)")
     ax.legend(fontsize=8)
-    fig.savefig(ns.out, dpi=90)
+    try:
+        fig.savefig(ns.out, dpi=90)
+    except OSError as err:
+        fail(f"cannot write {ns.out}: {err.strerror or err}")
     print(f"wrote {ns.out}")
 
 

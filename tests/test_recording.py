@@ -432,6 +432,8 @@ def test_recording_figure_names_a_file_that_is_not_a_recording(tmp_path: Path) -
     cut.write_bytes(rrd.read_bytes()[:300])  # rerun warns of the missing footer, then fails: one line all the same
     figure_error([str(cut), str(png)], f"cannot read {cut} as a Rerun recording: ")
     assert not png.exists()
+    figure_error([str(rrd), str(tmp_path / "missing" / "fig.png")],
+                 f"cannot write {tmp_path / 'missing' / 'fig.png'}: folder {tmp_path / 'missing'} does not exist")
 
 
 def test_recording_figure_names_a_trial_the_recording_lacks(tmp_path: Path) -> None:
