@@ -13,6 +13,8 @@ from typing import Any, Iterable, Iterator
 
 import numpy as np
 
+from icarl.errors import UserError
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
@@ -65,6 +67,18 @@ def read_npz(path: str | Path, names: Iterable[str]) -> dict[str, np.ndarray]:
         raise ValueError("not a valid .npz file") from None
     except OSError as err:
         raise ValueError(f"cannot read it: {err.strerror or err}") from None
+
+
+def check_output_file(path: Path, flag: str, example: str) -> None:
+    """A :class:`UserError` naming ``flag`` when ``path`` is a directory or
+    its folder is missing or not a folder: the checks a command makes of an
+    output file before it starts the work that would fill it."""
+    if path.is_dir():
+        raise UserError(f"{flag} {path}: is a directory, give a file name such as {example}")
+    if not path.parent.exists():
+        raise UserError(f"{flag} {path}: folder {path.parent} does not exist")
+    if not path.parent.is_dir():
+        raise UserError(f"{flag} {path}: {path.parent} is not a folder")
 
 
 def ensure_writable_dir(path: str | Path) -> Path:

@@ -75,6 +75,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from icarl.errors import UserError
+from icarl.io import check_output_file
 from icarl.learner import Learner
 from icarl.metrics import ULTIMATE_WINDOW, rolling_rate
 from icarl.outline import BodyGeometry, circle, outlines, pose_row
@@ -121,12 +122,7 @@ def check_record_path(path: str | Path) -> Path:
     take a recording. The recording is streamed in place (not written
     atomically), because a crash must leave what was flushed readable."""
     path = Path(path)
-    if path.is_dir():
-        raise UserError(f"--record {path}: is a directory, give a file name such as run.rrd")
-    if not path.parent.exists():
-        raise UserError(f"--record {path}: folder {path.parent} does not exist")
-    if not path.parent.is_dir():
-        raise UserError(f"--record {path}: {path.parent} is not a folder")
+    check_output_file(path, "--record", "run.rrd")
     existed = path.exists()
     try:
         with open(path, "ab"):

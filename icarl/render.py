@@ -37,7 +37,7 @@ import numpy as np
 
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import atomic_path
+from icarl.io import atomic_path, check_output_file
 from icarl.learner import Learner
 from icarl.outline import BodyGeometry, outlines, pose_row
 from icarl.rigs import make_rig
@@ -138,12 +138,7 @@ def validate(args: RenderArgs) -> None:
         raise UserError(f"--width and --height must be even and at least 16, got {args.width}x{args.height}")
     check_run_dir(args.run)  # before --out, whose default lies inside it
     out = args.out_path()
-    if out.is_dir():
-        raise UserError(f"--out {out}: is a directory, give a file name such as {out / 'episodes.mp4'}")
-    if not out.parent.exists():
-        raise UserError(f"--out {out}: folder {out.parent} does not exist")
-    if not out.parent.is_dir():
-        raise UserError(f"--out {out}: {out.parent} is not a folder")
+    check_output_file(out, "--out", str(out / "episodes.mp4"))
     try:
         with tempfile.NamedTemporaryFile(dir=out.parent, prefix=f".{out.name}."):  # as atomic_path will
             pass
