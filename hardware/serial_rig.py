@@ -99,8 +99,8 @@ def parse_rig_name(name: str) -> tuple[str, SerialOptions]:
         if kind is bool:
             value = bool(value)
         setattr(options, key, value)
-    if options.timeout <= 0 or options.reset_timeout <= 0:
-        raise UserError("serial timeouts must be positive")
+    if not (0 < options.timeout < math.inf and 0 < options.reset_timeout < math.inf):
+        raise UserError("serial timeouts must be positive and finite")
     if options.retries < 0 or options.abort_limit < 1:
         raise UserError("serial retries must be >= 0 and abort_limit >= 1")
     return port, options

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from icarl.io import write_json
+from icarl.io import is_count, write_json
 from icarl.learner import Learner
 from icarl.robot import Outcome
 
@@ -104,11 +104,6 @@ def _corrupt(path: Path, problem: str) -> ValueError:
     return ValueError(f"{path} is corrupt: {problem}; delete it to start the run again")
 
 
-def _count(value: Any) -> bool:
-    """A JSON whole number >= 0 (``true`` and ``"3"`` are not)."""
-    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
-
-
 def _progress_problem(data: dict[str, Any], identity: dict[str, Any]) -> str | None:
     """What is wrong with the progress fields of a checkpoint's JSON, or
     ``None``: each is checked here, so that a damaged one is reported by name
@@ -126,9 +121,9 @@ def _progress_problem(data: dict[str, Any], identity: dict[str, Any]) -> str | N
         if name not in FINISHED:
             return f"outcomes[{i}] is not an outcome ({', '.join(FINISHED)})"
     for i, n in enumerate(lengths):
-        if not _count(n):
+        if not is_count(n):
             return f"lengths[{i}] is not a whole number of steps"
-    if not _count(done):
+    if not is_count(done):
         return "trials_done is not a whole number"
     if not len(outcomes) == len(lengths) == done:
         return f"trials_done ({done}), outcomes ({len(outcomes)}) and lengths ({len(lengths)}) disagree"
@@ -138,7 +133,7 @@ def _progress_problem(data: dict[str, Any], identity: dict[str, Any]) -> str | N
     elapsed = data["elapsed_s"]
     if isinstance(elapsed, bool) or not isinstance(elapsed, (int, float)) or not 0 <= elapsed < math.inf:
         return "elapsed_s is not a number of seconds"
-    if not _count(data["resumes"]):
+    if not is_count(data["resumes"]):
         return "resumes is not a whole number"
     if not _is_pcg64_state(data["rng_state"]):
         return "rng_state is not a PCG64 generator state"
@@ -151,9 +146,9 @@ def _is_pcg64_state(state: Any) -> bool:
     if not isinstance(state, dict) or state.get("bit_generator") != "PCG64":
         return False
     inner = state.get("state")
-    if not isinstance(inner, dict) or not all(_count(inner.get(k)) and inner[k] < 2**128 for k in ("state", "inc")):
+    if not isinstance(inner, dict) or not all(is_count(inner.get(k)) and inner[k] < 2**128 for k in ("state", "inc")):
         return False
-    if state.get("has_uint32") not in (0, 1) or not (_count(state.get("uinteger")) and state["uinteger"] < 2**32):
+    if state.get("has_uint32") not in (0, 1) or not (is_count(state.get("uinteger")) and state["uinteger"] < 2**32):
         return False
     try:
         np.random.PCG64().state = state

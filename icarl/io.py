@@ -69,6 +69,12 @@ def read_npz(path: str | Path, names: Iterable[str]) -> dict[str, np.ndarray]:
         raise ValueError(f"cannot read it: {err.strerror or err}") from None
 
 
+def is_count(value: Any) -> bool:
+    """Whether a value read from JSON is a whole number >= 0 (``true`` and
+    ``"3"`` are not, though Python would take both)."""
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
 def check_output_file(path: Path, flag: str, example: str) -> None:
     """A :class:`UserError` naming ``flag`` when ``path`` is a directory or
     its folder is missing or not a folder: the checks a command makes of an

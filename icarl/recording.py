@@ -40,10 +40,12 @@ work and sends per-step data as columns (``send_columns``).
 every Nth trial (trials 0, N, 2N, ...); scalars, partition maps, the response
 map and the input trajectory are kept for every trial.
 
-**Crash safety.** The writer flushes the file after every trial. If the run
-is killed, the writer finishes what it was sent and closes the file; if both
-are killed, the file still reads back up to the last flushed trial (it lacks
-only the footer index that a clean close writes).
+**Crash safety.** The writer starts a flush of the file after every trial
+(and waits for a complete one before each checkpoint). If the run is
+killed, the writer finishes what it was sent and closes the file; if both
+are killed, the file still reads back up to the last flushed trial, which
+may be a trial or two short of the last finished one (it lacks only the
+footer index that a clean close writes).
 
 **Resume.** A resumed ``icarl train --record`` keeps what was recorded: the
 old file is set aside as ``PATH.before-resume``, the new recording starts

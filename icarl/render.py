@@ -42,6 +42,7 @@ from icarl.learner import Learner
 from icarl.outline import BodyGeometry, outlines, pose_row
 from icarl.rigs import make_rig
 from icarl.robot import Observation, Outcome, Pose
+from icarl.run import check_seed
 from icarl.task import Task
 from icarl.trial import TrialResult, run_trial
 
@@ -119,6 +120,7 @@ def load_run(run: Path) -> tuple[Learner, dict]:
 
 
 def check_run_dir(run: Path) -> Path:
+    """``run``, which must be an existing directory (a one-line error if not)."""
     run = Path(run)
     if not run.exists():
         raise UserError(f"run directory {run} does not exist")
@@ -132,8 +134,9 @@ def validate(args: RenderArgs) -> None:
     --out stops the command before the episodes are run, not after."""
     if args.episodes < 1:
         raise UserError(f"--episodes must be at least 1, got {args.episodes}")
-    if not args.fps > 0:
-        raise UserError(f"--fps must be positive, got {args.fps}")
+    if not 0 < args.fps < math.inf:
+        raise UserError(f"--fps must be positive and finite, got {args.fps}")
+    check_seed(args.seed)
     if args.width < 16 or args.height < 16 or args.width % 2 or args.height % 2:
         raise UserError(f"--width and --height must be even and at least 16, got {args.width}x{args.height}")
     check_run_dir(args.run)  # before --out, whose default lies inside it

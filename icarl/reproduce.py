@@ -112,16 +112,9 @@ def _handle(ns: argparse.Namespace) -> int:
             raise UserError(f"--from remakes the report of {ns.source} as it is; it takes no "
                             + ", ".join(f"--{name}" for name in given))
         return report_only(ns.source)
-    d = ReproduceArgs()
-    args = ReproduceArgs(
-        cases=parse_cases(getattr(ns, "cases", "1,2")),
-        systems=parse_systems(getattr(ns, "systems", ",".join(SYSTEMS))),
-        sizes=parse_sizes(getattr(ns, "sizes", "2-10")),
-        runs=getattr(ns, "runs", d.runs), trials=getattr(ns, "trials", d.trials), seed=getattr(ns, "seed", d.seed),
-        workers=getattr(ns, "workers", d.workers), config=getattr(ns, "config", d.config),
-        out=getattr(ns, "out", d.out), progress=ns.progress,
-    )
-    reproduce(args)
+    parsers = {"cases": parse_cases, "systems": parse_systems, "sizes": parse_sizes}
+    given_values = {name: parsers.get(name, lambda v: v)(getattr(ns, name)) for name in given}
+    reproduce(ReproduceArgs(**given_values, progress=ns.progress))  # the dataclass's defaults for the rest
     return 0
 
 

@@ -28,13 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
-from icarl import NUMERICS
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.io import atomic_path, ensure_writable_dir, write_json
 from icarl.rigs import check_rig
 from icarl.run import check_seed, check_size
-from icarl.train import TrainArgs, rig_model_digest, train
+from icarl.train import TrainArgs, check_model, read_finished_run, run_identity, train
 
 SYSTEMS = ("baseline", "indexed")
 
@@ -59,55 +58,34 @@ def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
     for system in SYSTEMS:
         rows = []
         for k in range(args.runs):
-            run_dir = Path(args.out) / system / f"run-{k}"
-            summary = finished_run(run_dir / "summary.json", args, system, k)
-            if summary is None:
-                summary = train(TrainArgs(system=system, size=args.size, case=1, trials=args.trials,
-                                          seed=args.seed + k, rig=args.rig, config=args.config,
-                                          out=run_dir, progress=args.progress))
+            run = TrainArgs(system=system, size=args.size, case=1, trials=args.trials, seed=args.seed + k,
+                            rig=args.rig, config=args.config, out=Path(args.out) / system / f"run-{k}",
+                            progress=args.progress)
+            summary = finished_run(run, args.trials) or train(run)
             rows.append(np.array(summary["successes"], dtype=float))
         out[system] = np.array(rows)
     return out
 
 
-def finished_run(path: Path, args: AnalogArgs, system: str, k: int) -> dict | None:
-    """The summary of run ``k`` of ``system`` if ``path`` holds it, ``None``
-    if there is none yet. A summary that cannot be read, or of a run made
-    with other settings, is a :class:`UserError`: rerunning would overwrite
-    a run that may not be this experiment's to replace."""
-    if not path.exists():
+def finished_run(run: TrainArgs, trials: int) -> dict | None:
+    """The summary of ``run`` if its directory holds it finished, ``None``
+    if it does not yet (:func:`icarl.train.read_finished_run`: a summary of
+    another experiment, or one that cannot be read, is a :class:`UserError`),
+    checked to hold ``trials`` successes of 0 or 1."""
+    summary = read_finished_run(run.run_dir(), run_identity(run, Config.load(run.config, run.system)))
+    if summary is None:
         return None
-    try:
-        summary = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise UserError(f"{path} is not a run summary: {err}; delete it to run that run again") from None
-    if not isinstance(summary, dict):
-        raise UserError(f"{path} is not a run summary: not a JSON object but {type(summary).__name__}; "
-                        "delete it to run that run again")
-    config = Config.load(args.config, system)
-    wanted = {
-        "trials": (summary.get("trials"), args.trials),
-        "size": (summary.get("size"), args.size),
-        "seed": (summary.get("seed"), args.seed + k),
-        "rig": (summary.get("rig"), args.rig),
-        "config": (summary.get("config"), json.loads(json.dumps(config.to_dict()))),
-        "model file": (summary.get("model_sha256"), rig_model_digest(args.rig, config)),
-        "numerics version": (summary.get("numerics", 1), NUMERICS),
-    }
-    differ = [name for name, (got, want) in wanted.items() if got != want]
-    if differ:
-        verb = "differs" if len(differ) == 1 else "differ"
-        raise UserError(f"{path} is from a different experiment ({', '.join(differ)} {verb}); choose another --out")
     successes = summary.get("successes")
     problem = None
     if not isinstance(successes, list):
         problem = f"successes is {json.dumps(successes)[:20]}, not a list"
-    elif len(successes) != args.trials:
-        problem = f"successes has {len(successes)} entries, not {args.trials}"
+    elif len(successes) != trials:
+        problem = f"successes has {len(successes)} entries, not {trials}"
     elif any(s not in (0, 1) for s in successes):
         problem = "successes holds values other than 0 and 1"
     if problem:
-        raise UserError(f"{path} is not a run summary: {problem}; delete it to run that run again")
+        raise UserError(f"{run.run_dir() / 'summary.json'} is not a run summary ({problem}): "
+                        "delete it, or give another --out")
     return summary
 
 
@@ -170,6 +148,7 @@ def validate(args: AnalogArgs) -> None:
     check_size(args.size)
     check_seed(args.seed)
     check_rig(args.rig)
+    check_model(args.rig, Config.load(args.config, SYSTEMS[0]))
 
 
 def robot_analog(args: AnalogArgs) -> dict:

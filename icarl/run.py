@@ -21,6 +21,7 @@ MIN_SIZE, MAX_SIZE = 2, 100
 
 
 def check_size(size: int, flag: str = "--size") -> int:
+    """``size``, which must lie in :data:`MIN_SIZE`..:data:`MAX_SIZE`."""
     if not MIN_SIZE <= size <= MAX_SIZE:
         raise UserError(f"{flag} must be in {MIN_SIZE}..{MAX_SIZE}, got {size}")
     return size

@@ -27,7 +27,7 @@ from icarl import NUMERICS
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.fast import run_fast
-from icarl.io import atomic_path, read_npz, write_json
+from icarl.io import atomic_path, is_count, read_npz, write_json
 from icarl.learner import SYSTEM_CODES
 from icarl.metrics import ULTIMATE_WINDOW
 from icarl.robot import Outcome
@@ -266,10 +266,10 @@ _CELL_NAME = re.compile(r"case(?P<case>[0-9]+)-(?P<system>[a-z]+)-size(?P<size>[
 
 
 def _whole_number(data: dict, name: str) -> int:
-    """``data[name]``, which must be a JSON integer (``true`` and ``"2"`` are not)."""
+    """``data[name]``, which must be a JSON whole number >= 0."""
     value = data[name]
-    if not isinstance(value, int) or isinstance(value, bool):
-        raise ValueError(f"{name} must be a whole number, got {json.dumps(value)}")
+    if not is_count(value):
+        raise ValueError(f"{name} must be a whole number (0 or more), got {json.dumps(value)}")
     return value
 
 

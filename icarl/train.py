@@ -70,9 +70,19 @@ class TrainArgs:
     record_every: int = 1
 
     def run_dir(self) -> Path:
+        """``--out``, or ``runs/SYSTEM-sizeN-caseN-seedN``, followed by the
+        rig's kind unless it is the kinematic rig and by ``-trialsN`` unless
+        N is the default: runs of different experiments get different
+        directories, so none refuses another's finished run."""
         if self.out is not None:
             return Path(self.out)
-        return Path("runs") / f"{self.system}-size{self.size}-case{self.case}-seed{self.seed}"
+        name = f"{self.system}-size{self.size}-case{self.case}-seed{self.seed}"
+        kind = self.rig.split(":", 1)[0]
+        if kind != "kinematic":
+            name += f"-{kind}"
+        if self.trials != TrainArgs.trials:
+            name += f"-trials{self.trials}"
+        return Path("runs") / name
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -113,14 +123,10 @@ def train(args: TrainArgs) -> dict:
     """Run the training described by ``args``; return the summary written."""
     validate(args)
     config = Config.load(args.config, args.system)
+    check_model(args.rig, config)  # before anything is created
     identity = run_identity(args, config)
-    if identity.get("model_sha256", "") is None:  # before anything is created
-        raise UserError(f"MuJoCo model not found: {config.mujoco.model}")
     out = args.run_dir()
-    conflict = finished_run_conflict(out, identity)
-    if conflict:
-        raise UserError(f"{out} holds a finished run of another experiment ({conflict}): "
-                        f"give another --out, or delete {out / 'summary.json'}")
+    read_finished_run(out, identity)  # the same run again is recomputed, identically
     try:
         ensure_writable_dir(out)
     except OSError as err:
@@ -254,24 +260,40 @@ def run_identity(args: TrainArgs, config: Config) -> dict:
     return identity
 
 
-def finished_run_conflict(out: Path, identity: dict) -> str | None:
-    """What differs between the run ``identity`` describes and a finished
-    run already in ``out`` (its ``summary.json``); ``None`` if there is none
-    or it is the same run, which a rerun overwrites with identical results."""
+def read_finished_run(out: Path, identity: dict) -> dict | None:
+    """The summary of the finished run in ``out`` if it is the run
+    ``identity`` describes (:func:`run_identity`); ``None`` if ``out`` holds
+    no finished run. A :class:`UserError` if its ``summary.json`` cannot be
+    read or is of another experiment: replacing it is the user's call."""
     path = out / "summary.json"
     if not path.is_file():
         return None
     try:
         summary = json.loads(path.read_text())
         if not isinstance(summary, dict):
-            raise ValueError("not a JSON object")
+            raise ValueError(f"not a JSON object but {type(summary).__name__}")
     except (OSError, UnicodeDecodeError, ValueError) as err:
-        return f"its summary.json cannot be read: {err}"
+        raise UserError(f"{path} is not a run summary ({err}): delete it, or give another --out") from None
     theirs = {key: summary.get(key) for key in identity}
     if isinstance(theirs.get("rig"), str):
         theirs["rig"] = theirs["rig"].split(":", 1)[0]
-    differ = [key for key in identity if theirs[key] != identity[key]]
-    return ", ".join(f"{key} differs" for key in differ) or None
+    differ = [IDENTITY_NAMES.get(key, key) for key in identity if theirs[key] != identity[key]]
+    if differ:
+        verb = "differs" if len(differ) == 1 else "differ"
+        raise UserError(f"{out} holds a finished run of another experiment ({', '.join(differ)} {verb}): "
+                        f"give another --out, or delete {path}")
+    return summary
+
+
+IDENTITY_NAMES = {"rig": "rig kind", "numerics": "numerics version", "model_sha256": "model file"}
+"""How the keys of :func:`run_identity` are named in messages."""
+
+
+def check_model(rig: str, config: Config) -> None:
+    """On the MuJoCo rig, a model file that cannot be read is reported as
+    such before a run or its comparison with earlier runs begins."""
+    if rig == "mujoco" and rig_model_digest(rig, config) is None:
+        raise UserError(f"MuJoCo model not found: {config.mujoco.model}")
 
 
 def rig_model_digest(rig: str, config: Config) -> str | None:

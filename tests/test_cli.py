@@ -71,7 +71,9 @@ def test_default_run_learns_baseline(tmp_path):
     (["--size", "1"], "--size must be in 2..100, got 1"),
     (["--size", "101"], "--size must be in 2..100, got 101"),
     (["--seed", "-1"], "--seed must be non-negative, got -1"),
-    (["--rig", "serial:/dev/null?timeout=0"], "serial timeouts must be positive"),
+    (["--rig", "serial:/dev/null?timeout=0"], "serial timeouts must be positive and finite"),
+    (["--rig", "serial:/dev/null?timeout=nan"], "serial timeouts must be positive and finite"),
+    (["--rig", "serial:/dev/null?reset_timeout=inf"], "serial timeouts must be positive and finite"),
     (["--trials", "0"], "--trials must be at least 1"),
     (["--trials", "-4"], "--trials must be at least 1"),
     (["--size", "many"], "invalid int value"),
@@ -102,6 +104,22 @@ def _config(tmp_path, text):
     return path
 
 
+def test_default_run_directories_keep_experiments_apart(tmp_path):
+    """The README's quick start, then the MuJoCo and serial commands of the
+    docs and a short run, each without --out: each gets its own directory,
+    so none meets another's finished run."""
+    from icarl.train import TrainArgs
+
+    assert TrainArgs().run_dir().name == "indexed-size8-case1-seed0"
+    assert TrainArgs(rig="mujoco").run_dir().name == "indexed-size8-case1-seed0-mujoco"
+    assert TrainArgs(rig="serial:/tmp/robot?timeout=0.1").run_dir().name == "indexed-size8-case1-seed0-serial"
+    assert TrainArgs(trials=5, system="baseline").run_dir().name == "baseline-size8-case1-seed0-trials5"
+    assert icarl("train", "--system", "baseline", "--trials", "5", "--no-progress", cwd=tmp_path).returncode == 0
+    assert icarl("train", "--system", "baseline", "--trials", "6", "--no-progress", cwd=tmp_path).returncode == 0
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == [
+        "baseline-size8-case1-seed0-trials5", "baseline-size8-case1-seed0-trials6"]
+
+
 def test_a_finished_run_is_not_overwritten_by_another(tmp_path):
     out = str(tmp_path / "run")
     base = ["train", "--system", "baseline", "--size", "4", "--trials", "5", "--out", out, "--no-progress"]
@@ -110,6 +128,11 @@ def test_a_finished_run_is_not_overwritten_by_another(tmp_path):
     r = icarl(*base[:-3], "--seed", "1", "--out", out, "--no-progress")
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert "holds a finished run of another experiment (seed differs)" in r.stderr
+    (tmp_path / "run" / "summary.json").write_text("{")  # damaged: said as such
+    r = icarl(*base)
+    assert r.returncode == 2 and "summary.json is not a run summary (" in r.stderr
+    assert "another experiment" not in r.stderr
+    (tmp_path / "run" / "summary.json").write_text(first)
     assert (tmp_path / "run" / "summary.json").read_text() == first
     again = icarl(*base)  # the same run: recomputed, identical
     assert again.returncode == 0

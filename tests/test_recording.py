@@ -39,6 +39,7 @@ from icarl.task import Task
 from icarl.train import TrainArgs, train
 from icarl.trial import TrialResult, run_trial
 from sim.kinematic import KinematicConfig, KinematicRig
+from cli_helpers import one_line_error
 
 TWIST = int.from_bytes(bytes([*TWIST_COLOUR, 255]), "big")  # Rerun's packed RGBA
 
@@ -357,12 +358,6 @@ def test_resume_over_an_unreadable_recording_warns_and_keeps_it(tmp_path: Path) 
     assert (tmp_path / "run.rrd.unreadable").read_bytes() == data[:-100]
     assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(50, 300))
 
-
-def one_line_error(capsys, argv: list[str]) -> str:
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "Traceback" not in err
-    return err
 
 
 def test_unwritable_record_path_is_a_one_line_error(tmp_path: Path, capsys) -> None:

@@ -17,6 +17,7 @@ from icarl.task import Task
 from icarl.train import TrainArgs, train
 from icarl.trial import run_trial
 from sim.kinematic import KinematicRig
+from cli_helpers import one_line_error
 
 
 @pytest.fixture(scope="module")
@@ -100,12 +101,6 @@ def decode_first_kinematic_frame(run_dir: Path, tmp_path: Path) -> np.ndarray:
     return decode(out)[0]
 
 
-def one_line_error(capsys, argv: list[str]) -> str:
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "Traceback" not in err, err
-    return err
-
 
 def unwritable_dir(tmp_path: Path) -> Path:
     """A directory no file can be made in: a read-only one, or for root (whom
@@ -158,3 +153,14 @@ def test_a_damaged_learner_state_is_the_promised_one_line_error(run_dir: Path, t
     err = one_line_error(capsys, ["render", str(run)])
     assert err == f"icarl render: error: {state} is not a learner state: {problem}\n"
     assert not list(run.glob("*.mp4"))
+
+
+@pytest.mark.parametrize("flags,message", [
+    (["--seed", "-1"], "--seed must be non-negative, got -1"),
+    (["--fps", "inf"], "--fps must be positive and finite, got inf"),  # would never end
+    (["--fps", "0"], "--fps must be positive and finite, got 0.0"),
+])
+def test_bad_flags_are_one_line_errors(run_dir: Path, tmp_path: Path, capsys, flags, message) -> None:
+    err = one_line_error(capsys, ["render", str(run_dir), "--out", str(tmp_path / "ep.mp4"), *flags])
+    assert message in err
+    assert not (tmp_path / "ep.mp4").exists()

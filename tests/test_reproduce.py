@@ -228,10 +228,10 @@ def test_files_that_are_not_cell_names_are_passed_over(tiny_sweep, tmp_path):
 
 @pytest.mark.parametrize("text,problem", [
     ('{"runs": 2, "trials": 5, "seed": 0, "configs": [1]}', "configs must be an object of system: config, got list"),
-    ('{"runs": "2", "trials": 5, "seed": 0, "configs": {}}', 'runs must be a whole number, got "2"'),
-    ('{"runs": 2, "trials": 5.5, "seed": 0, "configs": {}}', "trials must be a whole number, got 5.5"),
-    ('{"runs": 2, "trials": 5, "seed": true, "configs": {}}', "seed must be a whole number, got true"),
-    ('{"runs": 2, "trials": 5, "seed": 0, "numerics": "2", "configs": {}}', 'numerics must be a whole number'),
+    ('{"runs": "2", "trials": 5, "seed": 0, "configs": {}}', 'runs must be a whole number (0 or more), got "2"'),
+    ('{"runs": 2, "trials": 5.5, "seed": 0, "configs": {}}', "trials must be a whole number (0 or more), got 5.5"),
+    ('{"runs": 2, "trials": 5, "seed": true, "configs": {}}', "seed must be a whole number (0 or more), got true"),
+    ('{"runs": 2, "trials": 5, "seed": 0, "numerics": "2", "configs": {}}', 'numerics must be a whole number (0 or more)'),
     ('{"runs": 2, "trials": 5, "seed": 0, "configs": {"baseline": 3}}', "configs.baseline must be an object, got int"),
     ('{"runs": 2, "trials": 5, "seed": 0, "configs": {"fancy": {}}}', "configs names an unknown system 'fancy'"),
     ('{"runs": 2, "trials": 5, "seed": 0}', "it has no 'configs'"),

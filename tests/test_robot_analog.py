@@ -11,6 +11,7 @@ import pytest
 
 from icarl.cli import main
 from icarl.robot_analog import AnalogArgs, block_stats, robot_analog
+from cli_helpers import one_line_error
 
 
 def test_block_stats_is_the_two_sample_t_test():
@@ -65,6 +66,10 @@ def test_a_run_made_with_another_model_file_is_not_reused(tmp_path, capsys):
     capsys.readouterr()
     assert main(argv) == 2
     assert "(model file differs)" in capsys.readouterr().err
+    # the file gone: said as such, not as a different experiment
+    model.unlink()
+    assert main(argv) == 2
+    assert f"MuJoCo model not found: {model}" in capsys.readouterr().err
 
 
 KINEMATIC = ["robot-analog", "--rig", "kinematic", "--runs", "2", "--trials", "10", "--no-progress"]
@@ -78,23 +83,17 @@ def kinematic_out(tmp_path_factory):
     return out
 
 
-def one_line_error(capsys, argv):
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "Traceback" not in err, err
-    return err
-
 
 @pytest.mark.parametrize("edit,problem", [
-    (lambda s: "[1, 2]", "is not a run summary: not a JSON object but list; delete it to run that run again"),
-    (lambda s: "null", "is not a run summary: not a JSON object but NoneType"),
-    (lambda s: "{", "is not a run summary: Expecting property name"),
+    (lambda s: "[1, 2]", "is not a run summary (not a JSON object but list): delete it, or give another --out"),
+    (lambda s: "null", "is not a run summary (not a JSON object but NoneType)"),
+    (lambda s: "{", "is not a run summary (Expecting property name"),
     (lambda s: json.dumps({**s, "successes": s["successes"][:7]}),
-     "is not a run summary: successes has 7 entries, not 10; delete it to run that run again"),
+     "is not a run summary (successes has 7 entries, not 10): delete it, or give another --out"),
     (lambda s: json.dumps({**s, "successes": "1111111111"}),
-     "is not a run summary: successes is \"1111111111\", not a list"),
+     "is not a run summary (successes is \"1111111111\", not a list)"),
     (lambda s: json.dumps({**s, "successes": [2] * 10}),
-     "is not a run summary: successes holds values other than 0 and 1"),
+     "is not a run summary (successes holds values other than 0 and 1)"),
 ])
 def test_an_unreadable_earlier_summary_is_a_one_line_error(kinematic_out, tmp_path, capsys, edit, problem):
     out = Path(shutil.copytree(kinematic_out, tmp_path / "out"))
@@ -113,11 +112,11 @@ def test_an_unreadable_earlier_summary_is_a_one_line_error(kinematic_out, tmp_pa
 ])
 def test_bad_flags_are_reported_before_the_runs_in_out(kinematic_out, capsys, flags, message):
     err = one_line_error(capsys, [*KINEMATIC, "--out", str(kinematic_out), *flags])
-    assert message in err and "different experiment" not in err
+    assert message in err and "another experiment" not in err
 
 
 def test_a_different_experiment_names_what_differs_in_good_grammar(kinematic_out, capsys):
     err = one_line_error(capsys, [*KINEMATIC[:-3], "--trials", "20", "--no-progress", "--out", str(kinematic_out)])
-    assert "is from a different experiment (trials differs); choose another --out" in err
+    assert "holds a finished run of another experiment (trials differs): give another --out" in err
     err = one_line_error(capsys, [*KINEMATIC, "--size", "3", "--seed", "1", "--out", str(kinematic_out)])
-    assert "is from a different experiment (size, seed differ); choose another --out" in err
+    assert "holds a finished run of another experiment (size, seed differ): give another --out" in err
