@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from icarl.io import is_count, write_json
+from icarl.io import is_count, read_json_object, write_json
 from icarl.learner import Learner
 from icarl.robot import Outcome
 
@@ -69,11 +69,9 @@ def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | 
     if not path.exists():
         return None
     try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise _corrupt(path, f"not readable JSON ({err})") from None
-    if not isinstance(data, dict):
-        raise _corrupt(path, f"not a JSON object but {type(data).__name__}")
+        data = read_json_object(path)
+    except ValueError as err:
+        raise _corrupt(path, str(err)) from None
     try:
         if data["identity"] != identity:
             theirs = data["identity"] if isinstance(data["identity"], dict) else {}

@@ -69,6 +69,18 @@ def read_npz(path: str | Path, names: Iterable[str]) -> dict[str, np.ndarray]:
         raise ValueError(f"cannot read it: {err.strerror or err}") from None
 
 
+def read_json_object(path: Path) -> dict[str, Any]:
+    """The JSON object in the file at ``path``. Raises ``ValueError`` saying
+    what is wrong (unreadable, not JSON, not an object) otherwise."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as err:  # json's errors are ValueErrors
+        raise ValueError(f"not readable JSON ({err})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"not a JSON object but {type(data).__name__}")
+    return data
+
+
 def is_count(value: Any) -> bool:
     """Whether a value read from JSON is a whole number >= 0 (``true`` and
     ``"3"`` are not, though Python would take both)."""

@@ -27,7 +27,7 @@ from icarl import NUMERICS
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.fast import run_fast
-from icarl.io import atomic_path, is_count, read_npz, write_json
+from icarl.io import atomic_path, is_count, read_json_object, read_npz, write_json
 from icarl.learner import SYSTEM_CODES
 from icarl.metrics import ULTIMATE_WINDOW
 from icarl.robot import Outcome
@@ -199,9 +199,7 @@ class SweepStore:
         if not path.exists():
             return None
         try:
-            data = json.loads(path.read_text())
-            if not isinstance(data, dict):
-                raise ValueError(f"not a JSON object but {type(data).__name__}")
+            data = read_json_object(path)
             numbers = {name: _whole_number(data, name) for name in ("runs", "trials", "seed")}
             numerics = _whole_number({"numerics": 1, **data}, "numerics")
             configs = data["configs"]

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import sys
 import time
 from dataclasses import dataclass
@@ -41,7 +40,7 @@ from tqdm import tqdm
 from icarl import NUMERICS, __version__, checkpoint
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
-from icarl.io import ensure_writable_dir, write_json
+from icarl.io import ensure_writable_dir, read_json_object, write_json
 from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success_rate
 from icarl.outline import BodyGeometry
 from icarl.plots import learning_curve
@@ -269,10 +268,8 @@ def read_finished_run(out: Path, identity: dict) -> dict | None:
     if not path.is_file():
         return None
     try:
-        summary = json.loads(path.read_text())
-        if not isinstance(summary, dict):
-            raise ValueError(f"not a JSON object but {type(summary).__name__}")
-    except (OSError, UnicodeDecodeError, ValueError) as err:
+        summary = read_json_object(path)
+    except ValueError as err:
         raise UserError(f"{path} is not a run summary ({err}): delete it, or give another --out") from None
     theirs = {key: summary.get(key) for key in identity}
     if isinstance(theirs.get("rig"), str):

@@ -87,7 +87,7 @@ def kinematic_out(tmp_path_factory):
 @pytest.mark.parametrize("edit,problem", [
     (lambda s: "[1, 2]", "is not a run summary (not a JSON object but list): delete it, or give another --out"),
     (lambda s: "null", "is not a run summary (not a JSON object but NoneType)"),
-    (lambda s: "{", "is not a run summary (Expecting property name"),
+    (lambda s: "{", "is not a run summary (not readable JSON (Expecting property name"),
     (lambda s: json.dumps({**s, "successes": s["successes"][:7]}),
      "is not a run summary (successes has 7 entries, not 10): delete it, or give another --out"),
     (lambda s: json.dumps({**s, "successes": "1111111111"}),
