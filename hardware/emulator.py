@@ -69,6 +69,7 @@ class Faults:
             value = getattr(self, name)
             if not value >= 0:  # NaN too
                 raise UserError(f"--{name.replace('_', '-')} must be non-negative, got {value}")
+        check_seed(self.seed, "--fault-seed")
 
 
 @dataclass
@@ -355,7 +356,6 @@ def run_command(ns: argparse.Namespace) -> int:
                     seed=ns.fault_seed)
     faults.validate()
     check_seed(ns.seed)
-    check_seed(ns.fault_seed, "--fault-seed")
     rig, task = build(ns.rig, ns.case, ns.config)
     emulator = Emulator(rig, task, faults, seed=ns.seed, version=ns.protocol_version, realtime=ns.realtime)
     name = emulator.device

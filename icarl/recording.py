@@ -418,13 +418,12 @@ class Recorder:
         return self
 
     def __exit__(self, exc_type: type | None, *exc: object) -> None:
-        if exc_type is None:
-            self.close()
-            return
-        try:  # another error is on its way out (Ctrl-C, a lost robot): it is the one to report
+        try:
             self.close()
         except UserError as err:
-            print(f"icarl: {err}", file=sys.stderr)
+            if exc_type is None:
+                raise
+            print(f"icarl: {err}", file=sys.stderr)  # another error is on its way out: it is the one to report
 
     # -- internals ----------------------------------------------------------
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -37,7 +36,7 @@ import numpy as np
 
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import atomic_path, check_output_file
+from icarl.io import atomic_path, check_output_file, ensure_writable_dir
 from icarl.learner import Learner
 from icarl.outline import BodyGeometry, outlines, pose_row
 from icarl.rigs import make_rig
@@ -143,8 +142,7 @@ def validate(args: RenderArgs) -> None:
     out = args.out_path()
     check_output_file(out, "--out", str(out / "episodes.mp4"))
     try:
-        with tempfile.NamedTemporaryFile(dir=out.parent, prefix=f".{out.name}."):  # as atomic_path will
-            pass
+        ensure_writable_dir(out.parent)  # atomic_path writes its temporary file there
     except OSError as err:
         raise UserError(f"--out {out}: cannot write in {out.parent}: {err.strerror or err}") from None
 

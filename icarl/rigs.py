@@ -11,22 +11,24 @@ from icarl.task import Task
 RIG_NAMES = ("kinematic", "mujoco", "serial:PORT")
 
 
+def _unknown(name: str) -> UserError:
+    return UserError(f"unknown rig {name!r}: choose one of {', '.join(RIG_NAMES)}")
+
+
 def check_rig(name: str) -> None:
     """Reject a rig name (or serial options) that :func:`make_rig` would
     refuse, before a command creates anything."""
     if name in ("kinematic", "mujoco"):
         return
-    if name.startswith("serial:"):
-        from hardware.serial_rig import parse_rig_name
+    if not name.startswith("serial:"):
+        raise _unknown(name)
+    from hardware.serial_rig import parse_rig_name
 
-        parse_rig_name(name)
-        return
-    raise UserError(f"unknown rig {name!r}: choose one of {', '.join(RIG_NAMES)}")
+    parse_rig_name(name)
 
 
 def make_rig(name: str, task: Task, config: Config) -> Rig:
     """The rig called ``name`` running ``task``."""
-    check_rig(name)
     if name == "kinematic":
         from sim.kinematic import KinematicRig
 
@@ -35,6 +37,8 @@ def make_rig(name: str, task: Task, config: Config) -> Rig:
         from sim.mujoco_rig import MujocoRig
 
         return MujocoRig(task, config.mujoco)
+    if not name.startswith("serial:"):
+        raise _unknown(name)
     from hardware.serial_rig import SerialRig, parse_rig_name
 
     port, options = parse_rig_name(name)
