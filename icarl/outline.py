@@ -19,13 +19,13 @@ them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from icarl.robot import Pose
 
-POSE_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(Pose))
+POSE_FIELDS: tuple[str, ...] = Pose._fields
 """Column order of a pose array: the fields of :class:`Pose`."""
 
 
@@ -38,13 +38,6 @@ class BodyGeometry:
     trailer_width: float = 6.0
     overhang: float = 1.5
     tongue: float = 3.0
-
-
-def pose_row(pose: Pose) -> tuple[float, ...]:
-    """One pose as a row of a pose array (columns :data:`POSE_FIELDS`).
-    Spelled out rather than looped over the fields: it runs every step."""
-    return (pose.truck_x, pose.truck_y, pose.truck_heading, pose.trailer_heading,
-            pose.trailer_x, pose.trailer_y, pose.goal_x, pose.goal_y)
 
 
 def _rectangles(x: np.ndarray, y: np.ndarray, heading: np.ndarray, back: np.ndarray, front: np.ndarray,

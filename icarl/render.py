@@ -38,7 +38,7 @@ from icarl.config import Config
 from icarl.errors import UserError
 from icarl.io import atomic_path, check_output_file, ensure_writable_dir
 from icarl.learner import Learner
-from icarl.outline import BodyGeometry, outlines, pose_row
+from icarl.outline import BodyGeometry, outlines
 from icarl.rigs import make_rig
 from icarl.robot import Observation, Outcome, Pose
 from icarl.run import check_seed
@@ -187,7 +187,7 @@ class TopDownView:
         cv2.drawMarker(image, goal, _GOAL, cv2.MARKER_CROSS, 10, 2)
         if len(path) > 1:
             cv2.polylines(image, [self.pixels(path)], False, _PATH, 1, cv2.LINE_AA)
-        truck, trailer = outlines(np.array([pose_row(pose)]), self.geometry)
+        truck, trailer = outlines(np.array([pose]), self.geometry)
         cv2.fillPoly(image, [self.pixels(trailer[0, :4])], (235, 215, 200), cv2.LINE_AA)
         cv2.polylines(image, [self.pixels(trailer[0, :4])], True, _TRAILER, 2, cv2.LINE_AA)
         # the tongue: trailer front to the hitch point

@@ -52,6 +52,7 @@ import abc
 import enum
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from sim.kinematics import wrap
 
@@ -89,10 +90,11 @@ class Observation:
     message: str = ""
 
 
-@dataclass(frozen=True)
-class Pose:
+class Pose(NamedTuple):
     """Ground truth: truck rear-axle midpoint (= hitch point) and heading,
-    trailer heading and reference point, goal; inches and radians."""
+    trailer heading and reference point, goal; inches and radians. A named
+    tuple, so that a pose is already a row of a pose array (its fields are
+    the columns): recordings take one every step."""
 
     truck_x: float
     truck_y: float

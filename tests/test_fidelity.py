@@ -100,7 +100,7 @@ def test_record_overlays_both_rigs_per_closed_loop_trial(tmp_path):
 
     from icarl.config import Config
     from icarl.fast import run_fast
-    from icarl.recording import entity_paths, pose_row, read_entity
+    from icarl.recording import entity_paths, read_entity
     from icarl.robot import InitialConditions
     from icarl.run import setup
     from icarl.trial import run_trial
@@ -121,7 +121,7 @@ def test_record_overlays_both_rigs_per_closed_loop_trial(tmp_path):
     last = task.sample_initials(rng, args.trials)[-1]
     rig = KinematicRig(task, config.kinematic)
     states = []
-    run_trial(rig, learner, task, InitialConditions(*last), on_step=lambda obs: states.append(pose_row(rig.pose())))
+    run_trial(rig, learner, task, InitialConditions(*last), on_step=lambda obs: states.append(rig.pose()))
     recorded = read_entity(rrd, "/world/kinematic/trailer_path")[-1]["LineStrips2D:strips"][0]
     np.testing.assert_allclose(recorded, np.array(states)[:, 4:6], rtol=1e-6)
 

@@ -21,18 +21,17 @@ from icarl.cli import main
 from icarl.config import Config
 from icarl.learner import Learner
 from icarl.metrics import ULTIMATE_WINDOW, rolling_rate
-from icarl.outline import BodyGeometry, outlines, pose_row
+from icarl.outline import BodyGeometry, outlines
 from icarl.recording import (
     APPLICATION_ID,
     NEGATIVE_COLOUR,
     POSITIVE_COLOUR,
-    TWIST_COLOUR,
     Recorder,
     Track,
     entity_paths,
     read_entity,
-    twists,
 )
+from icarl.recording_writer import TWIST_COLOUR, twists
 from icarl.robot import InitialConditions, Outcome
 from icarl.run import setup
 from icarl.task import Task
@@ -76,7 +75,7 @@ def run_recorded(tmp_path: Path, system: str, trials: int, record_every: int = 1
 
             def on_step(obs, hook=hook, trial_poses=trial_poses):
                 hook(obs)
-                trial_poses.append(pose_row(rig.pose()))
+                trial_poses.append(rig.pose())
                 if obs.outcome.ended:  # the eligibilities as learn() will settle them
                     decayed = learner.e * learner.params.decay ** (learner.t - learner.e_time)
                     elig.append(float(decayed.sum()))
@@ -250,7 +249,7 @@ def test_two_rigs_overlaid_in_two_colours(tmp_path: Path) -> None:
                 obs = rig.reset(InitialConditions(0.1 * trial, 0.3))
                 while True:
                     track.record(obs, rig)
-                    states[label].append(pose_row(rig.pose()))
+                    states[label].append(rig.pose())
                     if obs.outcome.ended or obs.step >= 30:
                         break
                     obs = rig.step(task.steering(math.sin(obs.step / 5)))

@@ -1,0 +1,495 @@
+"""The writer process of a recording: all the Rerun work of ``icarl.recording``.
+
+A :class:`icarl.recording.Recorder` starts :func:`writer_main` in a fresh
+interpreter on the other core and sends it each trial's data as numpy arrays;
+this module turns them into Rerun chunks and streams them to the ``.rrd``
+file. It does not import the learner or the rigs, so that the writer is
+ready soon after the run starts.
+
+**Columns, not rows.** Every entity of a trial goes to the file in one
+``send_columns`` call whose component arrays are built from numpy here, in
+the Arrow types Rerun's archetypes store (:data:`_STRIPS_TYPE`, ...), under
+the archetypes' own component descriptors. Building the archetype objects
+(``rr.LineStrips2D(...)`` and ``rr.log``) did the same work through Python
+converters, and was most of the recording's cost. A row logged this way reads
+back like one logged with ``rr.log``, less the ``log_time`` and ``log_tick``
+timelines, which nothing here uses.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import signal
+import sys
+import traceback
+import warnings
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+
+from icarl.metrics import ULTIMATE_WINDOW, rolling_rate
+from icarl.outline import BodyGeometry, circle, outlines
+from icarl.robot import Outcome
+
+PATH_EVERY = 20
+"""The growing trailer path is logged every this many steps (1 s of sim
+time) and at the trial's last step: its points are re-sent each time, so
+logging it every step would grow the file with the square of the trial length."""
+
+COLOURS: dict[str, tuple[int, int, int]] = {
+    "rig": (40, 110, 220),
+    "kinematic": (40, 110, 220),
+    "mujoco": (230, 120, 20),
+}
+"""Rig colours by label; unknown labels cycle through :data:`_SPARE`."""
+_SPARE = ((30, 160, 70), (160, 60, 200), (200, 40, 60))
+GOAL_COLOUR = (20, 160, 60)
+TWIST_COLOUR = (220, 30, 30)
+BOUNDARY_COLOUR = (90, 90, 90)
+_FLIP_Y = rr.Transform3D(scale=[1.0, -1.0, 1.0])
+
+
+def colour_for(label: str, index: int = 0) -> tuple[int, int, int]:
+    return COLOURS.get(label, _SPARE[index % len(_SPARE)])
+
+
+def blueprint(labels: Sequence[str] = ("rig",), learner: bool = True, extent: float = 72.0) -> rrb.Blueprint:
+    """The stored default layout: world and readings on the left; input
+    space and scalars on the right. It opens on the ``trial`` timeline at the
+    last trial (each trial's end state); switch to ``step`` or ``sim_time``
+    to replay a trial step by step. ``extent`` (inches, the start distance)
+    frames the world view: every trial starts at the origin with the goal
+    that far away."""
+    span = [-extent - 24.0, extent + 24.0]
+    world = rrb.Spatial2DView(name="World (top-down, inches)", origin="/", contents=["+ /world/**"],
+                              visual_bounds=rrb.VisualBounds2D(x_range=span, y_range=span))
+    # On the step timeline, the readings views show the last 600 steps (30 s).
+    recent = rrb.VisibleTimeRange("step", start=rrb.TimeRangeBoundary.cursor_relative(seq=-600),
+                                  end=rrb.TimeRangeBoundary.cursor_relative())
+    angles = [
+        rrb.TimeSeriesView(name=f"{name} angle, {label} (deg): reading, truth", origin=f"/angles/{label}/{name}",
+                           time_ranges=recent)
+        for label in labels
+        for name in ("hitch", "goal")
+    ]
+    time_panel = rrb.TimePanel(timeline="trial", play_state="following", state="collapsed")
+    if not learner:
+        return rrb.Blueprint(rrb.Horizontal(world, rrb.Vertical(*angles), column_shares=[3, 2]), time_panel,
+                             collapse_panels=True)
+    inputs = rrb.Spatial2DView(name="Input space (hitch x goal, degrees)", origin="/", contents=["+ /input/**"])
+    scalars = rrb.Vertical(
+        rrb.TimeSeriesView(name="Success and rolling success rate", origin="/scalars",
+                           contents=["+ /scalars/success", "+ /scalars/success_rate"]),
+        rrb.TimeSeriesView(name="Trial length (steps)", origin="/scalars/trial_length"),
+        rrb.TimeSeriesView(name="Sum of eligibilities at trial end", origin="/scalars/eligibility_sum"),
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(world, rrb.Tabs(*angles), row_shares=[3, 1]),
+            rrb.Vertical(inputs, scalars, row_shares=[1, 1]),
+            column_shares=[1, 1],
+        ),
+        time_panel,
+        collapse_panels=True,
+    )
+
+
+@dataclass(frozen=True)
+class Resume:
+    """Where a resumed run's recording picks up: the file of the earlier
+    recording (``None``: nothing to carry over), and the run's finished
+    trials: their successes (1/0) and the observations each took (steps + 1)."""
+
+    previous: str | None
+    successes: tuple[int, ...]
+    observations: tuple[int, ...]
+
+    @staticmethod
+    def aside(path: Path) -> Path:
+        """Where ``path``'s earlier recording waits while a resume copies it."""
+        return path.with_name(path.name + ".before-resume")
+
+    @classmethod
+    def set_aside(cls, path: Path, outcomes: Sequence[Outcome], lengths: Sequence[int]) -> "Resume":
+        """Move ``path``'s recording aside (unless an earlier resume that died
+        already did) and describe the finished trials."""
+        previous = cls.aside(path)
+        if not previous.exists():
+            if path.exists() and path.stat().st_size > 0:
+                path.replace(previous)
+            else:
+                previous = None
+        return cls(None if previous is None else str(previous),
+                   tuple(int(o is Outcome.SUCCESS) for o in outcomes), tuple(n + 1 for n in lengths))
+
+
+@dataclass(frozen=True)
+class WriterSetup:
+    """What the writer process needs: plain values only (it is pickled)."""
+
+    path: str
+    application_id: str
+    recording_id: str
+    labels: tuple[str, ...]
+    geometry: BodyGeometry
+    goal_radius: float
+    control_period: float
+    start_distance: float
+    learner: dict | None
+    """``size``, ``input_bounds`` (radians) and ``direct`` of the learner, or
+    ``None`` for a recording without one (``icarl fidelity``)."""
+    resume: Resume | None = None
+    response_pixels: int = 64
+
+
+def writer_main(read_fd: int, write_fd: int) -> None:
+    """The writer process: read the setup, then log each message, flush after
+    each trial, and close the file on ``close`` or when the run's process is
+    gone (EOF)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's to handle; we finish the file
+    conn = Connection(read_fd, writable=False)
+    replies = Connection(write_fd, readable=False)
+    try:
+        writer = Writer(conn.recv())
+        # what is imported and set up lives as long as the process: keep the
+        # cyclic collector from walking it again and again, once per trial
+        gc.freeze()
+        while True:
+            try:
+                message = conn.recv()
+            except (EOFError, OSError):
+                break  # the run died: keep what we have
+            kind = message[0]
+            if kind == "close":
+                break
+            if kind == "flush":
+                # started, not waited for: a trial's data reaches the file within
+                # moments without the writer stalling on every trial (sync waits)
+                writer.flush(wait=False)
+            elif kind == "sync":
+                writer.flush(wait=True)
+                replies.send(("synced", ""))
+            elif kind == "world":
+                writer.world(*message[1:])
+            elif kind == "learner":
+                writer.learner(*message[1:])
+        writer.close()
+    except Exception as err:  # report on one line to the run; details on stderr
+        traceback.print_exc()
+        try:
+            replies.send(("error", f"{type(err).__name__}: {err}"))
+        except (BrokenPipeError, OSError):
+            pass
+        raise SystemExit(1) from None
+
+
+# The component descriptors and Arrow types the archetypes store.
+_STRIPS = rr.LineStrips2D.descriptor_strips()
+_STRIP_COLOURS = rr.LineStrips2D.descriptor_colors()
+_POSITIONS = rr.Points2D.descriptor_positions()
+_SCALARS = rr.Scalars.descriptor_scalars()
+_BUFFER = rr.Image.descriptor_buffer()
+_FORMAT = rr.Image.descriptor_format()
+_WEIGHT = rr.AnyValues(weight=[0.0]).as_component_batches()[0].component_descriptor()
+_STRIPS_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+_POINT_TYPE = rr.components.Position2DBatch._ARROW_DATATYPE
+_BLOB_TYPE = rr.components.BlobBatch._ARROW_DATATYPE
+
+
+class Writer:
+    """The Rerun side of a :class:`icarl.recording.Recorder`, in the writer process."""
+
+    def __init__(self, setup: WriterSetup) -> None:
+        self.setup = setup
+        self.geometry = setup.geometry
+        self.labels = setup.labels
+        self.shape = setup.learner
+        self.successes: list[int] = []
+        self._pending: list = []
+        self.stream = rr.RecordingStream(setup.application_id, recording_id=setup.recording_id)
+        self.stream.save(setup.path, default_blueprint=blueprint(self.labels, setup.learner is not None,
+                                                                 setup.start_distance))
+        px = setup.response_pixels
+        self._image_format = rr.Image(np.zeros((px, px, 3), dtype=np.uint8)).format.as_arrow_array()
+        # Rerun's packed RGBA of the boundary colours, by twist (False, True)
+        self._boundary_colours = rr.components.ColorBatch(
+            np.array([BOUNDARY_COLOUR, TWIST_COLOUR], dtype=np.uint8)).as_arrow_array().to_numpy()
+        self._log_static()
+        if setup.resume is not None:
+            self.successes = list(setup.resume.successes)
+            if setup.resume.previous is not None:
+                self._carry(Path(setup.resume.previous), len(setup.resume.successes))
+
+    def _carry(self, previous: Path, trials: int) -> None:
+        """Copy the temporal data of trials ``0..trials-1`` from an earlier
+        recording of this run (its static data is logged afresh), flush, and
+        remove the earlier file: the copy now holds it. An earlier file that
+        cannot be read (cut off inside a message when both processes were
+        killed mid-write) or that holds another run's recording is kept,
+        renamed ``.unreadable``, and the new recording starts at the resumed
+        trial, with a one-line warning."""
+        import pyarrow.compute as pc  # only a resume needs it
+
+        def kept_chunks():  # chunk by chunk: an earlier recording can be large
+            for chunk in reader.stream():
+                if chunk.is_static or "trial" not in chunk.timeline_names:
+                    continue
+                batch = chunk.to_record_batch()
+                kept = batch.filter(pc.less(batch.column("trial"), trials))
+                if kept.num_rows == batch.num_rows:
+                    yield chunk
+                elif kept.num_rows:
+                    yield from rr.chunk.Chunk.from_record_batch(kept, entity_path=chunk.entity_path)
+
+        try:
+            # a killed run's file lacks its footer index, which is expected here
+            warnings.filterwarnings("ignore", message="RRD file has no footer")
+            reader = rr.chunk.RrdReader(previous)
+            ids = sorted(entry.recording_id for entry in reader.recordings())
+            if ids != [self.setup.recording_id]:
+                raise ValueError(f"it holds recording {', '.join(ids) or '(none)'}, not {self.setup.recording_id}")
+            self.stream.send_chunks(kept_chunks())
+        except Exception as err:  # rerun reports a bad file in several exception types
+            kept = previous.with_name(previous.name.replace(".before-resume", ".unreadable"))
+            previous.replace(kept)
+            detail = str(err).splitlines()[0] if str(err) else type(err).__name__
+            print(f"icarl train: warning: cannot carry the earlier recording over ({detail}); kept as {kept}; "
+                  f"{self.setup.path} starts at trial {trials}", file=sys.stderr)
+            return
+        self.stream.flush()
+        previous.unlink()
+
+    def close(self) -> None:
+        self.flush(wait=True)
+        self.stream.disconnect()
+
+    def world(self, trial: int, first: int, tracks: list) -> None:
+        """World view and readings of one trial (steps counted from ``first``),
+        one (label, steps, readings, poses, truth) track per rig."""
+        poses0 = tracks[0][3]
+        if poses0.shape[0]:
+            index = self._index(trial, np.array([first]))
+            gx, gy = poses0[0, 6], poses0[0, 7]
+            self._send("world/goal", index, _row(_POSITIONS, _points(np.array([[gx, gy]]))))
+            ring = circle(gx, gy, self.setup.goal_radius)
+            self._send("world/goal/radius", index, _row(_STRIPS, _strips(ring, np.array([0, ring.shape[0]]))))
+        for track in tracks:
+            self._log_track(trial, first, *track)
+
+    def learner(self, trial: int, step: int, success: int, steps: int, readings: np.ndarray,
+                eligibility_sum: float, state: tuple | None) -> None:
+        """Scalars, partition map, response map and input trajectory of one
+        trial, at its last step ``step``."""
+        index = self._index(trial, np.array([step]))
+        self.successes.append(success)
+        rate = rolling_rate(np.array(self.successes), ULTIMATE_WINDOW)[-1]
+        for name, value in (("success", success), ("success_rate", rate), ("trial_length", steps),
+                            ("eligibility_sum", eligibility_sum)):
+            self._send(f"scalars/{name}", index, _row(_SCALARS, pa.array([float(value)])))
+        if readings.shape[0]:
+            points = np.degrees(readings)
+            self._send("input/trajectory", index, _row(_STRIPS, _strips(points, _wrap_offsets(points))))
+        if state is not None:
+            w_hitch, w_goal, w_grid, image = state
+            self._log_partition(index, w_hitch, w_goal, w_grid)
+            # Raw, not PNG: the file is compressed anyway (PNG saved nothing),
+            # and the viewer did not draw an EncodedImage under this transform.
+            buffer = pa.ListArray.from_arrays(pa.array(np.array([0, image.size], dtype=np.int32)),
+                                              pa.array(image.ravel(), pa.uint8()), type=_BLOB_TYPE)
+            self._send("input/response", index, _row(_BUFFER, buffer), _row(_FORMAT, self._image_format))
+
+    def _send(self, entity: str, index: list[rr.TimeColumn], *columns: _Column) -> None:
+        """Make one entity's rows a chunk; :meth:`flush` sends the trial's
+        chunks together (sending each on its own cost several times more)."""
+        self._pending.append(rr.chunk.Chunk.from_columns(entity, index, columns))
+
+    def flush(self, wait: bool) -> None:
+        """Send what was logged since the last flush and flush the file:
+        waiting until it is written, or only starting that."""
+        if self._pending:
+            self.stream.send_chunks(self._pending)
+            self._pending = []
+        if wait:
+            self.stream.flush()
+        else:
+            self.stream.flush(timeout_sec=0)
+
+    def _index(self, trial: int, steps: np.ndarray) -> list[rr.TimeColumn]:
+        """The time columns of rows at ``steps`` of trial ``trial``."""
+        return [
+            rr.TimeColumn("trial", sequence=np.full(steps.shape[0], trial)),
+            rr.TimeColumn("step", sequence=steps),
+            rr.TimeColumn("sim_time", duration=steps * self.setup.control_period),
+        ]
+
+    def _log_static(self) -> None:
+        log = self.stream.log
+        log("world", _FLIP_Y, static=True)
+        log("world/goal", rr.Points2D.from_fields(radii=[0.6], colors=[GOAL_COLOUR]), static=True)
+        log("world/goal/radius", rr.LineStrips2D.from_fields(colors=[GOAL_COLOUR], radii=[0.15]), static=True)
+        log("input", _FLIP_Y, static=True)
+        for i, label in enumerate(self.labels):
+            colour = colour_for(label, i)
+            log(f"world/{label}/truck", rr.LineStrips2D.from_fields(colors=[colour], radii=[0.2]), static=True)
+            log(f"world/{label}/trailer", rr.LineStrips2D.from_fields(colors=[colour], radii=[0.2]), static=True)
+            log(f"world/{label}/hitch", rr.Points2D.from_fields(colors=[colour], radii=[0.5]), static=True)
+            log(f"world/{label}/trailer_path", rr.LineStrips2D.from_fields(colors=[colour], radii=[0.12]),
+                static=True)
+            for name in ("hitch", "goal"):
+                log(f"angles/{label}/{name}",
+                    rr.SeriesLines(names=["reading", "truth"], colors=[colour, (120, 120, 120)]), static=True)
+        if self.shape is not None:
+            log("scalars/success", rr.SeriesPoints(names="success (0/1)", marker_sizes=1.5), static=True)
+            log("scalars/success_rate", rr.SeriesLines(names=f"success rate (last {ULTIMATE_WINDOW})"),
+                static=True)
+            log("scalars/trial_length", rr.SeriesLines(names="trial length"), static=True)
+            log("scalars/eligibility_sum", rr.SeriesLines(names="sum of eligibilities"), static=True)
+            log("input/trajectory", rr.LineStrips2D.from_fields(colors=[(0, 0, 0)], radii=[0.4]), static=True)
+            self._log_static_partition()
+            hb, gb = (math.degrees(b) for b in self.shape["input_bounds"])
+            log("input/bounds", rr.LineStrips2D([[[-hb, -gb], [hb, -gb], [hb, gb], [-hb, gb], [-hb, -gb]]],
+                                                colors=[(0, 0, 0)], radii=[0.3]), static=True)
+            px = self.setup.response_pixels
+            # Pixel (col, row) centre sits at the input-space point it shows.
+            log("input/response", rr.Transform3D(translation=[-hb, gb, 0.0],
+                                                 scale=[2 * hb / px, -2 * gb / px, 1.0]), static=True)
+
+    def _log_track(self, trial: int, first: int, label: str, steps: np.ndarray, readings: np.ndarray,
+                   poses: np.ndarray, truth: np.ndarray) -> None:
+        n = poses.shape[0]
+        if n == 0:
+            return
+        steps = first + steps
+        base = f"world/{label}"
+        truck, trailer = outlines(poses, self.geometry)
+        index = self._index(trial, steps)
+        corners = np.arange(0, 5 * n + 1, 5)
+        self._send(f"{base}/truck", index, _rows(_STRIPS, _strips(truck.reshape(-1, 2), corners)))
+        self._send(f"{base}/trailer", index, _rows(_STRIPS, _strips(trailer.reshape(-1, 2), corners)))
+        self._send(f"{base}/hitch", index, _rows(_POSITIONS, _points(poses[:, 0:2])))
+        # The path grows: each logged row holds every point so far.
+        rows = np.unique(np.r_[np.arange(0, n, PATH_EVERY), n - 1])
+        path = poses[:, 4:6]
+        points = np.concatenate([path[: r + 1] for r in rows])
+        self._send(f"{base}/trailer_path", self._index(trial, steps[rows]),
+                   _rows(_STRIPS, _strips(points, np.r_[0, np.cumsum(rows + 1)])))
+        readings, truth = np.degrees(readings), np.degrees(truth)
+        pairs = np.arange(0, 2 * n + 1, 2)  # [reading, truth] per row
+        for i, name in enumerate(("hitch", "goal")):
+            values = pa.array(np.stack([readings[:, i], truth[:, i]], axis=1).ravel())
+            self._send(f"angles/{label}/{name}", index, _Column(_SCALARS, values, pairs))
+
+    def _log_partition(self, index: list[rr.TimeColumn], w_hitch: np.ndarray, w_goal: np.ndarray,
+                       w_grid: np.ndarray) -> None:
+        # Styles and labels are static (logged in _log_static_partition):
+        # per trial only the values go in, which keeps this cheap.
+        bounds = self.shape["input_bounds"]
+        size = self.shape["size"]
+        if self.shape["direct"]:  # the 2-D lattice, points joined by lattice edges
+            pts = np.degrees(w_grid * np.array(bounds))
+            grid = pts.reshape(size, size, 2)  # [row, col]
+            edges = np.concatenate([grid, grid.transpose(1, 0, 2)])  # rows, then columns
+            self._send("input/partition/lattice_edges", index,
+                       _row(_STRIPS, _strips(edges.reshape(-1, 2), np.arange(0, edges.shape[0] * size + 1, size))))
+            self._send("input/partition/lattice_points", index, _row(_POSITIONS, _points(pts)),
+                       _row(_WEIGHT, pa.array(w_grid.ravel())))
+            return
+        # baseline and indexed: two 1-D maps. For the baseline the weights
+        # are its box centres, so their midpoints are its fixed grid lines.
+        hb, gb = (math.degrees(b) for b in bounds)
+        for name, weights, bound, other in (("hitch", w_hitch, bounds[0], gb), ("goal", w_goal, bounds[1], hb)):
+            w = np.degrees(weights * bound)
+            mid = (w[:-1] + w[1:]) / 2.0  # boundaries between topological neighbours
+            ends = np.array([-other, other])
+            if name == "hitch":  # vertical lines; weights along the bottom edge
+                lines = np.stack([np.repeat(mid[:, None], 2, axis=1), np.broadcast_to(ends, (mid.size, 2))], axis=-1)
+                points = np.stack([w, np.full_like(w, -other)], axis=1)
+            else:  # horizontal lines; weights along the left edge
+                lines = np.stack([np.broadcast_to(ends, (mid.size, 2)), np.repeat(mid[:, None], 2, axis=1)], axis=-1)
+                points = np.stack([np.full_like(w, -other), w], axis=1)
+            colours = pa.array(self._boundary_colours[twists(weights).astype(np.intp)])
+            self._send(f"input/partition/{name}_boundaries", index,
+                       _row(_STRIPS, _strips(lines.reshape(-1, 2), np.arange(0, 2 * mid.size + 1, 2))),
+                       _row(_STRIP_COLOURS, colours))
+            self._send(f"input/partition/{name}_weights", index, _row(_POSITIONS, _points(points)),
+                       _row(_WEIGHT, pa.array(np.asarray(weights, dtype=np.float64))))
+
+    def _log_static_partition(self) -> None:
+        log = self.stream.log
+        if self.shape["direct"]:
+            log("input/partition/lattice_edges", rr.LineStrips2D.from_fields(colors=[BOUNDARY_COLOUR], radii=[0.3]),
+                static=True)
+            log("input/partition/lattice_points", rr.Points2D.from_fields(colors=[(0, 0, 0)], radii=[1.0]),
+                static=True)
+            return
+        for name in ("hitch", "goal"):
+            log(f"input/partition/{name}_boundaries", rr.LineStrips2D.from_fields(radii=[0.3]), static=True)
+            log(f"input/partition/{name}_weights",
+                rr.Points2D.from_fields(colors=[(0, 0, 0)], radii=[1.5],
+                                        labels=[f"{name[0]}{i}" for i in range(self.shape["size"])]), static=True)
+
+
+def twists(weights: np.ndarray) -> np.ndarray:
+    """For each pair of neighbouring units of a 1-D map, whether it runs
+    against the map's overall direction: a twist. A map ordered either way
+    (ascending or descending) has none."""
+    steps = np.sign(np.diff(weights))
+    direction = np.sign(weights[-1] - weights[0]) or 1.0
+    return steps == -direction
+
+
+class _Column:
+    """A component column as ``send_columns`` reads one (the two methods of
+    ``rr.ComponentColumn``), holding its finished Arrow array: row i holds
+    ``values[offsets[i]:offsets[i+1]]``. ``rr.ComponentColumn`` would build
+    the same array through two wrappers per call, a sizable share of the
+    writer's time at some twenty columns a trial."""
+
+    __slots__ = ("descriptor", "array")
+
+    def __init__(self, descriptor: rr.ComponentDescriptor, values: pa.Array, offsets: np.ndarray) -> None:
+        self.descriptor = descriptor
+        self.array = pa.ListArray.from_arrays(pa.array(offsets.astype(np.int32, copy=False)), values)
+
+    def component_descriptor(self) -> rr.ComponentDescriptor:
+        return self.descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+def _row(descriptor: rr.ComponentDescriptor, values: pa.Array) -> _Column:
+    """All of ``values`` as one row (what ``rr.log`` of an archetype sends)."""
+    return _Column(descriptor, values, np.array([0, len(values)]))
+
+
+def _rows(descriptor: rr.ComponentDescriptor, values: pa.Array) -> _Column:
+    """One value per row."""
+    return _Column(descriptor, values, np.arange(len(values) + 1))
+
+
+def _points(xy: np.ndarray) -> pa.Array:
+    """2-D points (n, 2) as Rerun's ``Position2D`` array."""
+    flat = pa.array(np.ascontiguousarray(xy, dtype=np.float32).ravel())
+    return pa.FixedSizeListArray.from_arrays(flat, type=_POINT_TYPE)
+
+
+def _strips(points: np.ndarray, offsets: np.ndarray) -> pa.Array:
+    """Line strips ``points[offsets[i]:offsets[i+1]]`` as Rerun's ``LineStrip2D``
+    array, built in one go."""
+    return pa.ListArray.from_arrays(pa.array(np.asarray(offsets, dtype=np.int32)), _points(points.reshape(-1, 2)),
+                                    type=_STRIPS_TYPE)
+
+
+def _wrap_offsets(points: np.ndarray) -> np.ndarray:
+    """Strip offsets that split a (hitch, goal) degree trajectory where the
+    goal angle wraps across +-180 deg, so the line does not cross the whole map."""
+    jumps = np.flatnonzero(np.abs(np.diff(points[:, 1])) > 180.0) + 1
+    return np.r_[0, jumps, points.shape[0]]
