@@ -73,7 +73,4 @@ class KinematicRig(Rig):
         return Observation(hitch, goal, self._steps, self._outcome)
 
     def pose(self) -> Pose:
-        rx, ry = kinematics.trailer_point(self.state, self.config.trailer_length)
-        x, y, th0 = (float(v) for v in self.state[:3])
-        th1 = th0 - float(kinematics.hitch(self.state))
-        return Pose(x, y, th0, th1, float(rx), float(ry), float(self.goal[0]), float(self.goal[1]))
+        return Pose(*kinematics.pose(self.state, self.config.trailer_length), *self.goal)

@@ -161,6 +161,15 @@ def trailer_point(state: np.ndarray, trailer_length: float) -> tuple[float, floa
 
 
 @step_kernel
+def pose(state: np.ndarray, trailer_length: float) -> tuple[float, float, float, float, float, float]:
+    """The ground truth of a state in one call: hitch point (x, y), truck
+    heading th0, trailer heading th1 = th0 - psi (both unwrapped) and the
+    trailer reference point."""
+    rx, ry = trailer_point(state, trailer_length)
+    return state[0], state[1], state[2], state[2] - hitch(state), rx, ry
+
+
+@step_kernel
 def sense(
     state: np.ndarray, goal_x: float, goal_y: float, trailer_length: float
 ) -> tuple[float, float, float]:
