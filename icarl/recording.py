@@ -53,10 +53,11 @@ old file is set aside as ``PATH.before-resume``, the new recording starts
 with its temporal data for the trials the checkpoint holds (later trials
 are run again), and the set-aside file is removed once that copy is flushed
 (:class:`Resume`). If the run dies before then, the next resume starts again
-from the set-aside file. ``icarl train`` syncs with the writer before each
-checkpoint, so the recording never holds fewer trials than the checkpoint.
-An earlier file that cannot be read back is kept as ``PATH.unreadable``
-(see :meth:`_Writer._carry`).
+from the set-aside file. ``icarl train`` writes each checkpoint only once
+the writer has answered a sync sent after the checkpoint's last trial
+(:meth:`Recorder.request_sync`), so the recording never holds fewer trials
+than the checkpoint. An earlier file that cannot be read back is kept as
+``PATH.unreadable`` (see :meth:`icarl.recording_writer.Writer._carry`).
 """
 
 from __future__ import annotations
@@ -214,7 +215,7 @@ class Recorder:
         from_child, to_parent = os.pipe()
         _widen(to_child)
         self._writer = subprocess.Popen(
-            [sys.executable, "-c", f"from icarl.recording_writer import writer_main; writer_main({from_parent}, {to_parent})"],
+            [sys.executable, "-c", f"from icarl.recording_process import main; main({from_parent}, {to_parent})"],
             pass_fds=(from_parent, to_parent), stdin=subprocess.DEVNULL,
             # one thread is all the writer's numpy needs; idle BLAS threads would spin on the run's cores
             env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
@@ -224,6 +225,7 @@ class Recorder:
         self._conn = Connection(to_child, readable=False)
         self._replies = Connection(from_child, writable=False)
         self._closed = False
+        self._requested = self._answered = 0  # sync requests sent, and answered
         self._send(setup)
 
     # -- training -----------------------------------------------------------
@@ -288,24 +290,47 @@ class Recorder:
         self._send(("learner", trial, self.next_step + result.steps, int(result.outcome is Outcome.SUCCESS),
                     result.steps, np.asarray(readings, dtype=np.float64), float(eligibility_sum), state))
 
+    def request_sync(self) -> int:
+        """Ask the writer to flush everything sent so far and to say when it
+        has; return the request's number (1, 2, ...) for :meth:`synced`."""
+        self._send(("sync",))
+        self._requested += 1
+        return self._requested
+
+    def synced(self) -> int:
+        """How many sync requests the writer has answered so far, in order
+        (:meth:`request_sync`); waits for nothing. :class:`UserError` if the
+        writer failed."""
+        try:
+            while self._replies.poll():
+                self._reply(self._replies.recv())
+        except (EOFError, OSError):
+            self._writer_gone()
+        return self._answered
+
     def sync(self) -> None:
         """Return once the writer has written and flushed everything sent so
-        far (however long a backlog takes, while the writer lives). ``icarl
-        train`` calls this before each checkpoint, so that the recording never
-        lags behind what a resume will start from."""
-        self._send(("sync",))
+        far (however long a backlog takes, while the writer lives)."""
+        wanted = self.request_sync()
         try:
-            while True:
+            while self._answered < wanted:
                 if self._replies.poll(1.0):
-                    kind, text = self._replies.recv()
-                    if kind == "synced":
-                        return
-                    if kind == "error":
-                        raise UserError(f"recording {self.path}: {text}")
+                    self._reply(self._replies.recv())
                 elif self._writer.poll() is not None:
                     break
         except (EOFError, OSError):
             pass
+        if self._answered < wanted:
+            self._writer_gone()
+
+    def _reply(self, reply: tuple[str, str]) -> None:
+        kind, text = reply
+        if kind == "synced":
+            self._answered += 1
+        elif kind == "error":
+            raise UserError(f"recording {self.path}: {text}")
+
+    def _writer_gone(self) -> None:
         status = self._writer.wait()
         raise UserError(f"recording {self.path}: {self._writer_error() or f'writer exited with status {status}'}")
 
@@ -365,8 +390,9 @@ class Recorder:
 
 PIPE_BYTES = 1 << 20
 """The pipe to the writer is widened to this (Linux's default limit for a
-user), from 64 KiB, so that the run goes on while the writer starts up rather
-than waiting after the first few trials."""
+user), from 64 KiB (two or three trials), so that the run does not wait while
+the writer's interpreter starts (its inbox thread then drains the pipe:
+:mod:`icarl.recording_process`)."""
 
 
 def _widen(fd: int) -> None:

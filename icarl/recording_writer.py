@@ -1,10 +1,9 @@
 """The writer process of a recording: all the Rerun work of ``icarl.recording``.
 
-A :class:`icarl.recording.Recorder` starts :func:`writer_main` in a fresh
-interpreter on the other core and sends it each trial's data as numpy arrays;
-this module turns them into Rerun chunks and streams them to the ``.rrd``
-file. It does not import the learner or the rigs, so that the writer is
-ready soon after the run starts.
+A :class:`icarl.recording.Recorder` starts a fresh interpreter on the other
+core (:mod:`icarl.recording_process`) and sends it each trial's data as numpy
+arrays; the :class:`Writer` here turns them into Rerun chunks and streams
+them to the ``.rrd`` file.
 
 **Columns, not rows.** Every entity of a trial goes to the file in one
 ``send_columns`` call whose component arrays are built from numpy here, in
@@ -18,14 +17,10 @@ timelines, which nothing here uses.
 
 from __future__ import annotations
 
-import gc
 import math
-import signal
 import sys
-import traceback
 import warnings
 from dataclasses import dataclass
-from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Sequence
 
@@ -147,47 +142,6 @@ class WriterSetup:
     ``None`` for a recording without one (``icarl fidelity``)."""
     resume: Resume | None = None
     response_pixels: int = 64
-
-
-def writer_main(read_fd: int, write_fd: int) -> None:
-    """The writer process: read the setup, then log each message, flush after
-    each trial, and close the file on ``close`` or when the run's process is
-    gone (EOF)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's to handle; we finish the file
-    conn = Connection(read_fd, writable=False)
-    replies = Connection(write_fd, readable=False)
-    try:
-        writer = Writer(conn.recv())
-        # what is imported and set up lives as long as the process: keep the
-        # cyclic collector from walking it again and again, once per trial
-        gc.freeze()
-        while True:
-            try:
-                message = conn.recv()
-            except (EOFError, OSError):
-                break  # the run died: keep what we have
-            kind = message[0]
-            if kind == "close":
-                break
-            if kind == "flush":
-                # started, not waited for: a trial's data reaches the file within
-                # moments without the writer stalling on every trial (sync waits)
-                writer.flush(wait=False)
-            elif kind == "sync":
-                writer.flush(wait=True)
-                replies.send(("synced", ""))
-            elif kind == "world":
-                writer.world(*message[1:])
-            elif kind == "learner":
-                writer.learner(*message[1:])
-        writer.close()
-    except Exception as err:  # report on one line to the run; details on stderr
-        traceback.print_exc()
-        try:
-            replies.send(("error", f"{type(err).__name__}: {err}"))
-        except (BrokenPipeError, OSError):
-            pass
-        raise SystemExit(1) from None
 
 
 # The component descriptors and Arrow types the archetypes store.

@@ -28,7 +28,10 @@ checkpoint is removed once ``summary.json`` is written.
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
+import copy
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass
@@ -41,6 +44,7 @@ from icarl import NUMERICS, __version__, checkpoint
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
 from icarl.io import ensure_writable_dir, read_json_object, write_json
+from icarl.learner import Learner
 from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success_rate
 from icarl.outline import BodyGeometry
 from icarl.plots import learning_curve
@@ -165,19 +169,44 @@ def train(args: TrainArgs) -> dict:
     bar = tqdm(total=args.trials, initial=len(outcomes), unit="trial", disable=not args.progress, dynamic_ncols=True,
                mininterval=0.5, desc=f"{args.system} size {args.size} case {args.case}")
 
+    # With a recording, a checkpoint is written only once the recording holds
+    # every trial it does, so that a resume finds them all. Rather than wait
+    # for the writer, the run copies the checkpoint, asks the writer to sync,
+    # and goes on; the copy is written when the writer answers (a few trials
+    # later, or at the first checkpoint, once the writer has started).
+    waiting: collections.deque[tuple[int, Learner, checkpoint.Progress]] = collections.deque()
+
+    def snapshot(rng_state: dict) -> checkpoint.Progress:
+        return dataclasses.replace(progress, outcomes=list(outcomes), lengths=list(lengths), rng_state=rng_state,
+                                   elapsed_s=time.perf_counter() - started)
+
     def save_checkpoint(rng_state: dict) -> None:
-        """Save the run so far; with a recording, first wait until it holds
-        every trial the checkpoint does. A failed recording still lets the
-        checkpoint be saved, and is reported after."""
+        """Checkpoint the run so far (see above)."""
+        if recorder is None:
+            checkpoint.save(out, identity, learner, snapshot(rng_state))
+        else:
+            waiting.append((recorder.request_sync(), copy.deepcopy(learner), snapshot(rng_state)))
+            save_synced()
+
+    def save_synced() -> None:
+        """Write the checkpoints whose trials the recording now holds."""
+        answered = recorder.synced()
+        while waiting and waiting[0][0] <= answered:
+            _, state, done = waiting.popleft()
+            checkpoint.save(out, identity, state, done)
+
+    def save_checkpoint_now(rng_state: dict) -> None:
+        """Checkpoint the run so far and return once it is written: with a
+        recording, after waiting for the writer. A failed recording still
+        lets the checkpoint be written, and is reported after."""
         problem = None
         if recorder is not None:
+            waiting.clear()  # older than this one
             try:
                 recorder.sync()
             except UserError as err:
                 problem = err
-        progress.rng_state = rng_state
-        progress.elapsed_s = time.perf_counter() - started
-        checkpoint.save(out, identity, learner, progress)
+        checkpoint.save(out, identity, learner, snapshot(rng_state))
         if problem is not None:
             raise problem
 
@@ -192,7 +221,7 @@ def train(args: TrainArgs) -> dict:
                     # the unfinished trial is dropped (no update) and redrawn on resume
                     learner.abort_trial()
                     try:
-                        save_checkpoint(before)
+                        save_checkpoint_now(before)
                     except UserError:
                         pass  # a failed recording; the interruption is what to report
                     raise
@@ -203,8 +232,14 @@ def train(args: TrainArgs) -> dict:
                                file=sys.stderr)
                 outcomes.append(result.outcome)
                 lengths.append(result.steps)
-                if len(outcomes) % every == 0 and len(outcomes) < args.trials:
-                    save_checkpoint(initial_rng.bit_generator.state)
+                try:
+                    if len(outcomes) % every == 0 and len(outcomes) < args.trials:
+                        save_checkpoint(initial_rng.bit_generator.state)
+                    elif waiting:
+                        save_synced()
+                except UserError:
+                    save_checkpoint_now(initial_rng.bit_generator.state)  # raises the recording's error
+                    raise
                 if result.outcome is not Outcome.ABORTED:
                     completed.append(int(result.outcome is Outcome.SUCCESS))
                     rate = ultimate_success_rate(np.array(completed[-ULTIMATE_WINDOW:]))

@@ -341,6 +341,13 @@ def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
     assert [row["Scalars:scalars"][0] for row in read_entity(rrd, "/scalars/trial_length")] == lengths
     assert {row["trial"] for row in read_entity(rrd, "/world/rig/trailer_path")} == set(range(300))
     assert not stale.exists()
+    # the checkpoint, written once the recording caught up, held the learner
+    # as it was at trial 50: the resumed run is the uninterrupted one
+    plain = subprocess.run([sys.executable, "-m", "icarl.cli", "train", "--trials", "300", "--no-progress",
+                            "--out", str(tmp_path / "plain")], capture_output=True, text=True, timeout=300)
+    assert plain.returncode == 0, plain.stderr
+    uninterrupted = json.loads((tmp_path / "plain" / "summary.json").read_text())
+    assert (summary["outcomes"], summary["lengths"]) == (uninterrupted["outcomes"], uninterrupted["lengths"])
 
 
 def test_resume_over_an_unreadable_recording_warns_and_keeps_it(tmp_path: Path) -> None:
