@@ -194,7 +194,7 @@ def closed_loop(config: Config, args: FidelityArgs) -> dict:
     if args.record is not None:
         recorder = Recorder(args.record, task, labels=names,
                             geometry=BodyGeometry(wheelbase=config.kinematic.wheelbase),
-                            recording_id=f"fidelity-{args.system}-size{args.size}-case{args.case}-seed{args.seed}")
+                            recording_id=recording_id(args))
     with contextlib.ExitStack() as stack:
         rigs = [stack.enter_context(make_rig(name, task, mc)) for name in names]
         if recorder is not None:
@@ -260,7 +260,11 @@ def validate(args: FidelityArgs) -> None:
     if not (args.hitch_tol > 0 and args.position_tol > 0):
         raise UserError("--hitch-tol and --position-tol must be positive")
     if args.record is not None:
-        check_record_path(args.record)
+        check_record_path(args.record, recording_id(args))
+
+
+def recording_id(args: FidelityArgs) -> str:
+    return f"fidelity-{args.system}-size{args.size}-case{args.case}-seed{args.seed}"
 
 
 def fidelity(args: FidelityArgs) -> dict:

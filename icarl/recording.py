@@ -67,6 +67,7 @@ import math
 import os
 import subprocess
 import sys
+import warnings
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -98,10 +99,13 @@ def recording_id_for(system: str, size: int, case: int, seed: int, rig: str) -> 
     return f"train-{system}-size{size}-case{case}-seed{seed}-{rig}"
 
 
-def check_record_path(path: str | Path) -> Path:
+def check_record_path(path: str | Path, recording_id: str | None = None) -> Path:
     """Fail early, with a one-line :class:`UserError`, when ``path`` cannot
     take a recording. The recording is streamed in place (not written
-    atomically), because a crash must leave what was flushed readable."""
+    atomically), because a crash must leave what was flushed readable. With
+    ``recording_id``, a file at ``path`` that holds another recording is
+    refused rather than overwritten (one of the same run may be replaced:
+    the run is recomputed, identically)."""
     path = Path(path)
     check_output_file(path, "--record", "run.rrd")
     existed = path.exists()
@@ -112,7 +116,37 @@ def check_record_path(path: str | Path) -> Path:
         raise UserError(f"--record {path}: cannot write: {err.strerror or err}") from None
     if not existed:
         path.unlink()  # the test leaves nothing behind if the command then stops on another error
+    elif recording_id is not None:
+        held = recording_ids(path)
+        if held is not None and held != [recording_id]:
+            raise UserError(f"--record {path} holds another recording ({', '.join(held) or 'none'}): "
+                            "give another path, or delete it")
     return path
+
+
+def recording_ids(path: Path) -> list[str] | None:
+    """The recording ids in the ``.rrd`` file at ``path``, sorted; ``None``
+    if it is empty or cannot be read as a recording."""
+    if path.stat().st_size == 0:
+        return None
+    from rerun.chunk import RrdReader
+
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="RRD file has no footer")  # a killed run's file
+            return sorted(entry.recording_id for entry in RrdReader(path).recordings())
+    except Exception:  # rerun reports a bad file in several exception types
+        return None
+
+
+def keep_unreadable(path: Path) -> None:
+    """A fresh recording at ``path`` would overwrite the file there: if it
+    cannot be read back (cut inside a message when a run and its writer
+    were killed), keep it as ``PATH.unreadable``, with a one-line warning."""
+    if path.exists() and path.stat().st_size > 0 and recording_ids(path) is None:
+        kept = path.with_name(path.name + ".unreadable")
+        path.replace(kept)
+        print(f"icarl: warning: {path} cannot be read back as a recording; kept as {kept}", file=sys.stderr)
 
 
 def check_record_every(every: int) -> int:
@@ -190,7 +224,9 @@ class Recorder:
         world: bool = True,
         resume: Resume | None = None,
     ) -> None:
-        self.path = check_record_path(path)
+        self.path = check_record_path(path, recording_id)
+        if resume is None:
+            keep_unreadable(self.path)
         self.task = task
         self.learner = learner
         self.record_every = check_record_every(record_every)

@@ -119,7 +119,7 @@ def validate(args: TrainArgs) -> None:
     check_rig(args.rig)
     check_record_every(args.record_every)
     if args.record is not None:
-        check_record_path(args.record)
+        check_record_path(args.record, recording_id_for(args.system, args.size, args.case, args.seed, args.rig))
 
 
 def train(args: TrainArgs) -> dict:

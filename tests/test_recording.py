@@ -445,3 +445,27 @@ def test_recording_figure_names_a_trial_the_recording_lacks(tmp_path: Path) -> N
     assert not png.exists()
     r = figure_script(str(rrd), str(png), "--trial", "3")
     assert r.returncode == 0 and png.read_bytes()[:4] == b"\x89PNG", r.stderr
+
+
+def test_a_recording_of_another_run_is_not_overwritten(tmp_path: Path, capsys) -> None:
+    """A fresh run refuses a --record file that holds another run's
+    recording; one of the same run is replaced; an unreadable one is kept
+    aside, with a warning."""
+    rrd = tmp_path / "run.rrd"
+    base = ["train", "--trials", "3", "--no-progress", "--record", str(rrd)]
+    assert main(base + ["--seed", "1", "--out", str(tmp_path / "one")]) == 0
+    before = rrd.read_bytes()
+    err = one_line_error(capsys, base + ["--seed", "2", "--out", str(tmp_path / "two")])
+    assert "holds another recording (train-indexed-size8-case1-seed1-kinematic)" in err
+    assert rrd.read_bytes() == before and not (tmp_path / "two").exists()
+
+    assert main(base + ["--seed", "1", "--out", str(tmp_path / "again")]) == 0
+    assert RrdReader(rrd).recordings()[0].recording_id == "train-indexed-size8-case1-seed1-kinematic"
+
+    cut = rrd.read_bytes()[:-100]
+    rrd.write_bytes(cut)
+    capsys.readouterr()
+    assert main(base + ["--seed", "2", "--out", str(tmp_path / "three")]) == 0
+    assert "cannot be read back as a recording; kept as" in capsys.readouterr().err
+    assert (tmp_path / "run.rrd.unreadable").read_bytes() == cut
+    assert RrdReader(rrd).recordings()[0].recording_id == "train-indexed-size8-case1-seed2-kinematic"
