@@ -198,13 +198,15 @@ def train(args: TrainArgs) -> dict:
     def save_checkpoint_now(rng_state: dict) -> None:
         """Checkpoint the run so far and return once it is written: with a
         recording, after waiting for the writer. A failed recording still
-        lets the checkpoint be written, and is reported after."""
-        problem = None
+        lets the checkpoint be written, and is reported after; so does a
+        second Ctrl-C while waiting (the writer, which ignores Ctrl-C, goes
+        on to write what it was sent, after the run has stopped)."""
+        problem: BaseException | None = None
         if recorder is not None:
             waiting.clear()  # older than this one
             try:
                 recorder.sync()
-            except UserError as err:
+            except (UserError, KeyboardInterrupt) as err:
                 problem = err
         checkpoint.save(out, identity, learner, snapshot(rng_state))
         if problem is not None:
@@ -222,8 +224,8 @@ def train(args: TrainArgs) -> dict:
                     learner.abort_trial()
                     try:
                         save_checkpoint_now(before)
-                    except UserError:
-                        pass  # a failed recording; the interruption is what to report
+                    except (UserError, KeyboardInterrupt):
+                        pass  # a failed recording, or Ctrl-C again: the first interruption is what to report
                     raise
                 if recorder is not None:
                     recorder.end_trial(result)

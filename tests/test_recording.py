@@ -469,3 +469,31 @@ def test_a_recording_of_another_run_is_not_overwritten(tmp_path: Path, capsys) -
     assert "cannot be read back as a recording; kept as" in capsys.readouterr().err
     assert (tmp_path / "run.rrd.unreadable").read_bytes() == cut
     assert RrdReader(rrd).recordings()[0].recording_id == "train-indexed-size8-case1-seed2-kinematic"
+
+
+def test_ctrl_c_again_while_waiting_for_the_recording_still_saves_the_run(tmp_path: Path, monkeypatch) -> None:
+    """Ctrl-C during trial 61, then again while the run waits for the
+    writer to catch up: the checkpoint of the 60 finished trials is written
+    all the same, and the recording holds them once the writer is done."""
+    import icarl.train
+
+    real_sync, real_run_trial = Recorder.sync, icarl.train.run_trial
+    trials = []
+
+    def sync_then_interrupted(self: Recorder) -> None:
+        real_sync(self)
+        raise KeyboardInterrupt  # as if the second Ctrl-C came while waiting
+
+    def run_trial(*args, **kwargs):
+        trials.append(len(trials))
+        if len(trials) == 61:
+            raise KeyboardInterrupt
+        return real_run_trial(*args, **kwargs)
+
+    monkeypatch.setattr(Recorder, "sync", sync_then_interrupted)
+    monkeypatch.setattr(icarl.train, "run_trial", run_trial)
+    rrd = tmp_path / "run.rrd"
+    with pytest.raises(KeyboardInterrupt):
+        train(TrainArgs(trials=100, out=tmp_path / "run", record=rrd, progress=False))
+    assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] == 60
+    assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(60))
