@@ -260,7 +260,7 @@ class Recorder:
         os.close(to_parent)
         self._conn = Connection(to_child, readable=False)
         self._replies = Connection(from_child, writable=False)
-        self._closed = False
+        self._closed = self._failed = False
         self._requested = self._answered = 0  # sync requests sent, and answered
         self._send(setup)
 
@@ -364,11 +364,11 @@ class Recorder:
         if kind == "synced":
             self._answered += 1
         elif kind == "error":
-            raise UserError(f"recording {self.path}: {text}")
+            raise self._failure(text)
 
     def _writer_gone(self) -> None:
         status = self._writer.wait()
-        raise UserError(f"recording {self.path}: {self._writer_error() or f'writer exited with status {status}'}")
+        raise self._failure(self._writer_error() or f"writer exited with status {status}")
 
     def close(self) -> None:
         """Wait for the writer to write everything and close the file (with
@@ -384,8 +384,12 @@ class Recorder:
         status = self._writer.wait()
         error = self._writer_error()
         self._replies.close()
-        if error or status != 0:
-            raise UserError(f"recording {self.path}: {error or f'writer exited with status {status}'}")
+        if (error or status != 0) and not self._failed:  # a failure already raised is not raised again
+            raise self._failure(error or f"writer exited with status {status}")
+
+    def _failure(self, detail: str) -> UserError:
+        self._failed = True
+        return UserError(f"recording {self.path}: {detail}")
 
     def __enter__(self) -> "Recorder":
         return self
@@ -410,8 +414,7 @@ class Recorder:
             self._conn.send(message)
         except (BrokenPipeError, OSError):
             status = self._writer.wait(timeout=30)
-            error = self._writer_error() or f"writer exited with status {status}"
-            raise UserError(f"recording {self.path}: {error}") from None
+            raise self._failure(self._writer_error() or f"writer exited with status {status}") from None
 
     def _writer_error(self) -> str:
         try:

@@ -227,19 +227,19 @@ def train(args: TrainArgs) -> dict:
                     except (UserError, KeyboardInterrupt):
                         pass  # a failed recording, or Ctrl-C again: the first interruption is what to report
                     raise
-                if recorder is not None:
-                    recorder.end_trial(result)
                 if result.outcome is Outcome.ABORTED:
                     tqdm.write(f"icarl train: trial {len(outcomes)} aborted: {result.message or 'no reason given'}",
                                file=sys.stderr)
                 outcomes.append(result.outcome)
                 lengths.append(result.steps)
                 try:
+                    if recorder is not None:
+                        recorder.end_trial(result)
                     if len(outcomes) % every == 0 and len(outcomes) < args.trials:
                         save_checkpoint(initial_rng.bit_generator.state)
                     elif waiting:
                         save_synced()
-                except UserError:
+                except UserError:  # the recording failed: keep the run (to the trial just booked) for a resume
                     save_checkpoint_now(initial_rng.bit_generator.state)  # raises the recording's error
                     raise
                 if result.outcome is not Outcome.ABORTED:

@@ -497,3 +497,34 @@ def test_ctrl_c_again_while_waiting_for_the_recording_still_saves_the_run(tmp_pa
         train(TrainArgs(trials=100, out=tmp_path / "run", record=rrd, progress=False))
     assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] == 60
     assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(60))
+
+
+def test_a_dead_writer_stops_the_run_with_one_line_and_keeps_it(tmp_path: Path) -> None:
+    """SIGKILL the writer alone: the run stops with one line naming the
+    recording (exit 2) and checkpoints every trial it finished."""
+    rrd = tmp_path / "run.rrd"
+    cmd = [sys.executable, "-m", "icarl.cli", "train", "--trials", "100000", "--no-progress",
+           "--out", str(tmp_path / "run"), "--record", str(rrd)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.2)
+            try:
+                if len(read_entity(rrd, "/scalars/success")) >= 5:
+                    break
+            except Exception:  # the writer is mid-message; read again
+                pass
+        children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+        assert len(children) == 1  # the writer
+        os.kill(int(children[0]), signal.SIGKILL)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 2
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert f"recording {rrd}: writer exited with status -9" in err
+    done = json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"]
+    assert done >= len(read_entity(rrd, "/scalars/success")) >= 5  # no trial the recording holds is lost
