@@ -266,27 +266,34 @@ def test_two_rigs_overlaid_in_two_colours(tmp_path: Path) -> None:
     assert not any(p.startswith(("/scalars", "/input/")) for p in paths)  # no learner: no learner views
 
 
+def _recording_run(tmp_path: Path, rrd: Path) -> subprocess.Popen:
+    """A long ``icarl train --record`` run (in a session of its own, with its
+    writer), once its recording reads back at least 5 trials."""
+    cmd = [sys.executable, "-m", "icarl.cli", "train", "--trials", "100000", "--no-progress",
+           "--out", str(tmp_path / "run"), "--record", str(rrd)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    deadline = time.monotonic() + 120
+    seen = 0
+    while seen < 5:
+        if proc.poll() is not None or time.monotonic() > deadline:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+            pytest.fail(f"the run recorded nothing in 120 s: {proc.stderr.read().decode()}")
+        time.sleep(0.3)
+        try:
+            seen = len(read_entity(rrd, "/scalars/success"))
+        except Exception:  # the writer is mid-message; read again
+            seen = 0
+    return proc
+
+
 def test_killed_run_leaves_a_readable_recording(tmp_path: Path) -> None:
     """SIGKILL a recording run midway, its writer process too: what was
     flushed at each trial end reads back."""
     rrd = tmp_path / "killed.rrd"
-    cmd = [sys.executable, "-m", "icarl.cli", "train", "--trials", "100000", "--no-progress",
-           "--out", str(tmp_path / "run"), "--record", str(rrd)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
-    try:
-        deadline = time.monotonic() + 120
-        seen = 0
-        while seen < 5:
-            assert proc.poll() is None, proc.stderr.read().decode()
-            assert time.monotonic() < deadline, "the run recorded nothing in 120 s"
-            time.sleep(0.3)
-            try:
-                seen = len(read_entity(rrd, "/scalars/success"))
-            except Exception:  # the writer is mid-message; read again
-                seen = 0
-    finally:
-        os.killpg(proc.pid, signal.SIGKILL)  # the run and its recording writer at once
-        proc.wait()
+    proc = _recording_run(tmp_path, rrd)
+    os.killpg(proc.pid, signal.SIGKILL)  # the run and its recording writer at once
+    proc.wait()
     assert proc.returncode == -signal.SIGKILL
     assert not (tmp_path / "run" / "summary.json").exists()  # it really died midway
     trials = [row["trial"] for row in read_entity(rrd, "/scalars/success")]
@@ -503,26 +510,12 @@ def test_a_dead_writer_stops_the_run_with_one_line_and_keeps_it(tmp_path: Path) 
     """SIGKILL the writer alone: the run stops with one line naming the
     recording (exit 2) and checkpoints every trial it finished."""
     rrd = tmp_path / "run.rrd"
-    cmd = [sys.executable, "-m", "icarl.cli", "train", "--trials", "100000", "--no-progress",
-           "--out", str(tmp_path / "run"), "--record", str(rrd)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 120
-        while True:
-            assert proc.poll() is None and time.monotonic() < deadline
-            time.sleep(0.2)
-            try:
-                if len(read_entity(rrd, "/scalars/success")) >= 5:
-                    break
-            except Exception:  # the writer is mid-message; read again
-                pass
-        children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
-        assert len(children) == 1  # the writer
-        os.kill(int(children[0]), signal.SIGKILL)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    proc = _recording_run(tmp_path, rrd)
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+    assert len(children) == 1  # the writer
+    os.kill(int(children[0]), signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    err = err.decode()
     assert proc.returncode == 2
     assert err.count("\n") == 1 and "Traceback" not in err, err
     assert f"recording {rrd}: writer exited with status -9" in err
