@@ -47,7 +47,7 @@ def _sha256(path: Path) -> str:
 
 def save(run_dir: Path, identity: dict[str, Any], learner: Learner, progress: Progress) -> None:
     """Write a checkpoint of ``learner`` (between trials) and ``progress``."""
-    slot = SLOTS[len(progress.outcomes) % 2]
+    slot = _free_slot(run_dir)
     learner.save(run_dir / slot)
     write_json(run_dir / PROGRESS, {
         "identity": identity,
@@ -60,6 +60,16 @@ def save(run_dir: Path, identity: dict[str, Any], learner: Learner, progress: Pr
         "elapsed_s": progress.elapsed_s,
         "resumes": progress.resumes,
     })
+
+
+def _free_slot(run_dir: Path) -> str:
+    """The learner slot that the checkpoint on disk does not use (by trial
+    count, every checkpoint 50 trials apart would fall in the same one)."""
+    try:
+        current = read_json_object(run_dir / PROGRESS).get("learner_file")
+    except (OSError, ValueError):  # none yet, or damaged: no slot to keep
+        current = None
+    return SLOTS[1] if current == SLOTS[0] else SLOTS[0]
 
 
 def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | None:

@@ -131,3 +131,30 @@ def test_a_checkpoint_that_is_not_an_object_is_a_one_line_error(tmp_path, capsys
     err = capsys.readouterr().err
     assert err == (f"icarl train: error: {path} is corrupt: not a JSON object but list; "
                    "delete it to start the run again\n")
+
+
+def test_checkpoints_alternate_slots_so_a_crash_mid_write_keeps_the_last_one(tmp_path):
+    """Checkpoints an even number of trials apart (50 in icarl train) go to
+    different learner files, so that a
+    crash after the learner file and before checkpoint.json leaves the
+    previous checkpoint whole."""
+    a = args(tmp_path, "run")
+    config = Config.defaults(a.system)
+    identity = run_identity(a, config)
+    task, learner, rng = setup(a.system, a.size, a.case, config, a.seed)
+    state = rng.bit_generator.state
+    run = a.run_dir()
+    run.mkdir(parents=True)
+    progress = checkpoint.Progress(outcomes=[checkpoint.Outcome.FAILURE] * 4, lengths=[10] * 4, rng_state=state)
+    checkpoint.save(run, identity, learner, progress)
+    first = json.loads((run / checkpoint.PROGRESS).read_text())
+    learner.v[:] += 1.0  # the learner moves on; the next checkpoint is 4 trials later
+    later = checkpoint.Progress(outcomes=progress.outcomes * 2, lengths=progress.lengths * 2, rng_state=state)
+    checkpoint.save(run, identity, learner, later)
+    second = json.loads((run / checkpoint.PROGRESS).read_text())
+    assert first["learner_file"] != second["learner_file"]
+    # the crash: the next learner file is written, checkpoint.json is not
+    (run / checkpoint.PROGRESS).write_text(json.dumps(first))
+    learner.save(run / second["learner_file"])
+    loaded, done = checkpoint.load(run, identity)
+    assert len(done.outcomes) == 4 and np.array_equal(loaded.v, learner.v - 1.0)
