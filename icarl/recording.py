@@ -41,22 +41,25 @@ chunk, built from numpy, and the trial's chunks go to the file together.
 every Nth trial (trials 0, N, 2N, ...); scalars, partition maps, the response
 map and the input trajectory are kept for every trial.
 
-**Crash safety.** The writer starts a flush of the file after every trial
-(and waits for a complete one before each checkpoint). If the run is
-killed, the writer finishes what it was sent and closes the file; if both
-are killed, the file still reads back up to the last flushed trial, which
-may be a trial or two short of the last finished one (it lacks only the
-footer index that a clean close writes).
+**Crash safety.** The writer starts a flush of the file after every trial.
+If the run is killed, the writer finishes what it was sent and closes the
+file; if both are killed, the file still reads back up to the last flushed
+trial (it lacks only the footer index that a clean close writes). The writer
+can lag the run by some trials (about a dozen at the defaults, more in the
+first seconds, while it starts), and those are what such a double kill loses.
 
 **Resume.** A resumed ``icarl train --record`` keeps what was recorded: the
 old file is set aside as ``PATH.before-resume``, the new recording starts
 with its temporal data for the trials the checkpoint holds (later trials
 are run again), and the set-aside file is removed once that copy is flushed
 (:class:`Resume`). If the run dies before then, the next resume starts again
-from the set-aside file. ``icarl train`` writes each checkpoint only once
-the writer has answered a sync sent after the checkpoint's last trial
-(:meth:`Recorder.request_sync`), so the recording never holds fewer trials
-than the checkpoint. An earlier file that cannot be read back is kept as
+from the set-aside file. ``icarl train`` writes each periodic checkpoint
+only once the writer has answered a sync sent after the checkpoint's last
+trial (:meth:`Recorder.request_sync`), so the recording holds every trial
+of the checkpoint. Only when the recording cannot keep up (its writer failed;
+Ctrl-C a second time while the run waits for it) is the checkpoint written
+without it; a resume then names the trials the earlier file lacks, in a
+one-line warning. An earlier file that cannot be read back is kept as
 ``PATH.unreadable`` (see :meth:`icarl.recording_writer.Writer._carry`).
 """
 
@@ -253,14 +256,16 @@ class Recorder:
         self._writer = subprocess.Popen(
             [sys.executable, "-c", f"from icarl.recording_process import main; main({from_parent}, {to_parent})"],
             pass_fds=(from_parent, to_parent), stdin=subprocess.DEVNULL,
-            # one thread is all the writer's numpy needs; idle BLAS threads would spin on the run's cores
-            env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
+            # one thread is all the writer's numpy needs (idle BLAS threads would spin on the
+            # run's cores); the SDK's own warnings would repeat the one line the run reports
+            env={"RUST_LOG": "error", **os.environ, "OPENBLAS_NUM_THREADS": "1"},
         )
         os.close(from_parent)
         os.close(to_parent)
         self._conn = Connection(to_child, readable=False)
         self._replies = Connection(from_child, writable=False)
-        self._closed = self._failed = False
+        self._closed = False
+        self._failure: UserError | None = None  # the first failure of the writer, once found
         self._requested = self._answered = 0  # sync requests sent, and answered
         self._send(setup)
 
@@ -337,6 +342,7 @@ class Recorder:
         """How many sync requests the writer has answered so far, in order
         (:meth:`request_sync`); waits for nothing. :class:`UserError` if the
         writer failed."""
+        self._check()
         try:
             while self._replies.poll():
                 self._reply(self._replies.recv())
@@ -359,20 +365,11 @@ class Recorder:
         if self._answered < wanted:
             self._writer_gone()
 
-    def _reply(self, reply: tuple[str, str]) -> None:
-        kind, text = reply
-        if kind == "synced":
-            self._answered += 1
-        elif kind == "error":
-            raise self._failure(text)
-
-    def _writer_gone(self) -> None:
-        status = self._writer.wait()
-        raise self._failure(self._writer_error() or f"writer exited with status {status}")
-
-    def close(self) -> None:
-        """Wait for the writer to write everything and close the file (with
-        its footer index); :class:`UserError` if the writer failed."""
+    def close(self, wait: bool = True) -> None:
+        """Tell the writer to write everything and close the file (with its
+        footer index), and wait until it has: :class:`UserError` if the
+        writer failed. With ``wait`` false (the run was interrupted), return
+        at once: the writer finishes the file on its own."""
         if self._closed:
             return
         self._closed = True
@@ -381,28 +378,52 @@ class Recorder:
         except (BrokenPipeError, OSError):
             pass
         self._conn.close()
+        if not wait:
+            return
         status = self._writer.wait()
         error = self._writer_error()
         self._replies.close()
-        if (error or status != 0) and not self._failed:  # a failure already raised is not raised again
-            raise self._failure(error or f"writer exited with status {status}")
-
-    def _failure(self, detail: str) -> UserError:
-        self._failed = True
-        return UserError(f"recording {self.path}: {detail}")
+        if error or status != 0:
+            self._fail(error or f"writer exited with status {status}")
 
     def __enter__(self) -> "Recorder":
         return self
 
-    def __exit__(self, exc_type: type | None, *exc: object) -> None:
+    def __exit__(self, exc_type: type | None, exc: BaseException | None, *rest: object) -> None:
         try:
-            self.close()
-        except UserError as err:
+            # after Ctrl-C the run stops now (the checkpoint is saved), and the writer finishes alone
+            self.close(wait=not (exc_type is not None and issubclass(exc_type, KeyboardInterrupt)))
+        except UserError:
             if exc_type is None:
                 raise
-            print(f"icarl: {err}", file=sys.stderr)  # another error is on its way out: it is the one to report
+        if exc_type is not None and self._failure is not None and exc is not self._failure:
+            # another error is on its way out and is the one to report; the recording's goes first
+            print(f"icarl: {self._failure}", file=sys.stderr)
 
     # -- internals ----------------------------------------------------------
+
+    def _fail(self, detail: str) -> None:
+        """Raise the recording's failure: the first one, whatever is asked
+        after it (a dead writer is found again by every later call, with
+        less to say)."""
+        if self._failure is None:
+            self._failure = UserError(f"recording {self.path}: {detail}")
+        raise self._failure
+
+    def _check(self) -> None:
+        if self._failure is not None:
+            raise self._failure
+
+    def _reply(self, reply: tuple[str, str]) -> None:
+        kind, text = reply
+        if kind == "synced":
+            self._answered += 1
+        elif kind == "error":
+            self._fail(text)
+
+    def _writer_gone(self) -> None:
+        status = self._writer.wait()
+        self._fail(self._writer_error() or f"writer exited with status {status}")
 
     def _advance(self, observations: int) -> None:
         self._send(("flush",))
@@ -410,11 +431,12 @@ class Recorder:
         self.next_step += observations
 
     def _send(self, message: tuple) -> None:
+        self._check()
         try:
             self._conn.send(message)
         except (BrokenPipeError, OSError):
             status = self._writer.wait(timeout=30)
-            raise self._failure(self._writer_error() or f"writer exited with status {status}") from None
+            self._fail(self._writer_error() or f"writer exited with status {status}")
 
     def _writer_error(self) -> str:
         try:

@@ -15,7 +15,6 @@ import pickle
 import queue
 import signal
 import threading
-import traceback
 from multiprocessing.connection import Connection
 
 
@@ -79,8 +78,7 @@ def main(read_fd: int, write_fd: int) -> None:
             elif kind == "learner":
                 writer.learner(*message[1:])
         writer.close()
-    except Exception as err:  # report on one line to the run; details on stderr
-        traceback.print_exc()
+    except Exception as err:  # reported by the run, on one line
         try:
             replies.send(("error", f"{type(err).__name__}: {err}"))
         except (BrokenPipeError, OSError):

@@ -191,12 +191,16 @@ class Writer:
         trial, with a one-line warning."""
         import pyarrow.compute as pc  # only a resume needs it
 
+        carried: set[int] = set()  # the trials whose scalars (logged every trial) are carried
+
         def kept_chunks():  # chunk by chunk: an earlier recording can be large
             for chunk in reader.stream():
                 if chunk.is_static or "trial" not in chunk.timeline_names:
                     continue
                 batch = chunk.to_record_batch()
                 kept = batch.filter(pc.less(batch.column("trial"), trials))
+                if chunk.entity_path == "/scalars/success":
+                    carried.update(kept.column("trial").to_pylist())
                 if kept.num_rows == batch.num_rows:
                     yield chunk
                 elif kept.num_rows:
@@ -217,6 +221,10 @@ class Writer:
             print(f"icarl train: warning: cannot carry the earlier recording over ({detail}); kept as {kept}; "
                   f"{self.setup.path} starts at trial {trials}", file=sys.stderr)
             return
+        missing = sorted(set(range(trials)) - carried)
+        if missing:  # its writer was stopped before it caught up with the run (a failure, Ctrl-C twice)
+            print(f"icarl train: warning: the earlier recording lacks {len(missing)} of the {trials} trials "
+                  f"resumed ({_spans(missing)}); {self.setup.path} lacks them too", file=sys.stderr)
         self.stream.flush()
         previous.unlink()
 
@@ -447,3 +455,14 @@ def _wrap_offsets(points: np.ndarray) -> np.ndarray:
     goal angle wraps across +-180 deg, so the line does not cross the whole map."""
     jumps = np.flatnonzero(np.abs(np.diff(points[:, 1])) > 180.0) + 1
     return np.r_[0, jumps, points.shape[0]]
+
+
+def _spans(numbers: list[int]) -> str:
+    """Sorted integers as ranges: ``[1, 2, 3, 7]`` -> ``"trials 1-3, 7"``."""
+    spans: list[list[int]] = []
+    for n in numbers:
+        if spans and n == spans[-1][1] + 1:
+            spans[-1][1] = n
+        else:
+            spans.append([n, n])
+    return ("trial " if len(numbers) == 1 else "trials ") + ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in spans)

@@ -216,37 +216,46 @@ def train(args: TrainArgs) -> dict:
         with rig, bar, recorder or contextlib.nullcontext():
             for _ in range(len(outcomes), args.trials):
                 before = initial_rng.bit_generator.state
-                hook = recorder.trial_hook(rig) if recorder is not None else None
+                booked = False
                 try:
+                    hook = recorder.trial_hook(rig) if recorder is not None else None
                     result = run_trial(rig, learner, task, task.sample_initial(initial_rng), on_step=hook)
-                except BaseException:
-                    # the unfinished trial is dropped (no update) and redrawn on resume
-                    learner.abort_trial()
-                    try:
-                        save_checkpoint_now(before)
-                    except (UserError, KeyboardInterrupt):
-                        pass  # a failed recording, or Ctrl-C again: the first interruption is what to report
-                    raise
-                if result.outcome is Outcome.ABORTED:
-                    tqdm.write(f"icarl train: trial {len(outcomes)} aborted: {result.message or 'no reason given'}",
-                               file=sys.stderr)
-                outcomes.append(result.outcome)
-                lengths.append(result.steps)
-                try:
+                    if result.outcome is Outcome.ABORTED:
+                        tqdm.write(f"icarl train: trial {len(outcomes)} aborted: "
+                                   f"{result.message or 'no reason given'}", file=sys.stderr)
+                    outcomes.append(result.outcome)
+                    lengths.append(result.steps)
+                    booked = True
                     if recorder is not None:
                         recorder.end_trial(result)
                     if len(outcomes) % every == 0 and len(outcomes) < args.trials:
                         save_checkpoint(initial_rng.bit_generator.state)
                     elif waiting:
                         save_synced()
-                except UserError:  # the recording failed: keep the run (to the trial just booked) for a resume
-                    save_checkpoint_now(initial_rng.bit_generator.state)  # raises the recording's error
+                except BaseException:
+                    # Ctrl-C, a lost robot, a failed recording: keep the run for
+                    # a resume. An unfinished trial is dropped (no update) and
+                    # drawn again on resume; a booked one is kept.
+                    if not booked:
+                        learner.abort_trial()
+                    try:
+                        save_checkpoint_now(initial_rng.bit_generator.state if booked else before)
+                    except (UserError, KeyboardInterrupt):
+                        pass  # a failed recording, or Ctrl-C again: the first interruption is what to report
                     raise
                 if result.outcome is not Outcome.ABORTED:
                     completed.append(int(result.outcome is Outcome.SUCCESS))
                     rate = ultimate_success_rate(np.array(completed[-ULTIMATE_WINDOW:]))
                     bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={rate:.2f}")
                 bar.update()
+            if recorder is not None:
+                try:
+                    recorder.close()
+                except BaseException:
+                    # the last trials' recording failed (a full disk), or Ctrl-C
+                    # while the writer caught up: keep every trial for a resume
+                    checkpoint.save(out, identity, learner, snapshot(initial_rng.bit_generator.state))
+                    raise
     except RigDisconnected as err:
         raise UserError(f"{err}; {len(outcomes)} finished trials and the learner saved in {out}; "
                         "rerun the same command to resume") from None

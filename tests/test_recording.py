@@ -19,6 +19,7 @@ from rerun.chunk import RrdReader
 
 from icarl.cli import main
 from icarl.config import Config
+from icarl.errors import UserError
 from icarl.learner import Learner
 from icarl.metrics import ULTIMATE_WINDOW, rolling_rate
 from icarl.outline import BodyGeometry, outlines
@@ -31,7 +32,7 @@ from icarl.recording import (
     entity_paths,
     read_entity,
 )
-from icarl.recording_writer import TWIST_COLOUR, twists
+from icarl.recording_writer import TWIST_COLOUR, Resume, Writer, WriterSetup, twists
 from icarl.robot import InitialConditions, Outcome
 from icarl.run import setup
 from icarl.task import Task
@@ -521,3 +522,105 @@ def test_a_dead_writer_stops_the_run_with_one_line_and_keeps_it(tmp_path: Path) 
     assert f"recording {rrd}: writer exited with status -9" in err
     done = json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"]
     assert done >= len(read_entity(rrd, "/scalars/success")) >= 5  # no trial the recording holds is lost
+
+
+def test_a_failing_writer_is_reported_once_with_its_cause(tmp_path: Path) -> None:
+    """A recording onto a full disk (/dev/full): one line, naming the
+    recording and the writer's own error, not only that it exited."""
+    rrd = tmp_path / "full.rrd"
+    rrd.symlink_to("/dev/full")
+    done = subprocess.run([sys.executable, "-m", "icarl.cli", "train", "--trials", "30", "--no-progress",
+                           "--out", str(tmp_path / "run"), "--record", str(rrd)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr, done.stderr
+    assert f"recording {rrd}:" in done.stderr and "No space left on device" in done.stderr
+
+
+def _writer_pid() -> int:
+    """The pid of this process's one recording writer."""
+    children = [pid for task in Path(f"/proc/{os.getpid()}/task").iterdir()
+                for pid in (task / "children").read_text().split()]
+    assert len(children) == 1, children
+    return int(children[0])
+
+
+def test_ctrl_c_after_the_writer_died_reports_both(tmp_path: Path, monkeypatch, capsys) -> None:
+    """The writer dies, then Ctrl-C comes during trial 30: the run keeps its
+    29 trials, and the recording's failure is reported beside the interruption."""
+    import icarl.train
+
+    real_run_trial, calls = icarl.train.run_trial, []
+
+    def run_trial(*args, **kwargs):
+        calls.append(None)
+        if len(calls) == 30:
+            os.kill(_writer_pid(), signal.SIGKILL)
+            time.sleep(0.5)  # the run goes on only once the writer is gone
+            raise KeyboardInterrupt
+        return real_run_trial(*args, **kwargs)
+
+    monkeypatch.setattr(icarl.train, "run_trial", run_trial)
+    with pytest.raises(KeyboardInterrupt):
+        train(TrainArgs(trials=100, out=tmp_path / "run", record=tmp_path / "run.rrd", progress=False))
+    assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] == 29
+    assert "recording " in capsys.readouterr().err
+
+
+def test_ctrl_c_between_trials_keeps_the_trial_just_booked(tmp_path: Path, monkeypatch) -> None:
+    """Ctrl-C while trial 30 is handed to the recorder (after it was booked):
+    the checkpoint holds all 30 trials, and resuming gives the uninterrupted run."""
+    real_end_trial = Recorder.end_trial
+
+    def end_trial(self: Recorder, result: TrialResult) -> None:
+        real_end_trial(self, result)
+        if self.trial == 30:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(Recorder, "end_trial", end_trial)
+    args = dict(trials=60, out=tmp_path / "run", record=tmp_path / "run.rrd", progress=False)
+    with pytest.raises(KeyboardInterrupt):
+        train(TrainArgs(**args))
+    assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] == 30
+    monkeypatch.setattr(Recorder, "end_trial", real_end_trial)
+    resumed = train(TrainArgs(**args))
+    whole = train(TrainArgs(trials=60, out=tmp_path / "whole", progress=False))
+    assert (resumed["outcomes"], resumed["lengths"]) == (whole["outcomes"], whole["lengths"])
+
+
+def test_a_writer_that_fails_at_the_end_keeps_every_trial(tmp_path: Path, monkeypatch) -> None:
+    """The writer dies while the run waits for it after the last trial: the
+    run stops with the recording's error and a checkpoint of all its trials."""
+    real_close = Recorder.close
+
+    def close(self: Recorder, wait: bool = True) -> None:
+        if not self._closed:
+            os.kill(self._writer.pid, signal.SIGKILL)
+            self._writer.wait()
+        real_close(self, wait)
+
+    monkeypatch.setattr(Recorder, "close", close)
+    with pytest.raises(UserError, match="writer exited with status -9"):
+        train(TrainArgs(trials=20, out=tmp_path / "run", record=tmp_path / "run.rrd", progress=False))
+    assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] == 20
+    assert not (tmp_path / "run" / "summary.json").exists()
+
+
+def test_a_resume_names_the_trials_the_earlier_recording_lacks(tmp_path: Path, capsys) -> None:
+    """An earlier recording with fewer trials than the checkpoint (its writer
+    stopped first): the carried-over recording says which it lacks."""
+    rrd = tmp_path / "run.rrd"
+    train(TrainArgs(trials=10, out=tmp_path / "run", record=rrd, progress=False))
+    previous = Resume.aside(rrd)
+    rrd.replace(previous)
+    config = Task.for_case(1).config
+    capsys.readouterr()
+    writer = Writer(WriterSetup(
+        path=str(rrd), application_id=APPLICATION_ID, recording_id="train-indexed-size8-case1-seed0-kinematic",
+        labels=("rig",), geometry=BodyGeometry(), goal_radius=config.goal_radius,
+        control_period=config.control_period, start_distance=config.start_distance, learner=None,
+        resume=Resume(str(previous), (0,) * 15, (1,) * 15)))
+    writer.close()
+    assert "lacks 5 of the 15 trials resumed (trials 10-14)" in capsys.readouterr().err
+    assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(10))
+    assert not previous.exists()
