@@ -504,7 +504,16 @@ def test_ctrl_c_again_while_waiting_for_the_recording_still_saves_the_run(tmp_pa
     with pytest.raises(KeyboardInterrupt):
         train(TrainArgs(trials=100, out=tmp_path / "run", record=rrd, progress=False))
     assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] == 60
-    assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(60))
+    # the run did not wait for the writer to close the file: it may be writing its footer
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            rows = read_entity(rrd, "/scalars/success")
+            break
+        except Exception:
+            assert time.monotonic() < deadline
+            time.sleep(0.2)
+    assert [row["trial"] for row in rows] == list(range(60))
 
 
 def test_a_dead_writer_stops_the_run_with_one_line_and_keeps_it(tmp_path: Path) -> None:
