@@ -30,8 +30,8 @@ class Inbox:
         while True:
             try:
                 self._messages.put(self._conn.recv_bytes())
-            except (EOFError, OSError):  # the run closed the pipe, or died
-                self._messages.put(None)
+            except BaseException:  # the run closed the pipe, or died (or, never yet, anything else)
+                self._messages.put(None)  # so the writer closes the file rather than wait for ever
                 return
 
     def recv(self) -> object:
