@@ -266,6 +266,19 @@ class Learner:
     def arrays(self) -> tuple[np.ndarray, ...]:
         return tuple(getattr(self, name) for name in _ARRAYS)
 
+    # -- in memory: undoing a trial -------------------------------------
+
+    def copy_state(self) -> tuple:
+        """A copy of everything a trial changes, for :meth:`restore_state`."""
+        return tuple(array.copy() for array in self.arrays()), self.trial, self.t
+
+    def restore_state(self, state: tuple) -> None:
+        """Put back a state from :meth:`copy_state` (in place: the arrays
+        keep their identity)."""
+        arrays, self.trial, self.t = state
+        for mine, saved in zip(self.arrays(), arrays):
+            mine[...] = saved
+
     # -- persistence ----------------------------------------------------
 
     def save(self, path: str | Path) -> None:

@@ -80,7 +80,8 @@ def main(read_fd: int, write_fd: int) -> None:
         writer.close()
     except Exception as err:  # reported by the run, on one line
         try:
-            replies.send(("error", f"{type(err).__name__}: {err}"))
+            detail = str(err).splitlines()[0] if str(err) else ""  # Rerun's messages can run to several lines
+            replies.send(("error", f"{type(err).__name__}: {detail}"))
         except (BrokenPipeError, OSError):
             pass
         raise SystemExit(1) from None

@@ -32,10 +32,12 @@ import collections
 import contextlib
 import copy
 import dataclasses
+import signal
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 from tqdm import tqdm
@@ -215,39 +217,44 @@ def train(args: TrainArgs) -> dict:
     try:
         with rig, bar, recorder or contextlib.nullcontext():
             for _ in range(len(outcomes), args.trials):
-                before = initial_rng.bit_generator.state
-                booked = False
+                running = False  # a trial under way: undone if interrupted
                 try:
+                    before, learned = initial_rng.bit_generator.state, learner.copy_state()
+                    running = True
                     hook = recorder.trial_hook(rig) if recorder is not None else None
                     result = run_trial(rig, learner, task, task.sample_initial(initial_rng), on_step=hook)
-                    if result.outcome is Outcome.ABORTED:
-                        tqdm.write(f"icarl train: trial {len(outcomes)} aborted: "
-                                   f"{result.message or 'no reason given'}", file=sys.stderr)
-                    outcomes.append(result.outcome)
-                    lengths.append(result.steps)
-                    booked = True
-                    if recorder is not None:
-                        recorder.end_trial(result)
-                    if len(outcomes) % every == 0 and len(outcomes) < args.trials:
-                        save_checkpoint(initial_rng.bit_generator.state)
-                    elif waiting:
-                        save_synced()
+                    with _ctrl_c_deferred():  # the trial's bookkeeping is done whole
+                        outcomes.append(result.outcome)
+                        lengths.append(result.steps)
+                        running = False
+                        if result.outcome is Outcome.ABORTED:
+                            tqdm.write(f"icarl train: trial {len(outcomes) - 1} aborted: "
+                                       f"{result.message or 'no reason given'}", file=sys.stderr)
+                        if recorder is not None:
+                            recorder.end_trial(result)
+                        if len(outcomes) % every == 0 and len(outcomes) < args.trials:
+                            save_checkpoint(initial_rng.bit_generator.state)
+                        elif waiting:
+                            save_synced()
+                        if result.outcome is not Outcome.ABORTED:
+                            completed.append(int(result.outcome is Outcome.SUCCESS))
+                            rate = ultimate_success_rate(np.array(completed[-ULTIMATE_WINDOW:]))
+                            bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={rate:.2f}")
+                        bar.update()
                 except BaseException:
                     # Ctrl-C, a lost robot, a failed recording: keep the run for
-                    # a resume. An unfinished trial is dropped (no update) and
-                    # drawn again on resume; a booked one is kept.
-                    if not booked:
-                        learner.abort_trial()
+                    # a resume. A trial under way is undone (even one the
+                    # learner has just learned from) and drawn again on resume.
+                    if running:
+                        learner.restore_state(learned)
                     try:
-                        save_checkpoint_now(initial_rng.bit_generator.state if booked else before)
-                    except (UserError, KeyboardInterrupt):
-                        pass  # a failed recording, or Ctrl-C again: the first interruption is what to report
+                        save_checkpoint_now(before if running else initial_rng.bit_generator.state)
+                    except UserError:
+                        pass  # a failed recording: the interruption is what to report
+                    except KeyboardInterrupt:  # Ctrl-C again while waiting for the writer: stop now
+                        if recorder is not None:
+                            recorder.close(wait=False)
                     raise
-                if result.outcome is not Outcome.ABORTED:
-                    completed.append(int(result.outcome is Outcome.SUCCESS))
-                    rate = ultimate_success_rate(np.array(completed[-ULTIMATE_WINDOW:]))
-                    bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={rate:.2f}")
-                bar.update()
             if recorder is not None:
                 try:
                     recorder.close()
@@ -291,6 +298,26 @@ def train(args: TrainArgs) -> dict:
     write_json(out / "summary.json", summary)
     checkpoint.remove(out)
     return summary
+
+
+@contextlib.contextmanager
+def _ctrl_c_deferred() -> Iterator[None]:
+    """A Ctrl-C inside the block takes effect when the block ends, so that
+    what it does (a trial's booking, a message to the recording's writer, a
+    checkpoint) is not cut in half. Outside the main thread, where no signal
+    arrives, it does nothing."""
+    caught: list[int] = []
+    try:
+        previous = signal.signal(signal.SIGINT, lambda number, frame: caught.append(number))
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if caught:
+            signal.raise_signal(signal.SIGINT)  # now, to the handler it was meant for
 
 
 def run_identity(args: TrainArgs, config: Config) -> dict:

@@ -504,16 +504,7 @@ def test_ctrl_c_again_while_waiting_for_the_recording_still_saves_the_run(tmp_pa
     with pytest.raises(KeyboardInterrupt):
         train(TrainArgs(trials=100, out=tmp_path / "run", record=rrd, progress=False))
     assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] == 60
-    # the run did not wait for the writer to close the file: it may be writing its footer
-    deadline = time.monotonic() + 60
-    while True:
-        try:
-            rows = read_entity(rrd, "/scalars/success")
-            break
-        except Exception:
-            assert time.monotonic() < deadline
-            time.sleep(0.2)
-    assert [row["trial"] for row in rows] == list(range(60))
+    assert [row["trial"] for row in _read_closed(rrd, "/scalars/success")] == list(range(60))
 
 
 def test_a_dead_writer_stops_the_run_with_one_line_and_keeps_it(tmp_path: Path) -> None:
@@ -633,3 +624,56 @@ def test_a_resume_names_the_trials_the_earlier_recording_lacks(tmp_path: Path, c
     assert "lacks 5 of the 15 trials resumed (trials 10-14)" in capsys.readouterr().err
     assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(10))
     assert not previous.exists()
+
+
+def _read_closed(rrd: Path, entity: str) -> list[dict]:
+    """``read_entity`` once the writer, which an interrupted run does not
+    wait for, has finished the file."""
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            return read_entity(rrd, entity)
+        except Exception:
+            assert time.monotonic() < deadline
+            time.sleep(0.2)
+
+
+def test_ctrl_c_during_the_bookkeeping_waits_for_it_to_finish(tmp_path: Path, monkeypatch) -> None:
+    """A real SIGINT just as trial 30 is handed to the recorder takes effect
+    once the trial is booked, recorded and checkpointed: no trial is lost
+    or left out of the recording."""
+    real_end_trial = Recorder.end_trial
+
+    def end_trial(self: Recorder, result: TrialResult) -> None:
+        if self.trial == 29:
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C
+        real_end_trial(self, result)
+
+    monkeypatch.setattr(Recorder, "end_trial", end_trial)
+    rrd = tmp_path / "run.rrd"
+    with pytest.raises(KeyboardInterrupt):
+        train(TrainArgs(trials=60, out=tmp_path / "run", record=rrd, progress=False))
+    assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] == 30
+    assert [row["trial"] for row in _read_closed(rrd, "/scalars/success")] == list(range(30))
+
+
+def test_ctrl_c_just_after_the_learner_learned_undoes_the_trial(tmp_path: Path, monkeypatch) -> None:
+    """SIGINT right after the learner's update of trial 20, before the trial
+    is booked: the checkpoint holds the learner from before that trial, so
+    the resumed run is the uninterrupted one (it is not learned twice)."""
+    real_end_trial = Learner.end_trial
+
+    def end_trial(self: Learner, success: bool) -> None:
+        real_end_trial(self, success)
+        if self.trial == 20:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(Learner, "end_trial", end_trial)
+    args = dict(trials=40, out=tmp_path / "run", progress=False)
+    with pytest.raises(KeyboardInterrupt):
+        train(TrainArgs(**args))
+    assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] == 19
+    monkeypatch.setattr(Learner, "end_trial", real_end_trial)
+    resumed = train(TrainArgs(**args))
+    whole = train(TrainArgs(trials=40, out=tmp_path / "whole", progress=False))
+    assert (resumed["outcomes"], resumed["lengths"]) == (whole["outcomes"], whole["lengths"])
