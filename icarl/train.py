@@ -239,7 +239,7 @@ def train(args: TrainArgs) -> dict:
                         if result.outcome is not Outcome.ABORTED:
                             completed.append(int(result.outcome is Outcome.SUCCESS))
                             rate = ultimate_success_rate(np.array(completed[-ULTIMATE_WINDOW:]))
-                            bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={rate:.2f}")
+                            bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={rate:.2f}", refresh=False)
                         bar.update()
                 except BaseException:
                     # Ctrl-C, a lost robot, a failed recording: keep the run for
