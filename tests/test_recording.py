@@ -578,13 +578,20 @@ def test_ctrl_c_between_trials_keeps_the_trial_just_booked(tmp_path: Path, monke
             raise KeyboardInterrupt
 
     monkeypatch.setattr(Recorder, "end_trial", end_trial)
-    args = dict(trials=60, out=tmp_path / "run", record=tmp_path / "run.rrd", progress=False)
+    _interrupted_then_resumed(tmp_path, monkeypatch, dict(trials=60, record=tmp_path / "run.rrd"), trials_done=30)
+
+
+def _interrupted_then_resumed(tmp_path: Path, monkeypatch, args: dict, trials_done: int) -> None:
+    """Run ``train`` (patched to be interrupted) into ``tmp_path/run``: its
+    checkpoint holds ``trials_done`` trials; unpatched, the same command
+    resumes to the outcomes of an uninterrupted run."""
+    args = dict(args, out=tmp_path / "run", progress=False)
     with pytest.raises(KeyboardInterrupt):
         train(TrainArgs(**args))
-    assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] == 30
-    monkeypatch.setattr(Recorder, "end_trial", real_end_trial)
+    assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] == trials_done
+    monkeypatch.undo()
     resumed = train(TrainArgs(**args))
-    whole = train(TrainArgs(trials=60, out=tmp_path / "whole", progress=False))
+    whole = train(TrainArgs(trials=args["trials"], out=tmp_path / "whole", progress=False))
     assert (resumed["outcomes"], resumed["lengths"]) == (whole["outcomes"], whole["lengths"])
 
 
@@ -669,11 +676,4 @@ def test_ctrl_c_just_after_the_learner_learned_undoes_the_trial(tmp_path: Path, 
             os.kill(os.getpid(), signal.SIGINT)
 
     monkeypatch.setattr(Learner, "end_trial", end_trial)
-    args = dict(trials=40, out=tmp_path / "run", progress=False)
-    with pytest.raises(KeyboardInterrupt):
-        train(TrainArgs(**args))
-    assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] == 19
-    monkeypatch.setattr(Learner, "end_trial", real_end_trial)
-    resumed = train(TrainArgs(**args))
-    whole = train(TrainArgs(trials=40, out=tmp_path / "whole", progress=False))
-    assert (resumed["outcomes"], resumed["lengths"]) == (whole["outcomes"], whole["lengths"])
+    _interrupted_then_resumed(tmp_path, monkeypatch, dict(trials=40), trials_done=19)
