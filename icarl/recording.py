@@ -34,9 +34,10 @@ and the values logged under them are the true coordinates.
 
 **Budget.** The run's process only buffers each trial's per-step data in
 lists and hands it over, as numpy arrays, at the trial's end to a writer
-process (a fresh interpreter on the other core, :mod:`icarl.recording_writer`),
-which does all the Rerun work: each entity's rows of a trial become one
-chunk, built from numpy, and the trial's chunks go to the file together.
+process (a fresh interpreter on the other core: :mod:`icarl.recording_process`
+runs :class:`icarl.recording_writer.Writer`), which does all the Rerun work:
+each entity's rows of a trial become one chunk, built from numpy, and the
+trial's chunks go to the file together.
 ``record_every`` keeps the world view and the per-step readings only for
 every Nth trial (trials 0, N, 2N, ...); scalars, partition maps, the response
 map and the input trajectory are kept for every trial.
@@ -83,9 +84,9 @@ from icarl.errors import UserError
 from icarl.io import check_output_file
 from icarl.learner import Learner
 from icarl.outline import BodyGeometry
+from icarl.recording_writer import Resume, WriterSetup
 from icarl.robot import Observation, Outcome, Rig
 from icarl.task import Task
-from icarl.recording_writer import Resume, WriterSetup
 from icarl.trial import StepHook, TrialResult
 
 APPLICATION_ID = "icarl-testbed"
