@@ -71,6 +71,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 import warnings
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
@@ -120,12 +121,43 @@ def check_record_path(path: str | Path, recording_id: str | None = None) -> Path
         raise UserError(f"--record {path}: cannot write: {err.strerror or err}") from None
     if not existed:
         path.unlink()  # the test leaves nothing behind if the command then stops on another error
-    elif recording_id is not None:
+        return path
+    _wait_for_writer(path)
+    if recording_id is not None:
         held = recording_ids(path)
         if held is not None and held != [recording_id]:
             raise UserError(f"--record {path} holds another recording ({', '.join(held) or 'none'}): "
                             "give another path, or delete it")
     return path
+
+
+WRITER_WAIT_S = 30.0
+"""How long a run waits for an earlier writer that is still finishing a file
+at its ``--record`` path (after Ctrl-C, a run stops before its writer does)."""
+
+
+def _wait_for_writer(path: Path) -> None:
+    """Return once no writer holds ``path`` (each holds a lock on its file
+    while it lives); a :class:`UserError` after :data:`WRITER_WAIT_S`."""
+    deadline = time.monotonic() + WRITER_WAIT_S
+    said = False
+    try:
+        fh = open(path, "rb")
+    except OSError:  # unreadable: no writer of ours has it (and the next checks say why)
+        return
+    with fh:
+        while True:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                return  # closing the file releases it
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    raise UserError(f"--record {path} is still being written by an earlier run's writer "
+                                    f"after {WRITER_WAIT_S:.0f} s: wait for it, or give another path") from None
+                if not said:
+                    print(f"icarl: waiting for an earlier run's writer to finish {path}", file=sys.stderr)
+                    said = True
+                time.sleep(0.1)
 
 
 def recording_ids(path: Path) -> list[str] | None:

@@ -17,6 +17,7 @@ timelines, which nothing here uses.
 
 from __future__ import annotations
 
+import fcntl
 import math
 import sys
 import warnings
@@ -167,6 +168,11 @@ class Writer:
         self.shape = setup.learner
         self.successes: list[int] = []
         self._pending: list = []
+        # Held for the writer's life: a later run on this path waits for it
+        # (icarl.recording.check_record_path), since after Ctrl-C the run
+        # stops before its writer has finished the file.
+        self._lock = open(setup.path, "ab")
+        fcntl.flock(self._lock, fcntl.LOCK_EX)
         self.stream = rr.RecordingStream(setup.application_id, recording_id=setup.recording_id)
         self.stream.save(setup.path, default_blueprint=blueprint(self.labels, setup.learner is not None,
                                                                  setup.start_distance))

@@ -677,3 +677,29 @@ def test_ctrl_c_just_after_the_learner_learned_undoes_the_trial(tmp_path: Path, 
 
     monkeypatch.setattr(Learner, "end_trial", end_trial)
     _interrupted_then_resumed(tmp_path, monkeypatch, dict(trials=40), trials_done=19)
+
+
+def test_a_run_waits_for_an_earlier_writer_still_finishing_its_file(tmp_path: Path, capsys, monkeypatch) -> None:
+    """After Ctrl-C a run stops before its writer has finished the file, and
+    the writer holds a lock on it while it lives: a new run on that path
+    waits for the lock (here held by the test), and gives up after a while."""
+    import fcntl
+
+    import icarl.recording
+
+    rrd = tmp_path / "run.rrd"
+    base = ["train", "--trials", "3", "--no-progress", "--record", str(rrd)]
+    assert main(base + ["--out", str(tmp_path / "first")]) == 0
+    with open(rrd, "rb") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", *base, "--out", str(tmp_path / "second")],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        time.sleep(3.0)
+        assert proc.poll() is None  # still waiting
+        monkeypatch.setattr(icarl.recording, "WRITER_WAIT_S", 0.3)
+        capsys.readouterr()
+        assert main(base + ["--out", str(tmp_path / "third")]) == 2
+        assert "is still being written by an earlier run's writer" in capsys.readouterr().err
+    _, err = proc.communicate(timeout=120)  # released: it goes on
+    assert proc.returncode == 0, err
+    assert "waiting for an earlier run's writer to finish" in err
