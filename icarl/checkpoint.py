@@ -37,6 +37,9 @@ class Progress:
     outcomes: list[Outcome] = field(default_factory=list)
     lengths: list[int] = field(default_factory=list)
     rng_state: dict[str, Any] | None = None
+    rig_rng_state: dict[str, Any] | None = None
+    """The rig's own generator (the MuJoCo rig's sensor noise); ``None`` for
+    a rig without one."""
     elapsed_s: float = 0.0
     resumes: int = 0
 
@@ -57,6 +60,7 @@ def save(run_dir: Path, identity: dict[str, Any], learner: Learner, progress: Pr
         "outcomes": [o.name.lower() for o in progress.outcomes],
         "lengths": progress.lengths,
         "rng_state": progress.rng_state,
+        "rig_rng_state": progress.rig_rng_state,
         "elapsed_s": progress.elapsed_s,
         "resumes": progress.resumes,
     })
@@ -100,7 +104,7 @@ def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | 
         raise _corrupt(path, f"cannot read its learner file: {err.strerror or err}") from None
     learner = Learner.load(slot)
     progress = Progress([Outcome[name.upper()] for name in data["outcomes"]], list(data["lengths"]),
-                        data["rng_state"], float(data["elapsed_s"]), data["resumes"])
+                        data["rng_state"], data["rig_rng_state"], float(data["elapsed_s"]), data["resumes"])
     return learner, progress
 
 
@@ -145,6 +149,8 @@ def _progress_problem(data: dict[str, Any], identity: dict[str, Any]) -> str | N
         return "resumes is not a whole number"
     if not _is_pcg64_state(data["rng_state"]):
         return "rng_state is not a PCG64 generator state"
+    if data["rig_rng_state"] is not None and not _is_pcg64_state(data["rig_rng_state"]):
+        return "rig_rng_state is not a PCG64 generator state"
     return None
 
 

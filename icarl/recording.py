@@ -468,8 +468,11 @@ class Recorder:
         try:
             self._conn.send(message)
         except (BrokenPipeError, OSError):
-            status = self._writer.wait(timeout=30)
-            self._fail(self._writer_error() or f"writer exited with status {status}")
+            try:
+                status = f"exited with status {self._writer.wait(timeout=30)}"
+            except subprocess.TimeoutExpired:
+                status = "closed its pipe but has not exited"
+            self._fail(self._writer_error() or f"writer {status}")
 
     def _writer_error(self) -> str:
         try:

@@ -145,6 +145,16 @@ class Rig(abc.ABC):
     def pose(self) -> Pose:
         """The current ground-truth pose."""
 
+    def random_state(self) -> dict | None:
+        """The state of the rig's own random generator (sensor noise), which
+        runs on from trial to trial; a checkpoint keeps it so that a resumed
+        run draws the same noise. ``None``: the rig has none."""
+        return None
+
+    def set_random_state(self, state: dict) -> None:
+        """Put back a state from :meth:`random_state`."""
+        raise ValueError(f"{type(self).__name__} has no random generator")
+
     def close(self) -> None:
         """Release whatever the rig holds (a port, a physics context)."""
 

@@ -151,6 +151,8 @@ def train(args: TrainArgs) -> dict:
     completed = completed_successes(outcomes).tolist()  # grown as trials finish, for the progress bar
     every = 1 if args.rig.startswith("serial:") else CHECKPOINT_EVERY
     rig = make_rig(args.rig, task, config)
+    if resumed is not None and progress.rig_rng_state is not None and rig.random_state() is not None:
+        rig.set_random_state(progress.rig_rng_state)  # the sensor noise goes on where it stopped
     recorder = None
     if args.record is not None:
         resume = None
@@ -178,8 +180,11 @@ def train(args: TrainArgs) -> dict:
     # later, or at the first checkpoint, once the writer has started).
     waiting: collections.deque[tuple[int, Learner, checkpoint.Progress]] = collections.deque()
 
-    def snapshot(rng_state: dict) -> checkpoint.Progress:
+    def snapshot(rng_state: dict, rig_rng_state: dict | None = None) -> checkpoint.Progress:
+        """The progress so far, with the generators' states: the trials'
+        ``rng_state``, and the rig's (its current one unless given)."""
         return dataclasses.replace(progress, outcomes=list(outcomes), lengths=list(lengths), rng_state=rng_state,
+                                   rig_rng_state=rig.random_state() if rig_rng_state is None else rig_rng_state,
                                    elapsed_s=time.perf_counter() - started)
 
     def save_checkpoint(rng_state: dict) -> None:
@@ -197,7 +202,7 @@ def train(args: TrainArgs) -> dict:
             _, state, done = waiting.popleft()
             checkpoint.save(out, identity, state, done)
 
-    def save_checkpoint_now(rng_state: dict) -> None:
+    def save_checkpoint_now(rng_state: dict, rig_rng_state: dict | None = None) -> None:
         """Checkpoint the run so far and return once it is written: with a
         recording, after waiting for the writer. A failed recording still
         lets the checkpoint be written, and is reported after; so does a
@@ -210,7 +215,7 @@ def train(args: TrainArgs) -> dict:
                 recorder.sync()
             except (UserError, KeyboardInterrupt) as err:
                 problem = err
-        checkpoint.save(out, identity, learner, snapshot(rng_state))
+        checkpoint.save(out, identity, learner, snapshot(rng_state, rig_rng_state))
         if problem is not None:
             raise problem
 
@@ -219,7 +224,8 @@ def train(args: TrainArgs) -> dict:
             for _ in range(len(outcomes), args.trials):
                 running = False  # a trial under way: undone if interrupted
                 try:
-                    before, learned = initial_rng.bit_generator.state, learner.copy_state()
+                    before, rig_before = initial_rng.bit_generator.state, rig.random_state()
+                    learned = learner.copy_state()
                     running = True
                     hook = recorder.trial_hook(rig) if recorder is not None else None
                     result = run_trial(rig, learner, task, task.sample_initial(initial_rng), on_step=hook)
@@ -248,7 +254,10 @@ def train(args: TrainArgs) -> dict:
                     if running:
                         learner.restore_state(learned)
                     try:
-                        save_checkpoint_now(before if running else initial_rng.bit_generator.state)
+                        if running:
+                            save_checkpoint_now(before, rig_before)
+                        else:
+                            save_checkpoint_now(initial_rng.bit_generator.state)
                     except UserError:
                         pass  # a failed recording: the interruption is what to report
                     except KeyboardInterrupt:  # Ctrl-C again while waiting for the writer: stop now
@@ -315,9 +324,10 @@ def _ctrl_c_deferred() -> Iterator[None]:
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
-        if caught:
-            signal.raise_signal(signal.SIGINT)  # now, to the handler it was meant for
+        # None: a handler not set from Python, which cannot be put back as it was
+        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
+    if caught:  # (an error leaving the block is what is reported, and stops the run anyway)
+        signal.raise_signal(signal.SIGINT)  # now, to the handler it was meant for
 
 
 def run_identity(args: TrainArgs, config: Config) -> dict:

@@ -53,6 +53,12 @@ class MujocoRig(Rig):
         self._steps = 0
         self._outcome = Outcome.ABORTED  # no trial yet: stepping is an error
 
+    def random_state(self) -> dict:
+        return self.noise.rng.bit_generator.state
+
+    def set_random_state(self, state: dict) -> None:
+        self.noise.rng.bit_generator.state = state
+
     def reset(self, initial: InitialConditions) -> Observation:
         self.physics.place(initial, self.task.config.start_distance, self.config.settle_time,
                            self.task.config.speed)

@@ -1,6 +1,12 @@
 """Helpers shared by the tests of the ``icarl`` commands."""
 
+import json
+from pathlib import Path
+
+import pytest
+
 from icarl.cli import main
+from icarl.train import TrainArgs, train
 
 
 def one_line_error(capsys, argv: list[str]) -> str:
@@ -10,3 +16,18 @@ def one_line_error(capsys, argv: list[str]) -> str:
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err, err
     return err
+
+
+def interrupted_then_resumed(tmp_path: Path, monkeypatch, args: dict, trials_done: int) -> None:
+    """Run ``train`` (patched to be interrupted) into ``tmp_path/run``: its
+    checkpoint holds ``trials_done`` trials; unpatched, the same command
+    resumes to the outcomes of an uninterrupted run."""
+    args = dict(args, out=tmp_path / "run", progress=False)
+    with pytest.raises(KeyboardInterrupt):
+        train(TrainArgs(**args))
+    assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] == trials_done
+    monkeypatch.undo()
+    resumed = train(TrainArgs(**args))
+    plain = {key: value for key, value in args.items() if key != "record"}
+    whole = train(TrainArgs(**dict(plain, out=tmp_path / "whole")))
+    assert (resumed["outcomes"], resumed["lengths"]) == (whole["outcomes"], whole["lengths"])

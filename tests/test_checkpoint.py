@@ -158,3 +158,22 @@ def test_checkpoints_alternate_slots_so_a_crash_mid_write_keeps_the_last_one(tmp
     learner.save(run / second["learner_file"])
     loaded, done = checkpoint.load(run, identity)
     assert len(done.outcomes) == 4 and np.array_equal(loaded.v, learner.v - 1.0)
+
+
+def test_ctrl_c_deferred_takes_effect_at_the_end_of_the_block_unless_an_error_leaves_it():
+    import os
+    import signal
+
+    from icarl.train import _ctrl_c_deferred
+
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with _ctrl_c_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            done.append("the rest of the block")
+    assert done == ["the rest of the block"]
+    with pytest.raises(ValueError, match="the real error"):
+        with _ctrl_c_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            raise ValueError("the real error")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -21,6 +21,7 @@ from icarl.trial import run_trial
 from sim.kinematic import KinematicRig
 from sim.mujoco_config import MujocoConfig, NoiseConfig
 from sim.mujoco_rig import MujocoRig
+from cli_helpers import interrupted_then_resumed
 
 
 def quiet() -> MujocoConfig:
@@ -151,3 +152,24 @@ def test_icarl_train_runs_on_the_mujoco_rig(tmp_path, capsys):
                      "--out", str(tmp_path / "bad")])
         err = capsys.readouterr().err
         assert code == 2 and text in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_resumed_mujoco_run_is_the_uninterrupted_one(tmp_path, monkeypatch):
+    """Ctrl-C just after trial 5 ran (the sensor noise's generator has moved
+    on, and the learner has learned from it), before it was booked: the
+    checkpoint holds the learner, the trials' generator and the noise's
+    generator from before it, so the resumed run (noise on, the default) is
+    the uninterrupted one."""
+    import icarl.train
+
+    real_run_trial, calls = icarl.train.run_trial, []
+
+    def run_trial(*args, **kwargs):
+        result = real_run_trial(*args, **kwargs)
+        calls.append(None)
+        if len(calls) == 5:
+            raise KeyboardInterrupt
+        return result
+
+    monkeypatch.setattr(icarl.train, "run_trial", run_trial)
+    interrupted_then_resumed(tmp_path, monkeypatch, dict(trials=8, rig="mujoco"), trials_done=4)

@@ -39,7 +39,7 @@ from icarl.task import Task
 from icarl.train import TrainArgs, train
 from icarl.trial import TrialResult, run_trial
 from sim.kinematic import KinematicConfig, KinematicRig
-from cli_helpers import one_line_error
+from cli_helpers import interrupted_then_resumed, one_line_error
 
 TWIST = int.from_bytes(bytes([*TWIST_COLOUR, 255]), "big")  # Rerun's packed RGBA
 
@@ -578,21 +578,7 @@ def test_ctrl_c_between_trials_keeps_the_trial_just_booked(tmp_path: Path, monke
             raise KeyboardInterrupt
 
     monkeypatch.setattr(Recorder, "end_trial", end_trial)
-    _interrupted_then_resumed(tmp_path, monkeypatch, dict(trials=60, record=tmp_path / "run.rrd"), trials_done=30)
-
-
-def _interrupted_then_resumed(tmp_path: Path, monkeypatch, args: dict, trials_done: int) -> None:
-    """Run ``train`` (patched to be interrupted) into ``tmp_path/run``: its
-    checkpoint holds ``trials_done`` trials; unpatched, the same command
-    resumes to the outcomes of an uninterrupted run."""
-    args = dict(args, out=tmp_path / "run", progress=False)
-    with pytest.raises(KeyboardInterrupt):
-        train(TrainArgs(**args))
-    assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] == trials_done
-    monkeypatch.undo()
-    resumed = train(TrainArgs(**args))
-    whole = train(TrainArgs(trials=args["trials"], out=tmp_path / "whole", progress=False))
-    assert (resumed["outcomes"], resumed["lengths"]) == (whole["outcomes"], whole["lengths"])
+    interrupted_then_resumed(tmp_path, monkeypatch, dict(trials=60, record=tmp_path / "run.rrd"), trials_done=30)
 
 
 def test_a_writer_that_fails_at_the_end_keeps_every_trial(tmp_path: Path, monkeypatch) -> None:
@@ -676,7 +662,7 @@ def test_ctrl_c_just_after_the_learner_learned_undoes_the_trial(tmp_path: Path, 
             os.kill(os.getpid(), signal.SIGINT)
 
     monkeypatch.setattr(Learner, "end_trial", end_trial)
-    _interrupted_then_resumed(tmp_path, monkeypatch, dict(trials=40), trials_done=19)
+    interrupted_then_resumed(tmp_path, monkeypatch, dict(trials=40), trials_done=19)
 
 
 def test_a_run_waits_for_an_earlier_writer_still_finishing_its_file(tmp_path: Path, capsys, monkeypatch) -> None:
