@@ -1,9 +1,10 @@
 """Resumable runs: the state of an unfinished ``icarl train`` run.
 
 A checkpoint is the learner after the last finished trial, every finished
-trial's outcome and length, and the state of the initial-conditions generator
-before the next draw, so a resumed run goes on exactly as if it had never
-stopped (same outcomes, bit for bit, on a deterministic rig).
+trial's outcome and length, the state of the initial-conditions generator
+before the next draw, and that of the rig's own generator (the MuJoCo rig's
+sensor noise), so a resumed run goes on exactly as if it had never stopped
+(same outcomes, bit for bit, on a deterministic rig).
 
 Files in the run directory: ``checkpoint.json`` (progress, written last) and
 two learner slots ``checkpoint-learner-0.npz`` / ``-1.npz`` used in turn. The
