@@ -276,6 +276,8 @@ def train(args: TrainArgs) -> dict:
         raise UserError(f"{err}; {len(outcomes)} finished trials and the learner saved in {out}; "
                         "rerun the same command to resume") from None
     elapsed = time.perf_counter() - started
+    # every trial is done: checkpoint them all, since Ctrl-C could still stop what follows
+    checkpoint.save(out, identity, learner, snapshot(initial_rng.bit_generator.state))
     successes = np.array([o is Outcome.SUCCESS for o in outcomes], dtype=int)
     learner.save(out / "learner.npz")
     name = "baseline" if args.system == "baseline" else f"{args.system} ICARL"

@@ -177,3 +177,19 @@ def test_ctrl_c_deferred_takes_effect_at_the_end_of_the_block_unless_an_error_le
             os.kill(os.getpid(), signal.SIGINT)
             raise ValueError("the real error")
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_ctrl_c_while_the_summary_is_written_keeps_every_trial(tmp_path, monkeypatch):
+    import icarl.train
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    a = args(tmp_path, "run")
+    monkeypatch.setattr(icarl.train, "learning_curve", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train(a)
+    assert json.loads((a.run_dir() / checkpoint.PROGRESS).read_text())["trials_done"] == a.trials
+    monkeypatch.undo()
+    assert train(a)["outcomes"] == train(args(tmp_path, "whole"))["outcomes"]
+    assert not (a.run_dir() / checkpoint.PROGRESS).exists()
