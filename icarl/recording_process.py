@@ -11,6 +11,7 @@ goes straight on. This module imports nothing heavy, for that reason.
 
 from __future__ import annotations
 
+import gc
 import pickle
 import queue
 import signal
@@ -50,9 +51,7 @@ def main(read_fd: int, write_fd: int) -> None:
     inbox = Inbox(read_fd)
     replies = Connection(write_fd, readable=False)
     try:
-        import gc
-
-        from icarl.recording_writer import Writer
+        from icarl.recording_writer import Writer  # the heavy import, once the inbox is reading
 
         writer = Writer(inbox.recv())
         # what is imported and set up lives as long as the process: keep the
