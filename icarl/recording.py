@@ -104,13 +104,16 @@ def recording_id_for(system: str, size: int, case: int, seed: int, rig: str) -> 
     return f"train-{system}-size{size}-case{case}-seed{seed}-{rig}"
 
 
-def check_record_path(path: str | Path, recording_id: str | None = None) -> Path:
+def check_record_path(path: str | Path, recording_id: str | None = None, keep_unreadable: bool = False) -> Path:
     """Fail early, with a one-line :class:`UserError`, when ``path`` cannot
     take a recording. The recording is streamed in place (not written
     atomically), because a crash must leave what was flushed readable. With
     ``recording_id``, a file at ``path`` that holds another recording is
     refused rather than overwritten (one of the same run may be replaced:
-    the run is recomputed, identically)."""
+    the run is recomputed, identically). With ``keep_unreadable`` (a fresh
+    recording is about to overwrite it), a file there that cannot be read
+    back (cut inside a message when a run and its writer were killed) is
+    kept as ``PATH.unreadable``, with a one-line warning."""
     path = Path(path)
     check_output_file(path, "--record", "run.rrd")
     existed = path.exists()
@@ -123,11 +126,16 @@ def check_record_path(path: str | Path, recording_id: str | None = None) -> Path
         path.unlink()  # the test leaves nothing behind if the command then stops on another error
         return path
     _wait_for_writer(path)
-    if recording_id is not None:
-        held = recording_ids(path)
-        if held is not None and held != [recording_id]:
-            raise UserError(f"--record {path} holds another recording ({', '.join(held) or 'none'}): "
-                            "give another path, or delete it")
+    if recording_id is None and not keep_unreadable:
+        return path
+    held = recording_ids(path)
+    if recording_id is not None and held is not None and held != [recording_id]:
+        raise UserError(f"--record {path} holds another recording ({', '.join(held) or 'none'}): "
+                        "give another path, or delete it")
+    if keep_unreadable and held is None and path.stat().st_size > 0:
+        kept = path.with_name(path.name + ".unreadable")
+        path.replace(kept)
+        print(f"icarl: warning: {path} cannot be read back as a recording; kept as {kept}", file=sys.stderr)
     return path
 
 
@@ -173,16 +181,6 @@ def recording_ids(path: Path) -> list[str] | None:
             return sorted(entry.recording_id for entry in RrdReader(path).recordings())
     except Exception:  # rerun reports a bad file in several exception types
         return None
-
-
-def keep_unreadable(path: Path) -> None:
-    """A fresh recording at ``path`` would overwrite the file there: if it
-    cannot be read back (cut inside a message when a run and its writer
-    were killed), keep it as ``PATH.unreadable``, with a one-line warning."""
-    if path.exists() and path.stat().st_size > 0 and recording_ids(path) is None:
-        kept = path.with_name(path.name + ".unreadable")
-        path.replace(kept)
-        print(f"icarl: warning: {path} cannot be read back as a recording; kept as {kept}", file=sys.stderr)
 
 
 def check_record_every(every: int) -> int:
@@ -260,9 +258,7 @@ class Recorder:
         world: bool = True,
         resume: Resume | None = None,
     ) -> None:
-        self.path = check_record_path(path, recording_id)
-        if resume is None:
-            keep_unreadable(self.path)
+        self.path = check_record_path(path, recording_id, keep_unreadable=resume is None)
         self.task = task
         self.learner = learner
         self.record_every = check_record_every(record_every)

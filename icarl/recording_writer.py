@@ -141,8 +141,9 @@ class WriterSetup:
     learner: dict | None
     """``size``, ``input_bounds`` (radians) and ``direct`` of the learner, or
     ``None`` for a recording without one (``icarl fidelity``)."""
+    response_pixels: int
+    """Side of the response map image (``icarl.recording.RESPONSE_PIXELS``)."""
     resume: Resume | None = None
-    response_pixels: int = 64
 
 
 # The component descriptors and Arrow types the archetypes store.

@@ -27,6 +27,7 @@ from icarl.recording import (
     APPLICATION_ID,
     NEGATIVE_COLOUR,
     POSITIVE_COLOUR,
+    RESPONSE_PIXELS,
     Recorder,
     Track,
     entity_paths,
@@ -612,7 +613,7 @@ def test_a_resume_names_the_trials_the_earlier_recording_lacks(tmp_path: Path, c
         path=str(rrd), application_id=APPLICATION_ID, recording_id="train-indexed-size8-case1-seed0-kinematic",
         labels=("rig",), geometry=BodyGeometry(), goal_radius=config.goal_radius,
         control_period=config.control_period, start_distance=config.start_distance, learner=None,
-        resume=Resume(str(previous), (0,) * 15, (1,) * 15)))
+        response_pixels=RESPONSE_PIXELS, resume=Resume(str(previous), (0,) * 15, (1,) * 15)))
     writer.close()
     assert "lacks 5 of the 15 trials resumed (trials 10-14)" in capsys.readouterr().err
     assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(10))
