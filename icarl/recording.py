@@ -46,8 +46,8 @@ map and the input trajectory are kept for every trial.
 If the run is killed, the writer finishes what it was sent and closes the
 file; if both are killed, the file still reads back up to the last flushed
 trial (it lacks only the footer index that a clean close writes). The writer
-can lag the run by some trials (about a dozen at the defaults, more in the
-first seconds, while it starts), and those are what such a double kill loses.
+can lag the run by some trials (most while it starts), and those are what
+such a double kill loses.
 
 **Resume.** A resumed ``icarl train --record`` keeps what was recorded: the
 old file is set aside as ``PATH.before-resume``, the new recording starts
