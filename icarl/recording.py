@@ -483,9 +483,9 @@ class Recorder:
 
 PIPE_BYTES = 1 << 20
 """The pipe to the writer is widened to this (Linux's default limit for a
-user), from 64 KiB (two or three trials), so that the run does not wait while
-the writer's interpreter starts (its inbox thread then drains the pipe:
-:mod:`icarl.recording_process`)."""
+user), from 64 KiB (under two trials: one takes about 40 KB at the
+defaults), so that the run does not wait while the writer's interpreter
+starts (its inbox thread then drains the pipe: :mod:`icarl.recording_process`)."""
 
 
 def _widen(fd: int) -> None:

@@ -4,7 +4,7 @@
 with the two ends of its pipes. The process first starts an :class:`Inbox`,
 a thread that reads the run's messages off the pipe into memory, and only
 then imports Rerun and the :class:`icarl.recording_writer.Writer` (about half
-a second). The pipe holds a few dozen trials, so without the inbox the run
+a second). The pipe holds some two dozen trials, so without the inbox the run
 would stop and wait for the writer's imports once it filled; with it the run
 goes straight on. This module imports nothing heavy, for that reason.
 """
