@@ -221,9 +221,9 @@ def train(args: TrainArgs) -> dict:
 
     try:
         with rig, bar, recorder or contextlib.nullcontext():
-            for _ in range(len(outcomes), args.trials):
-                running = False  # a trial under way: undone if interrupted
-                try:
+            running = False  # a trial under way: undone if interrupted
+            try:  # around the whole loop, so that a Ctrl-C between two trials is caught too
+                for _ in range(len(outcomes), args.trials):
                     before, rig_before = initial_rng.bit_generator.state, rig.random_state()
                     learned = learner.copy_state()
                     running = True
@@ -247,23 +247,23 @@ def train(args: TrainArgs) -> dict:
                             rate = ultimate_success_rate(np.array(completed[-ULTIMATE_WINDOW:]))
                             bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={rate:.2f}", refresh=False)
                         bar.update()
-                except BaseException:
-                    # Ctrl-C, a lost robot, a failed recording: keep the run for
-                    # a resume. A trial under way is undone (even one the
-                    # learner has just learned from) and drawn again on resume.
+            except BaseException:
+                # Ctrl-C, a lost robot, a failed recording: keep the run for
+                # a resume. A trial under way is undone (even one the
+                # learner has just learned from) and drawn again on resume.
+                if running:
+                    learner.restore_state(learned)
+                try:
                     if running:
-                        learner.restore_state(learned)
-                    try:
-                        if running:
-                            save_checkpoint_now(before, rig_before)
-                        else:
-                            save_checkpoint_now(initial_rng.bit_generator.state)
-                    except UserError:
-                        pass  # a failed recording: the interruption is what to report
-                    except KeyboardInterrupt:  # Ctrl-C again while waiting for the writer: stop now
-                        if recorder is not None:
-                            recorder.close(wait=False)
-                    raise
+                        save_checkpoint_now(before, rig_before)
+                    else:
+                        save_checkpoint_now(initial_rng.bit_generator.state)
+                except UserError:
+                    pass  # a failed recording: the interruption is what to report
+                except KeyboardInterrupt:  # Ctrl-C again while waiting for the writer: stop now
+                    if recorder is not None:
+                        recorder.close(wait=False)
+                raise
             if recorder is not None:
                 try:
                     recorder.close()

@@ -193,3 +193,24 @@ def test_ctrl_c_while_the_summary_is_written_keeps_every_trial(tmp_path, monkeyp
     monkeypatch.undo()
     assert train(a)["outcomes"] == train(args(tmp_path, "whole"))["outcomes"]
     assert not (a.run_dir() / checkpoint.PROGRESS).exists()
+
+
+def test_ctrl_c_between_two_trials_checkpoints_every_finished_trial(tmp_path, monkeypatch):
+    import icarl.train
+
+    def interrupted_after(done):
+        def trials(start, stop):
+            for index in builtins_range(start, stop):
+                if index == done:  # the loop's back edge, between two trials
+                    raise KeyboardInterrupt
+                yield index
+        return trials
+
+    builtins_range = range
+    a = args(tmp_path, "run")
+    monkeypatch.setattr(icarl.train, "range", interrupted_after(5), raising=False)
+    with pytest.raises(KeyboardInterrupt):
+        train(a)
+    assert json.loads((a.run_dir() / checkpoint.PROGRESS).read_text())["trials_done"] == 5
+    monkeypatch.undo()
+    assert train(a)["outcomes"] == train(args(tmp_path, "whole"))["outcomes"]
