@@ -99,10 +99,12 @@ def judge(
     goal_limit: float,
     max_steps: int,
 ) -> int:
-    """The termination rule; returns an :class:`Outcome` code."""
+    """The termination rule; returns an :class:`Outcome` code. A reading
+    that is NaN is out of its range, so the trial fails rather than runs
+    on blind to the step cap (the rigs stop first on NaN from physics)."""
     if goal_distance <= goal_radius:
         return _SUCCESS
-    if abs(hitch_angle) > hitch_limit or abs(goal_angle) > goal_limit:
+    if not (abs(hitch_angle) <= hitch_limit and abs(goal_angle) <= goal_limit):
         return _FAILURE
     if steps >= max_steps:
         return _FAILURE

@@ -33,6 +33,13 @@ def test_goal_limit_only_in_case_1():
 
 
 @pytest.mark.parametrize("case", [1, 2])
+def test_a_nan_reading_fails_the_trial(case):
+    task = Task.for_case(case)
+    assert task.judge(math.nan, 0.0, 50.0, 1) is Outcome.FAILURE
+    assert task.judge(0.0, math.nan, math.nan, 1) is Outcome.FAILURE
+
+
+@pytest.mark.parametrize("case", [1, 2])
 def test_step_cap(case):
     task = Task.for_case(case)
     assert task.judge(0.0, 0.0, 50.0, 999) is Outcome.RUNNING
