@@ -126,6 +126,14 @@ class Resume:
                    tuple(int(o is Outcome.SUCCESS) for o in outcomes), tuple(n + 1 for n in lengths))
 
 
+def sim_time_column(steps: np.ndarray, control_period: float) -> rr.TimeColumn:
+    """The ``sim_time`` of rows at ``steps``: step times the control period,
+    to the nearest nanosecond, as ``rr.set_time`` rounds (a ``TimeColumn``
+    of float seconds would truncate)."""
+    nanoseconds = np.rint(steps * control_period * 1e9).astype(np.int64)
+    return rr.TimeColumn("sim_time", duration=nanoseconds.astype("timedelta64[ns]"))
+
+
 @dataclass(frozen=True)
 class WriterSetup:
     """What the writer process needs: plain values only (it is pickled)."""
@@ -295,7 +303,7 @@ class Writer:
         return [
             rr.TimeColumn("trial", sequence=np.full(steps.shape[0], trial)),
             rr.TimeColumn("step", sequence=steps),
-            rr.TimeColumn("sim_time", duration=steps * self.setup.control_period),
+            sim_time_column(steps, self.setup.control_period),
         ]
 
     def _log_static(self) -> None:

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
@@ -33,7 +34,7 @@ from icarl.recording import (
     entity_paths,
     read_entity,
 )
-from icarl.recording_writer import TWIST_COLOUR, Resume, Writer, WriterSetup, twists
+from icarl.recording_writer import TWIST_COLOUR, Resume, Writer, WriterSetup, sim_time_column, twists
 from icarl.robot import InitialConditions, Outcome
 from icarl.run import setup
 from icarl.task import Task
@@ -690,3 +691,11 @@ def test_a_run_waits_for_an_earlier_writer_still_finishing_its_file(tmp_path: Pa
     _, err = proc.communicate(timeout=120)  # released: it goes on
     assert proc.returncode == 0, err
     assert "waiting for an earlier run's writer to finish" in err
+
+
+def test_sim_time_is_rounded_to_the_nanosecond() -> None:
+    """As ``rr.set_time`` rounds; float seconds in a TimeColumn would be cut
+    short by a nanosecond on about a fifth of the steps at 0.03 s."""
+    steps = np.arange(2000)
+    column = sim_time_column(steps, 0.03)
+    assert column.times.cast(pa.int64()).to_pylist() == [round(k * 0.03 * 1e9) for k in range(2000)]
