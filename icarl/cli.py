@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import select
 import sys
 
 from icarl import __version__
@@ -69,6 +71,20 @@ def _command(argv: list[str]) -> str:
     return next((word for word in argv if not word.startswith("-")), "")
 
 
+def _stdout_closed() -> bool:
+    """Whether standard output is a pipe whose reader has gone; if so it is
+    pointed at /dev/null, so that Python's flush at exit does not complain."""
+    try:
+        poll = select.poll()
+        poll.register(sys.stdout.fileno(), select.POLLOUT)
+        closed = any(events & select.POLLERR for _, events in poll.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll (Windows), or no real stdout (tests)
+        return False
+    if closed:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return closed
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = build_parser(_command(argv))
@@ -78,6 +94,11 @@ def main(argv: list[str] | None = None) -> int:
     except (UserError, ConfigError) as err:
         print(f"icarl {ns.command}: error: {err}", file=sys.stderr)
         return 2
+    except BrokenPipeError as err:
+        if _stdout_closed():  # its reader is gone (`icarl budget | head`): stop quietly, as `cat` does
+            return 1
+        print(f"icarl {ns.command}: error: {err}", file=sys.stderr)
+        return 1
     except OSError as err:  # the machine's, not the input's: a full disk, a file system gone read-only
         print(f"icarl {ns.command}: error: {err}", file=sys.stderr)
         return 1

@@ -210,3 +210,14 @@ def test_help_and_usage_errors_import_no_simulator():
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip().splitlines()[-1] == "[]"
     assert "budget" in proc.stdout and "unrecognized arguments: --bogus" in proc.stderr
+
+
+def test_output_into_a_closed_pipe_stops_quietly():
+    """``icarl budget | head``: once the reader has gone, no error and no
+    traceback, just a non-zero exit."""
+    proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "budget", "--sizes", "2-100"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()  # before it writes anything
+    err = proc.stderr.read()
+    assert proc.wait(timeout=120) == 1
+    assert err == ""
