@@ -153,20 +153,29 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run_command)
 
 
+def _ordinal(n: int) -> str:
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
+
+
 def run_command(ns: argparse.Namespace) -> int:
     # reproduce's parsers: the same flags read the same way (ranges, repeats, an empty list)
     systems, sizes = parse_systems(ns.systems), parse_sizes(ns.sizes)
     number = ns.number or ("float32" if ns.embedded else "float64")
-    rows = []
+    rows, logs = [], set()
     for system in systems:
         config = Config.load(ns.config, system)
         if ns.embedded:
             config = embedded_config(config)
+        logs.add((config.learner.log_every, config.learner.log_length))
         rows += [budget(system, size, config, number) for size in sizes]
     if ns.json:
         print(json.dumps([dataclasses.asdict(r) for r in rows], indent=2))
     else:
-        what = "embedded (log every 5th state, 200 entries)" if ns.embedded else "full (log every state, 1000 entries)"
+        what = "embedded" if ns.embedded else "full"
+        if len(logs) == 1:  # (a --config may set the log per system)
+            [(every, length)] = logs
+            what += f" (log every {'' if every == 1 else _ordinal(every) + ' '}state, {length} entries)"
         print(f"Resources per learner, {what}, {number} numbers; ops at trial 0 (widest neighborhoods).\n")
         print(markdown(rows))
     return 0

@@ -77,3 +77,16 @@ def test_repeated_systems_and_sizes_give_one_row_each(capsys):
     rows = json.loads(capsys.readouterr().out)
     assert [(r["system"], r["size"]) for r in rows] == [("baseline", 2), ("baseline", 3), ("indexed", 2),
                                                          ("indexed", 3)]
+
+
+def test_the_heading_names_the_state_log_the_config_sets(capsys, tmp_path):
+    assert main(["budget", "--sizes", "8"]) == 0
+    assert "full (log every state, 1000 entries)" in capsys.readouterr().out
+    assert main(["budget", "--sizes", "8", "--embedded"]) == 0
+    assert "embedded (log every 5th state, 200 entries)" in capsys.readouterr().out
+    config = tmp_path / "log.toml"
+    config.write_text("[learner]\nlog_every = 2\nlog_length = 300\n")
+    assert main(["budget", "--sizes", "8", "--config", str(config)]) == 0
+    out = capsys.readouterr().out
+    assert "full (log every 2nd state, 300 entries)" in out
+    assert "| indexed | 8 |" in out
