@@ -83,7 +83,7 @@ class FaultCode(enum.IntEnum):
     NO_TRIAL = 1
     """STEER while no trial is running (before RESET, after the trial ended, after STOP)."""
     BAD_REQUEST = 2
-    """Unknown message type or a payload of the wrong length."""
+    """Unknown message type, a payload of the wrong length, or a RESET mode other than 0 and 1."""
     POSITIONING_FAILED = 3
     """RESET could not place the robot at the requested initial conditions."""
     SENSOR = 4

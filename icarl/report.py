@@ -93,7 +93,7 @@ def markdown_text(rows: list[Row]) -> str:
         runs = sorted({r.runs for r in mine.values()})
         trials = sorted({r.trials for r in mine.values()})
         lines.append(f"### Case {case}: ultimate success rate, % "
-                     f"({'/'.join(map(str, runs))} runs of {'/'.join(map(str, trials))} trials; ± half-width of the 95% CI)")
+                     f"({'/'.join(map(str, runs))} runs of {'/'.join(map(str, trials))} trials; ± half the width of the 95% CI, clipped to 0-100%)")
         lines.append("")
         header = ["size"] + systems
         if case == 1:

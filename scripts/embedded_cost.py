@@ -18,7 +18,9 @@ learner never lets a weight be exactly 0). Eligibilities and the arithmetic
 inside a trial stay float64. Trials run on the compiled fast path
 (``icarl.fast.run_fast``), one trial per call so the state can be rounded.
 
-    python scripts/embedded_cost.py --runs 20 --json docs/embedded_cost.json
+    python scripts/embedded_cost.py --runs 100 --systems baseline,direct,indexed --json docs/embedded_cost.json
+
+(the command behind docs/embedded_cost.json; without --json it only prints).
 """
 
 from __future__ import annotations
