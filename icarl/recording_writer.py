@@ -207,6 +207,7 @@ class Writer:
         import pyarrow.compute as pc  # only a resume needs it
 
         carried: set[int] = set()  # the trials whose scalars (logged every trial) are carried
+        sent = [0]  # chunks sent before an error, if one comes
 
         def kept_chunks():  # chunk by chunk: an earlier recording can be large
             for chunk in reader.stream():
@@ -216,6 +217,8 @@ class Writer:
                 kept = batch.filter(pc.less(batch.column("trial"), trials))
                 if chunk.entity_path == "/scalars/success":
                     carried.update(kept.column("trial").to_pylist())
+                if kept.num_rows:
+                    sent[0] += 1
                 if kept.num_rows == batch.num_rows:
                     yield chunk
                 elif kept.num_rows:
@@ -233,8 +236,13 @@ class Writer:
             kept = previous.with_name(previous.name.replace(".before-resume", ".unreadable"))
             previous.replace(kept)
             detail = str(err).splitlines()[0] if str(err) else type(err).__name__
-            print(f"icarl train: warning: cannot carry the earlier recording over ({detail}); kept as {kept}; "
-                  f"{self.setup.path} starts at trial {trials}", file=sys.stderr)
+            if sent[0]:  # a file damaged inside, past its index: read until the damage
+                held = f"{_spans(sorted(carried))} of the earlier one and " if carried else "part of the earlier one and "
+                print(f"icarl train: warning: cannot carry all of the earlier recording over ({detail}); kept as "
+                      f"{kept}; {self.setup.path} holds {held}every trial from {trials}", file=sys.stderr)
+            else:
+                print(f"icarl train: warning: cannot carry the earlier recording over ({detail}); kept as {kept}; "
+                      f"{self.setup.path} starts at trial {trials}", file=sys.stderr)
             return
         missing = sorted(set(range(trials)) - carried)
         if missing:  # its writer was stopped before it caught up with the run (a failure, Ctrl-C twice)

@@ -33,6 +33,7 @@ from icarl.recording import (
     Track,
     entity_paths,
     read_entity,
+    recording_ids,
 )
 from icarl.recording_writer import TWIST_COLOUR, Resume, Writer, WriterSetup, sim_time_column, twists
 from icarl.robot import InitialConditions, Outcome
@@ -306,9 +307,11 @@ def test_killed_run_leaves_a_readable_recording(tmp_path: Path) -> None:
     assert len(read_entity(rrd, "/input/partition/hitch_weights")) >= len(trials) - 1
 
 
-def _killed_after_first_checkpoint(tmp_path: Path) -> tuple[list[str], Path]:
+def _killed_after_first_checkpoint(tmp_path: Path) -> tuple[list[str], Path, int]:
     """Start a 300-trial recording run and SIGKILL it and its writer just
-    after its first checkpoint (trial 50); return the command and the file."""
+    after its first checkpoint (trial 50; on a loaded machine the next may
+    have come first); return the command, the file and the trials the
+    checkpoint holds."""
     rrd = tmp_path / "run.rrd"
     cmd = [sys.executable, "-m", "icarl.cli", "train", "--trials", "300", "--no-progress",
            "--out", str(tmp_path / "run"), "--record", str(rrd)]
@@ -323,10 +326,11 @@ def _killed_after_first_checkpoint(tmp_path: Path) -> tuple[list[str], Path]:
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-    assert json.loads(checkpoint.read_text())["trials_done"] == 50
+    trials_done = json.loads(checkpoint.read_text())["trials_done"]
+    assert trials_done in (50, 100, 150, 200, 250)
     # the checkpoint waited for the recording: it holds at least those trials
-    assert len(read_entity(rrd, "/scalars/success")) >= 50
-    return cmd, rrd
+    assert len(read_entity(rrd, "/scalars/success")) >= trials_done
+    return cmd, rrd, trials_done
 
 
 def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
@@ -336,7 +340,7 @@ def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
     checkpoint, which the resumed run repeats, are not kept twice."""
     stale = tmp_path / "run.rrd.before-resume"
     stale.write_bytes(b"left by another run")  # a fresh run discards it
-    cmd, rrd = _killed_after_first_checkpoint(tmp_path)
+    cmd, rrd, _ = _killed_after_first_checkpoint(tmp_path)
     assert not stale.exists()
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
@@ -352,7 +356,7 @@ def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
     assert {row["trial"] for row in read_entity(rrd, "/world/rig/trailer_path")} == set(range(300))
     assert not stale.exists()
     # the checkpoint, written once the recording caught up, held the learner
-    # as it was at trial 50: the resumed run is the uninterrupted one
+    # as it was at that trial: the resumed run is the uninterrupted one
     plain = subprocess.run([sys.executable, "-m", "icarl.cli", "train", "--trials", "300", "--no-progress",
                             "--out", str(tmp_path / "plain")], capture_output=True, text=True, timeout=300)
     assert plain.returncode == 0, plain.stderr
@@ -363,16 +367,20 @@ def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
 def test_resume_over_an_unreadable_recording_warns_and_keeps_it(tmp_path: Path) -> None:
     """A file cut inside a message cannot be read back: the resume says so in
     one line, keeps the file, and records from the checkpoint on."""
-    cmd, rrd = _killed_after_first_checkpoint(tmp_path)
+    cmd, rrd, trials_done = _killed_after_first_checkpoint(tmp_path)
     data = rrd.read_bytes()
-    rrd.write_bytes(data[:-100])  # cut inside the last message
+    cut = 100
+    rrd.write_bytes(data[:-cut])  # cut inside the last message...
+    while recording_ids(rrd) is not None:  # ...unless that fell on a message boundary (about 1 in 600)
+        cut += 1
+        rrd.write_bytes(data[:-cut])
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     warning = [line for line in done.stderr.splitlines() if "warning" in line]
     assert len(warning) == 1 and "cannot carry the earlier recording over" in warning[0]
-    assert "starts at trial 50" in warning[0]
-    assert (tmp_path / "run.rrd.unreadable").read_bytes() == data[:-100]
-    assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(50, 300))
+    assert f"starts at trial {trials_done}" in warning[0]
+    assert (tmp_path / "run.rrd.unreadable").read_bytes() == data[:-cut]
+    assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(trials_done, 300))
 
 
 
@@ -699,3 +707,31 @@ def test_sim_time_is_rounded_to_the_nanosecond() -> None:
     steps = np.arange(2000)
     column = sim_time_column(steps, 0.03)
     assert column.times.cast(pa.int64()).to_pylist() == [round(k * 0.03 * 1e9) for k in range(2000)]
+
+
+def test_an_earlier_recording_damaged_inside_is_carried_up_to_the_damage(tmp_path: Path, capsys) -> None:
+    """A complete file with bytes overwritten inside passes the index check
+    and fails part-way through the copy: the warning says which trials the
+    new recording holds, and it holds just those and the resumed ones."""
+    rrd = tmp_path / "run.rrd"
+    train(TrainArgs(trials=10, out=tmp_path / "run", record=rrd, progress=False))
+    previous = Resume.aside(rrd)
+    data = bytearray(rrd.read_bytes())
+    middle = len(data) * 3 // 4
+    data[middle:middle + 64] = b"\xff" * 64
+    previous.write_bytes(bytes(data))
+    rrd.unlink()
+    config = Task.for_case(1).config
+    capsys.readouterr()
+    writer = Writer(WriterSetup(
+        path=str(rrd), application_id=APPLICATION_ID, recording_id="train-indexed-size8-case1-seed0-kinematic",
+        labels=("rig",), geometry=BodyGeometry(), goal_radius=config.goal_radius,
+        control_period=config.control_period, start_distance=config.start_distance, learner=None,
+        response_pixels=RESPONSE_PIXELS, resume=Resume(str(previous), (0,) * 10, (1,) * 10)))
+    writer.close()
+    err = capsys.readouterr().err
+    assert "cannot carry all of the earlier recording over" in err and "every trial from 10" in err
+    held = sorted({row["trial"] for row in read_entity(rrd, "/scalars/success")})
+    assert 0 < len(held) < 10 and f"holds trials 0-{held[-1]} of the earlier one" in err
+    assert held == list(range(held[-1] + 1))
+    assert (tmp_path / "run.rrd.unreadable").read_bytes() == bytes(data)
