@@ -142,7 +142,8 @@ def reproduce(args: ReproduceArgs) -> list[Path]:
     elapsed = time.perf_counter() - started
     # The report covers every cell on disk; those of this sweep are in memory already.
     done = {r.cell: r for r in results}
-    written = write_report(args.out, [done.get(c) or store.load(c) for c in store.stored_cells()])
+    merged = store.load_settings()  # this sweep's and the other systems' the directory holds
+    written = write_report(args.out, [done.get(c) or store.load(c, merged) for c in store.stored_cells()])
     print(f"{cells_done(len(results) - loaded, loaded, args.out)} in {elapsed:.1f} s; wrote "
           + ", ".join(str(p) for p in written))
     return written
@@ -159,8 +160,9 @@ def report_only(source: Path) -> int:
     from icarl.report import write_report
 
     store = SweepStore(source)
-    if store.load_settings() is None or not store.stored_cells():
+    settings = store.load_settings()
+    if settings is None or not store.stored_cells():
         raise UserError(f"{source} holds no sweep (no sweep.json or no cells)")
-    written = write_report(source, [store.load(c) for c in store.stored_cells()])
+    written = write_report(source, [store.load(c, settings) for c in store.stored_cells()])
     print("wrote " + ", ".join(str(p) for p in written))
     return 0

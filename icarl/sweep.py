@@ -59,8 +59,12 @@ class Settings:
     configs: dict[str, Config] = field(default_factory=dict)
     numerics: int = NUMERICS
 
-    def config_hash(self, system: str) -> str:
-        text = json.dumps(self.configs[system].to_dict(), sort_keys=True)
+    def cell_key(self, system: str) -> str:
+        """What each cell file of ``system`` carries, so that a cell of another
+        sweep is refused: a hash of the system's config, the seed and the
+        numerics version (a cell's shape holds its runs and trials)."""
+        text = json.dumps({"config": self.configs[system].to_dict(), "seed": self.seed,
+                           "numerics": self.numerics}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -162,31 +166,34 @@ class SweepStore:
         self.root = Path(root)
         self.cells_dir = self.root / "cells"
 
+    def check(self, settings: Settings) -> Settings:
+        """Refuse to mix sweeps: the directory must hold no sweep, or one with
+        the same settings. Returns them merged with the configs of other
+        systems it holds."""
+        stored = self.load_settings()
+        if stored is None:
+            return settings
+        if stored.numerics != settings.numerics:
+            raise UserError(f"{self.root} holds a sweep made by numerics version {stored.numerics}, not "
+                            f"{settings.numerics} (the results of this version differ): use another --out "
+                            "rather than mix sweeps")
+        for name in ("runs", "trials", "seed"):
+            if getattr(stored, name) != getattr(settings, name):
+                raise UserError(
+                    f"{self.root} holds a sweep with {name}={getattr(stored, name)}, not "
+                    f"{getattr(settings, name)}: use another --out rather than mix sweeps")
+        for system, config in settings.configs.items():
+            if system in stored.configs and stored.configs[system] != config:
+                raise UserError(f"{self.root} holds a sweep with a different {system} config: "
+                                "use another --out rather than mix sweeps")
+        return Settings(settings.runs, settings.trials, settings.seed, {**stored.configs, **settings.configs})
+
     def prepare(self, settings: Settings) -> None:
-        """Create the directory, or check that what it holds was made with the
-        same settings; refuse to mix sweeps."""
+        """Create the directory and write ``sweep.json``, once :meth:`check`
+        has passed."""
+        settings = self.check(settings)
         try:
             self.cells_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            raise UserError(f"cannot write to output directory {self.root}: {err.strerror or err}") from None
-        stored = self.load_settings()
-        if stored is not None:
-            if stored.numerics != settings.numerics:
-                raise UserError(f"{self.root} holds a sweep made by numerics version {stored.numerics}, not "
-                                f"{settings.numerics} (the results of this version differ): use another --out "
-                                "rather than mix sweeps")
-            for name in ("runs", "trials", "seed"):
-                if getattr(stored, name) != getattr(settings, name):
-                    raise UserError(
-                        f"{self.root} holds a sweep with {name}={getattr(stored, name)}, not "
-                        f"{getattr(settings, name)}: use another --out rather than mix sweeps")
-            for system, config in settings.configs.items():
-                if system in stored.configs and stored.configs[system] != config:
-                    raise UserError(f"{self.root} holds a sweep with a different {system} config: "
-                                    "use another --out rather than mix sweeps")
-            settings = Settings(settings.runs, settings.trials, settings.seed,
-                                {**stored.configs, **settings.configs})
-        try:
             write_json(self.root / "sweep.json", {
                 "numerics": settings.numerics, "runs": settings.runs, "trials": settings.trials, "seed": settings.seed,
                 "configs": {s: c.to_dict() for s, c in sorted(settings.configs.items())},
@@ -227,16 +234,23 @@ class SweepStore:
         with atomic_path(self.path(result.cell)) as tmp, open(tmp, "wb") as fh:
             np.savez_compressed(
                 fh, successes=result.successes, lengths=result.lengths,
-                config_hash=np.array(settings.config_hash(result.cell.system)),
+                cell_key=np.array(settings.cell_key(result.cell.system)),
             )
 
-    def load(self, cell: Cell) -> CellResult:
-        """The saved cell; a damaged file is a :class:`UserError`, not
-        recomputed: it may be the only copy of hours of runs, or a sign of a
-        failing disk, so deleting it is the user's call."""
+    def load(self, cell: Cell, settings: Settings | None = None) -> CellResult:
+        """The saved cell, which must belong to the sweep ``settings``
+        describes (default: this directory's ``sweep.json``). A damaged file,
+        or one of another sweep (copied in, or left from before a lost
+        ``sweep.json``), is a :class:`UserError`, not recomputed: it may be
+        the only copy of hours of runs, or a sign of a failing disk, so
+        deleting it is the user's call."""
         path = self.path(cell)
+        if settings is None:
+            settings = self.load_settings()
+            if settings is None:
+                raise UserError(f"{self.root} has no sweep.json to say which sweep {path} belongs to")
         try:
-            arrays = read_npz(path, ("successes", "lengths"))
+            arrays = read_npz(path, ("successes", "lengths", "cell_key"))
             successes, lengths = arrays["successes"], arrays["lengths"]
             if successes.ndim != 2 or successes.shape != lengths.shape:
                 raise ValueError(f"successes {successes.shape} and lengths {lengths.shape} "
@@ -244,6 +258,15 @@ class SweepStore:
         except (OSError, ValueError) as err:
             raise UserError(f"corrupt cell file {path} ({err}); delete it and rerun the sweep to recompute "
                             "that cell") from None
+        other = None
+        if successes.shape != (settings.runs, settings.trials):
+            other = (f"{successes.shape[0]} runs of {successes.shape[1]} trials, not "
+                     f"{settings.runs} of {settings.trials}")
+        elif cell.system not in settings.configs or str(arrays["cell_key"]) != settings.cell_key(cell.system):
+            other = "another config, seed or numerics version"
+        if other is not None:
+            raise UserError(f"cell file {path} is of another sweep ({other}): delete it and rerun the sweep "
+                            "to recompute that cell, rather than mix sweeps")
         return CellResult(cell, successes, lengths)
 
     def stored_cells(self) -> list[Cell]:
@@ -282,9 +305,11 @@ def sweep(
     """Run the cells ``store`` lacks, save each as it finishes, and return
     the results of all of ``cells``."""
     cells = list(cells)
+    # The finished cells are read first, so that a damaged one, or one of
+    # another sweep, stops the sweep before any work or a new sweep.json
+    store.check(settings)
+    results = {c: store.load(c, settings) for c in cells if store.has(c)}
     store.prepare(settings)
-    # The finished cells are read first, so that a damaged one stops the sweep before any work
-    results = {c: store.load(c) for c in cells if store.has(c)}
     missing = [c for c in cells if c not in results]
 
     def on_cell(result: CellResult) -> None:

@@ -186,7 +186,7 @@ def copy_of(sweep_dir, tmp_path):
     (lambda p: p.write_bytes(b""), "the file is empty"),
     (lambda p: p.write_bytes(b"garbage, not a zip"), "not a valid .npz file"),
     (lambda p: np.savez(p.with_suffix(""), successes=np.zeros((2, 5), np.uint8)), "it has no array 'lengths'"),
-    (lambda p: np.savez(p.with_suffix(""), successes=np.zeros((2, 5)), lengths=np.zeros((2, 4))),
+    (lambda p: np.savez(p.with_suffix(""), successes=np.zeros((2, 5)), lengths=np.zeros((2, 4)), cell_key="k"),
      "successes (2, 5) and lengths (2, 4) are not one (runs, trials) table"),
 ])
 def test_damaged_cell_file_is_a_one_line_error_when_resuming_and_from(tiny_sweep, tmp_path, damage, problem):
@@ -199,6 +199,30 @@ def test_damaged_cell_file_is_a_one_line_error_when_resuming_and_from(tiny_sweep
         assert f"corrupt cell file {victim} ({problem}); delete it and rerun the sweep to recompute that cell" in err
         assert "allow_pickle" not in err
     assert victim.read_bytes() == damaged  # reported, not replaced
+
+
+def test_a_cell_of_another_sweep_is_refused_not_mixed(tiny_sweep, tmp_path):
+    """A cell file copied in from a sweep of another config or seed, or left
+    from a sweep of other runs whose sweep.json was lost."""
+    out = copy_of(tiny_sweep, tmp_path)
+    victim = out / "cells" / "case1-baseline-size02.npz"
+    own = victim.read_bytes()
+    other = tmp_path / "other.toml"
+    other.write_text("[learner]\neligibility_decay = 0.5\n")
+    for flags in (["--config", str(other)], ["--seed", "7"]):
+        foreign = tmp_path / f"foreign{flags[0]}"
+        assert main(["reproduce", *TINY, *flags, "--out", str(foreign), "--no-progress"]) == 0
+        victim.write_bytes((foreign / "cells" / victim.name).read_bytes())
+        for argv in (["reproduce", "--from", str(out)], ["reproduce", *TINY, "--out", str(out), "--no-progress"]):
+            err = one_line_error(icarl(*argv))
+            assert f"cell file {victim} is of another sweep (another config, seed or numerics version)" in err
+    victim.write_bytes(own)
+    (out / "sweep.json").unlink()
+    more_runs = [*TINY[:6], "--runs", "3", *TINY[8:]]
+    err = one_line_error(icarl("reproduce", *more_runs, "--out", str(out), "--no-progress"))
+    assert f"cell file {victim} is of another sweep (2 runs of 5 trials, not 3 of 5)" in err
+    assert victim.read_bytes() == own  # reported, not replaced
+    assert not (out / "sweep.json").exists()  # nor claimed for the refused sweep
 
 
 def test_a_damaged_cell_stops_a_resumed_sweep_before_it_computes(tiny_sweep, tmp_path):
