@@ -54,7 +54,9 @@ def parse_sizes(text: str) -> list[int]:
                 lo, hi = (int(x) for x in part.split("-", 1))
                 if hi < lo:
                     raise UserError(f"--sizes range {part.strip()} is reversed: write {hi}-{lo}")
-                sizes.extend(range(lo, hi + 1))
+                sizes.extend((lo, hi))  # checked before the range is spelled out (2-1000000000)
+                if MIN_SIZE <= lo and hi <= MAX_SIZE:
+                    sizes.extend(range(lo + 1, hi))
             else:
                 sizes.append(int(part))
     except ValueError:

@@ -110,6 +110,8 @@ def test_killed_sweep_resumes_to_identical_results(tmp_path):
 @pytest.mark.parametrize("args,match", [
     (["--sizes", "1-4"], "--sizes must lie in 2..100, got 1"),
     (["--sizes", "101"], "--sizes must lie in 2..100, got 101"),
+    (["--sizes", "2-1000000000"], "--sizes must lie in 2..100, got 1000000000"),  # not spelled out first
+    (["--sizes", "2-100000000000000000000"], "--sizes must lie in 2..100, got 100000000000000000000"),
     (["--sizes", "two"], "--sizes must look like 2-10 or 5,8"),
     (["--systems", "baseline,fancy"], "unknown system 'fancy'"),
     (["--cases", "3"], "unknown case '3'"),
