@@ -211,10 +211,19 @@ MAX_WIDTH = 1000.0
 a map's size (at most 100) already covers all of it."""
 MAX_LOG_LENGTH = 1_000_000
 """The largest state log (entries); a log longer than ``task.max_steps`` is never filled."""
+MAX_SCALE = 1e6
+"""The largest initial weight, eligibility increment, gamma and sigma: far
+past any value that means something, and small enough that no weight
+update can overflow to infinity (1e308 did, silently)."""
+MAX_SUBSTEPS = 10_000
+"""The most kinematic sub-periods per control period (one is exact; the
+tests compare with 256)."""
+MAX_DISTANCE = 10_000.0
+"""The largest start distance, inches."""
 
 
-def _positive(value: float) -> bool:
-    return math.isfinite(value) and value > 0
+def _positive(value: float, most: float = math.inf) -> bool:
+    return math.isfinite(value) and 0 < value <= most
 
 
 def validate(config: Config) -> None:
@@ -224,20 +233,23 @@ def validate(config: Config) -> None:
     lc, tc, kc = config.learner, config.task, config.kinematic
     checks = [
         (0.0 <= lc.eligibility_decay <= 1.0, "learner.eligibility_decay must be in [0, 1]"),
-        (_positive(lc.eligibility_increment), "learner.eligibility_increment must be positive and finite"),
-        (_positive(lc.initial_output_weight), "learner.initial_output_weight must be positive and finite"),
-        (_positive(lc.initial_input_weight), "learner.initial_input_weight must be positive and finite"),
-        (_positive(lc.gamma), "learner.gamma must be positive and finite"),
+        (_positive(lc.eligibility_increment, MAX_SCALE),
+         f"learner.eligibility_increment must be positive and at most {MAX_SCALE:.0f}"),
+        (_positive(lc.initial_output_weight, MAX_SCALE),
+         f"learner.initial_output_weight must be positive and at most {MAX_SCALE:.0f}"),
+        (_positive(lc.initial_input_weight, MAX_SCALE),
+         f"learner.initial_input_weight must be positive and at most {MAX_SCALE:.0f}"),
+        (_positive(lc.gamma, MAX_SCALE), f"learner.gamma must be positive and at most {MAX_SCALE:.0f}"),
         (lc.log_every >= 1, "learner.log_every must be at least 1"),
         (1 <= lc.log_length <= MAX_LOG_LENGTH, f"learner.log_length must be in [1, {MAX_LOG_LENGTH}]"),
         (_positive(tc.goal_radius), "task.goal_radius must be positive and finite"),
-        (math.isfinite(tc.start_distance) and tc.start_distance > tc.goal_radius,
-         "task.start_distance must be finite and exceed task.goal_radius"),
+        (tc.goal_radius < tc.start_distance <= MAX_DISTANCE,
+         f"task.start_distance must exceed task.goal_radius and be at most {MAX_DISTANCE:.0f}"),
         (1 <= tc.max_steps <= MAX_STEPS, f"task.max_steps must be in [1, {MAX_STEPS}]"),
         (_positive(tc.control_period), "task.control_period must be positive and finite"),
         (math.isfinite(tc.speed) and tc.speed < 0, "task.speed must be negative and finite (in/s: the rig backs)"),
         (0 < tc.steering_angle_deg < 90, "task.steering_angle_deg must be in (0, 90)"),
-        (kc.substeps >= 1, "kinematic.substeps must be at least 1"),
+        (1 <= kc.substeps <= MAX_SUBSTEPS, f"kinematic.substeps must be in [1, {MAX_SUBSTEPS}]"),
         (_positive(kc.wheelbase) and _positive(kc.trailer_length), "kinematic lengths must be positive and finite"),
     ]
     for name in ("sigma", "alpha", "input_neighborhood", "output_neighborhood", "beta"):
@@ -245,6 +257,8 @@ def validate(config: Config) -> None:
         checks.append((sched.tau > 0, f"learner.{name}.tau must be positive"))
         checks.append((0 <= sched.start < math.inf and 0 <= sched.end < math.inf,
                        f"learner.{name} must be non-negative and finite"))
+    checks.append((lc.sigma.start <= MAX_SCALE and lc.sigma.end <= MAX_SCALE,
+                   f"learner.sigma must be at most {MAX_SCALE:.0f}"))
     for name in ("alpha", "beta"):  # a rate past 1 overshoots: beta mixes, alpha moves weights past the input
         sched = getattr(lc, name)
         checks.append((sched.start <= 1 and sched.end <= 1, f"learner.{name} must be in [0, 1]"))

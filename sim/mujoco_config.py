@@ -58,15 +58,23 @@ class MujocoConfig:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
 
 
+MIN_TIMESTEP = 1e-6
+"""The shortest physics timestep, s (50,000 physics steps per default control period)."""
+MAX_SETTLE_TIME = 60.0
+"""The longest settle at a reset, s."""
+MAX_LATENCY_PERIODS = 1000
+"""The longest sensor latency, control periods (50 s at the default period)."""
+
+
 def problems(config: MujocoConfig) -> list[str]:
     """What is wrong with ``config``, one message per problem (none: empty)."""
     out = []
-    if not (config.timestep > 0 and math.isfinite(config.timestep)):
-        out.append(f"mujoco.timestep must be positive, got {config.timestep}")
+    if not (MIN_TIMESTEP <= config.timestep and math.isfinite(config.timestep)):
+        out.append(f"mujoco.timestep must be at least {MIN_TIMESTEP:g} s and finite, got {config.timestep}")
     if not config.slew_rate_deg_s > 0:
         out.append(f"mujoco.slew_rate_deg_s must be positive, got {config.slew_rate_deg_s}")
-    if not config.settle_time >= 0:
-        out.append(f"mujoco.settle_time must be non-negative, got {config.settle_time}")
+    if not 0 <= config.settle_time <= MAX_SETTLE_TIME:
+        out.append(f"mujoco.settle_time must be in [0, {MAX_SETTLE_TIME:g}] s, got {config.settle_time}")
     n = config.noise
     for name in ("hitch_std_deg", "goal_std_deg"):
         value = getattr(n, name)
@@ -75,10 +83,10 @@ def problems(config: MujocoConfig) -> list[str]:
     if not 0 <= n.bits <= 24:
         out.append(f"mujoco.noise.bits must be in [0, 24], got {n.bits}")
     for name in ("hitch_range_deg", "goal_range_deg"):
-        if not getattr(n, name) > 0:
-            out.append(f"mujoco.noise.{name} must be positive, got {getattr(n, name)}")
-    if n.latency_periods < 0:
-        out.append(f"mujoco.noise.latency_periods must be non-negative, got {n.latency_periods}")
+        if not (getattr(n, name) > 0 and math.isfinite(getattr(n, name))):
+            out.append(f"mujoco.noise.{name} must be positive and finite, got {getattr(n, name)}")
+    if not 0 <= n.latency_periods <= MAX_LATENCY_PERIODS:
+        out.append(f"mujoco.noise.latency_periods must be in [0, {MAX_LATENCY_PERIODS}], got {n.latency_periods}")
     if n.seed < 0:
         out.append(f"mujoco.noise.seed must be non-negative, got {n.seed}")
     return out
