@@ -16,6 +16,7 @@ import json
 import multiprocessing
 import os
 import re
+import signal
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
@@ -137,6 +138,13 @@ def run_cells(
                                    np.concatenate([l for _, l in ordered])))
 
 
+def _ignore_ctrl_c() -> None:
+    """In a worker: Ctrl-C reaches the whole process group, and the sweep
+    stops its workers itself, so a worker's own traceback would be noise."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked while it was forked
+
+
 class _pool:
     """``imap_unordered`` over a fork pool, or in-process for one worker."""
 
@@ -147,7 +155,14 @@ class _pool:
     def __enter__(self) -> Callable[[list], Iterator]:
         if self.workers <= 1:
             return lambda jobs: map(_job, jobs)
-        self.pool = multiprocessing.get_context("fork").Pool(self.workers)
+        # Blocked while the workers are forked, so that none takes a Ctrl-C
+        # before its initializer ignores it; one that came meanwhile then
+        # reaches this process.
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            self.pool = multiprocessing.get_context("fork").Pool(self.workers, initializer=_ignore_ctrl_c)
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         return lambda jobs: self.pool.imap_unordered(_job, jobs)
 
     def __exit__(self, *exc: object) -> None:
