@@ -283,10 +283,11 @@ class Recorder:
         from_child, to_parent = os.pipe()
         _widen(to_child)
         self._writer = subprocess.Popen(
-            [sys.executable, "-c", f"from icarl.recording_process import main; main({from_parent}, {to_parent})"],
+            [sys.executable, "-c", "from icarl.recording_process import main; "
+             f"main({from_parent}, {to_parent}, capture_log={'RUST_LOG' not in os.environ})"],
             pass_fds=(from_parent, to_parent), stdin=subprocess.DEVNULL,
             # one thread is all the writer's numpy needs (idle BLAS threads would spin on the
-            # run's cores); the SDK's own warnings would repeat the one line the run reports
+            # run's cores); the SDK's own errors would repeat the one line the run reports
             env={"RUST_LOG": "error", **os.environ, "OPENBLAS_NUM_THREADS": "1"},
         )
         os.close(from_parent)

@@ -12,11 +12,16 @@ goes straight on. This module imports nothing heavy, for that reason.
 from __future__ import annotations
 
 import gc
+import os
 import pickle
 import queue
+import re
 import signal
+import sys
+import tempfile
 import threading
 from multiprocessing.connection import Connection
+from typing import BinaryIO
 
 
 class Inbox:
@@ -44,11 +49,64 @@ class Inbox:
         return pickle.loads(data)
 
 
-def main(read_fd: int, write_fd: int) -> None:
+def capture_native_log() -> BinaryIO:
+    """Send what Rerun's native logger writes (to file descriptor 2) to a
+    temporary file, and keep ``sys.stderr``, where the writer's own one-line
+    warnings go, on the real standard error. A failing file sink logs an
+    error every flush after the first (a full disk made some forty lines);
+    the run reports the first one's cause on its one line instead."""
+    log = tempfile.TemporaryFile()
+    sys.stderr.flush()
+    sys.stderr = open(os.dup(2), "w", buffering=1, encoding="utf-8", errors="replace")
+    os.dup2(log.fileno(), 2)
+    return log
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+_NATIVE_ERROR = re.compile(r"\bERROR\s+[\w:]+:\s+(.*)")
+
+
+def first_native_error(log: BinaryIO) -> str:
+    """The message of the first error in the native log (``""`` if none)."""
+    log.seek(0)
+    for line in log.read().decode("utf-8", errors="replace").splitlines():
+        match = _NATIVE_ERROR.search(_ANSI.sub("", line))
+        if match:
+            return match.group(1).strip()
+    return ""
+
+
+SYNC_POLL_S = 1.0
+"""How long one wait for the file lasts before the native log is checked."""
+
+
+def sync(writer, native_log: BinaryIO | None) -> None:
+    """Flush the writer and wait until the file holds everything sent. Rerun
+    reports a file sink that died meanwhile (a full disk) only in its native
+    log, while the flush waits on; so it is waited for a second at a time and
+    given up once that log has an error (without the log, after the writer's
+    ``CLOSE_TIMEOUT_S``)."""
+    from icarl.recording_writer import CLOSE_TIMEOUT_S
+
+    waited = 0.0
+    while True:
+        try:
+            writer.flush(wait=True, timeout_s=SYNC_POLL_S)
+            return
+        except Exception:
+            waited += SYNC_POLL_S
+            if (native_log is not None and first_native_error(native_log)) or waited >= CLOSE_TIMEOUT_S:
+                raise
+
+
+def main(read_fd: int, write_fd: int, capture_log: bool = True) -> None:
     """Read the setup, then log each message, flush after each trial, and
-    close the file on ``close`` or when the run's process is gone (EOF)."""
+    close the file on ``close`` or when the run's process is gone (EOF).
+    ``capture_log``: see :func:`capture_native_log` (off when the user has
+    set ``RUST_LOG``, and so asked to see that log)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's to handle; we finish the file
     inbox = Inbox(read_fd)
+    native_log = capture_native_log() if capture_log else None
     replies = Connection(write_fd, readable=False)
     try:
         from icarl.recording_writer import Writer  # the heavy import, once the inbox is reading
@@ -70,17 +128,28 @@ def main(read_fd: int, write_fd: int) -> None:
                 # moments without the writer stalling on every trial (sync waits)
                 writer.flush(wait=False)
             elif kind == "sync":
-                writer.flush(wait=True)
+                sync(writer, native_log)
                 replies.send(("synced", ""))
             elif kind == "world":
                 writer.world(*message[1:])
             elif kind == "learner":
                 writer.learner(*message[1:])
+        sync(writer, native_log)
         writer.close()
+        if native_log is not None and first_native_error(native_log):  # and yet the file was written
+            print(f"icarl: warning: the recording's writer reported: {first_native_error(native_log)}",
+                  file=sys.stderr)
     except Exception as err:  # reported by the run, on one line
         try:
             detail = str(err).splitlines()[0] if str(err) else ""  # Rerun's messages can run to several lines
-            replies.send(("error", f"{type(err).__name__}: {detail}"))
+            # the native log's first error is the cause; what the SDK raised
+            # after it ("Flush timed out") says less
+            cause = first_native_error(native_log) if native_log is not None else ""
+            replies.send(("error", cause or f"{type(err).__name__}: {detail}"))
         except (BrokenPipeError, OSError):
             pass
-        raise SystemExit(1) from None
+        # Not SystemExit: at the interpreter's exit Rerun disconnects the
+        # recording, which hangs once its file sink has died. The file has
+        # failed; there is nothing left to save.
+        sys.stderr.flush()
+        os._exit(1)

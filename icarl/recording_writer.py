@@ -134,6 +134,11 @@ def sim_time_column(steps: np.ndarray, control_period: float) -> rr.TimeColumn:
     return rr.TimeColumn("sim_time", duration=nanoseconds.astype("timedelta64[ns]"))
 
 
+CLOSE_TIMEOUT_S = 120.0
+"""The longest wait for the file to take what was sent: Rerun's flush would
+wait for ever if its file-writer thread died meanwhile (a full disk)."""
+
+
 @dataclass(frozen=True)
 class WriterSetup:
     """What the writer process needs: plain values only (it is pickled)."""
@@ -295,14 +300,15 @@ class Writer:
         chunks together (sending each on its own cost several times more)."""
         self._pending.append(rr.chunk.Chunk.from_columns(entity, index, columns))
 
-    def flush(self, wait: bool) -> None:
+    def flush(self, wait: bool, timeout_s: float = CLOSE_TIMEOUT_S) -> None:
         """Send what was logged since the last flush and flush the file:
-        waiting until it is written, or only starting that."""
+        waiting until it is written (an error after ``timeout_s``), or only
+        starting that."""
         if self._pending:
             self.stream.send_chunks(self._pending)
             self._pending = []
         if wait:
-            self.stream.flush()
+            self.stream.flush(timeout_sec=timeout_s)
         else:
             self.stream.flush(timeout_sec=0)
 

@@ -547,6 +547,28 @@ def test_a_failing_writer_is_reported_once_with_its_cause(tmp_path: Path) -> Non
     assert f"recording {rrd}:" in done.stderr and "No space left on device" in done.stderr
 
 
+def test_a_disk_that_fills_mid_recording_is_one_line_with_its_cause(tmp_path: Path) -> None:
+    """The file fills up part-way (a file-size limit: writes past 1 MB fail
+    with EFBIG, as on a full disk with ENOSPC): Rerun's file sink logs an
+    error on every later flush; the run says one line, with the first
+    error's cause, and keeps its trials."""
+    import resource
+
+    def file_size_limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (1_000_000, 1_000_000))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a failed write, not a killed process
+
+    rrd = tmp_path / "run.rrd"
+    env = {key: value for key, value in os.environ.items() if key != "RUST_LOG"}
+    done = subprocess.run([sys.executable, "-m", "icarl.cli", "train", "--trials", "200", "--no-progress",
+                           "--out", str(tmp_path / "run"), "--record", str(rrd)],
+                          capture_output=True, text=True, timeout=300, preexec_fn=file_size_limit, env=env)
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and "ERROR" not in done.stderr, done.stderr
+    assert f"recording {rrd}:" in done.stderr and "File too large" in done.stderr, done.stderr
+    assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] > 0
+
+
 def _writer_pid() -> int:
     """The pid of this process's one recording writer."""
     children = [pid for task in Path(f"/proc/{os.getpid()}/task").iterdir()
