@@ -55,6 +55,9 @@ DIRECTIONS = {"backing": -1.0, "forward": 1.0}
 JACKKNIFE_DEG = 90.0
 ALTERNATE_EVERY = 10
 """Periods between switches of the alternating sequence (0.5 s)."""
+MAX_DURATION_S = 3600.0
+"""The longest open-loop comparison: an hour of rig time (72,000 periods at
+the default 0.05 s; 1e9 s asked for 149 GiB)."""
 
 
 @dataclass
@@ -255,8 +258,8 @@ def validate(args: FidelityArgs) -> None:
         raise UserError(f"--trials must be non-negative, got {args.trials}")
     if args.train_trials < 1:
         raise UserError(f"--train-trials must be at least 1, got {args.train_trials}")
-    if not (args.duration > 0 and math.isfinite(args.duration)):
-        raise UserError(f"--duration must be positive and finite, got {args.duration}")
+    if not 0 < args.duration <= MAX_DURATION_S:
+        raise UserError(f"--duration must be positive and at most {MAX_DURATION_S:.0f} s, got {args.duration}")
     if not (args.hitch_tol > 0 and args.position_tol > 0):
         raise UserError("--hitch-tol and --position-tol must be positive")
     if args.record is not None:

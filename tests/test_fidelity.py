@@ -81,8 +81,10 @@ def test_closed_loop_success_rates_agree_within_10_points(report):
 
 
 @pytest.mark.parametrize("flags,message", [
-    (["--duration", "0"], "--duration must be positive and finite, got 0.0"),
-    (["--duration", "inf"], "--duration must be positive and finite, got inf"),
+    (["--duration", "0"], "--duration must be positive and at most 3600 s, got 0.0"),
+    (["--duration", "inf"], "--duration must be positive and at most 3600 s, got inf"),
+    (["--duration", "1e9"], "--duration must be positive and at most 3600 s, got 1000000000.0"),
+    (["--duration", "nan"], "--duration must be positive and at most 3600 s, got nan"),
     (["--trials", "-1"], "--trials must be non-negative, got -1"),
     (["--train-trials", "0"], "--train-trials must be at least 1, got 0"),
     (["--seed", "-2"], "--seed must be non-negative, got -2"),
