@@ -36,17 +36,22 @@ import numpy as np
 
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import atomic_path, check_output_file, ensure_writable_dir
+from icarl.io import atomic_path, check_output_file, ensure_writable_dir, read_json_object
 from icarl.learner import Learner
 from icarl.outline import BodyGeometry, outlines
 from icarl.rigs import make_rig
 from icarl.robot import Observation, Outcome, Pose
 from icarl.run import check_seed
-from icarl.task import Task
+from icarl.task import CASES, Task
 from icarl.trial import TrialResult, run_trial
 
 HOLD_SECONDS = 0.5
 """How long each episode's last frame is held."""
+MAX_FPS = 1000.0
+"""The highest --fps (the MP4 writer refuses a frame rate past 65535)."""
+MAX_SIDE = 4096
+"""The largest --width and --height, pixels (the MP4 writer takes 4096 x
+4096, and not 8192 x 8192)."""
 
 _BG = (250, 250, 250)  # BGR
 _GRID = (225, 225, 225)
@@ -108,13 +113,20 @@ def load_run(run: Path) -> tuple[Learner, dict]:
         learner = Learner.load(state)
     except ValueError as err:
         raise UserError(str(err)) from None
+    path = run / "summary.json"
+    if not path.exists():
+        raise UserError(f"{run} has no summary.json: the run did not finish")
     try:
-        summary = json.loads((run / "summary.json").read_text())
-        case, rig = int(summary["case"]), str(summary["rig"])
-    except FileNotFoundError:
-        raise UserError(f"{run} has no summary.json: the run did not finish") from None
-    except (ValueError, KeyError, TypeError) as err:
-        raise UserError(f"{run / 'summary.json'} is not a run summary: {err}") from None
+        summary = read_json_object(path)
+        case, rig = summary["case"], summary["rig"]
+        if case not in CASES or isinstance(case, bool):
+            raise ValueError(f"its case is {json.dumps(case)}, not 1 or 2")
+        if not isinstance(rig, str):
+            raise ValueError(f"its rig is {json.dumps(rig)}, not a rig name")
+    except KeyError as err:
+        raise UserError(f"{path} is not a run summary: it has no {err}") from None
+    except ValueError as err:
+        raise UserError(f"{path} is not a run summary: {err}") from None
     return learner, {"case": case, "rig": rig}
 
 
@@ -133,11 +145,12 @@ def validate(args: RenderArgs) -> None:
     --out stops the command before the episodes are run, not after."""
     if args.episodes < 1:
         raise UserError(f"--episodes must be at least 1, got {args.episodes}")
-    if not 0 < args.fps < math.inf:
-        raise UserError(f"--fps must be positive and finite, got {args.fps}")
+    if not 0 < args.fps <= MAX_FPS:
+        raise UserError(f"--fps must be positive and at most {MAX_FPS:.0f}, got {args.fps}")
     check_seed(args.seed)
-    if args.width < 16 or args.height < 16 or args.width % 2 or args.height % 2:
-        raise UserError(f"--width and --height must be even and at least 16, got {args.width}x{args.height}")
+    if not (16 <= args.width <= MAX_SIDE and 16 <= args.height <= MAX_SIDE) or args.width % 2 or args.height % 2:
+        raise UserError(f"--width and --height must be even and in [16, {MAX_SIDE}], "
+                        f"got {args.width}x{args.height}")
     check_run_dir(args.run)  # before --out, whose default lies inside it
     out = args.out_path()
     check_output_file(out, "--out", str(out / "episodes.mp4"))
@@ -234,7 +247,8 @@ def render(args: RenderArgs) -> list[TrialResult]:
         writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), args.fps, (args.width, args.height))
         try:
             if not writer.isOpened():
-                raise UserError(f"OpenCV cannot write an MP4 video to {out}")
+                raise UserError(f"OpenCV cannot write an MP4 video ({args.width}x{args.height} at {args.fps:g} fps) "
+                                f"to {out}")
             with rig:
                 for k in range(args.episodes):
                     path: list[tuple[float, float]] = []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from pathlib import Path
@@ -157,10 +158,29 @@ def test_a_damaged_learner_state_is_the_promised_one_line_error(run_dir: Path, t
 
 @pytest.mark.parametrize("flags,message", [
     (["--seed", "-1"], "--seed must be non-negative, got -1"),
-    (["--fps", "inf"], "--fps must be positive and finite, got inf"),  # would never end
-    (["--fps", "0"], "--fps must be positive and finite, got 0.0"),
+    (["--fps", "inf"], "--fps must be positive and at most 1000, got inf"),  # would never end
+    (["--fps", "0"], "--fps must be positive and at most 1000, got 0.0"),
+    (["--fps", "1e9"], "--fps must be positive and at most 1000, got 1000000000.0"),  # the MP4 writer refuses it
+    (["--width", "100000", "--height", "100000"], "--width and --height must be even and in [16, 4096]"),
+    (["--width", "15"], "--width and --height must be even and in [16, 4096], got 15x480"),
 ])
 def test_bad_flags_are_one_line_errors(run_dir: Path, tmp_path: Path, capsys, flags, message) -> None:
     err = one_line_error(capsys, ["render", str(run_dir), "--out", str(tmp_path / "ep.mp4"), *flags])
     assert message in err
     assert not (tmp_path / "ep.mp4").exists()
+
+
+@pytest.mark.parametrize("edit,problem", [
+    (lambda summary: summary.update(case=7), "its case is 7, not 1 or 2"),
+    (lambda summary: summary.update(case=None), "its case is null, not 1 or 2"),
+    (lambda summary: summary.pop("rig"), "it has no 'rig'"),
+    (lambda summary: summary.update(rig=3), "its rig is 3, not a rig name"),
+])
+def test_a_summary_that_is_not_a_run_summary_is_named(run_dir: Path, tmp_path: Path, capsys, edit, problem) -> None:
+    run = tmp_path / "run"
+    shutil.copytree(run_dir, run, ignore=shutil.ignore_patterns("*.mp4"))
+    summary = json.loads((run / "summary.json").read_text())
+    edit(summary)
+    (run / "summary.json").write_text(json.dumps(summary))
+    err = one_line_error(capsys, ["render", str(run)])
+    assert err == f"icarl render: error: {run / 'summary.json'} is not a run summary: {problem}\n"
