@@ -97,12 +97,16 @@ def parse_rig_name(name: str) -> tuple[str, SerialOptions]:
         except ValueError:
             raise UserError(f"serial option {key} must be a number, got {values[-1]!r}") from None
         if kind is bool:
+            if value not in (0, 1):
+                raise UserError(f"serial option {key} must be 0 or 1, got {values[-1]!r}")
             value = bool(value)
         setattr(options, key, value)
     if not (0 < options.timeout < math.inf and 0 < options.reset_timeout < math.inf):
         raise UserError("serial timeouts must be positive and finite")
     if options.retries < 0 or options.abort_limit < 1:
         raise UserError("serial retries must be >= 0 and abort_limit >= 1")
+    if options.baud < 1:
+        raise UserError(f"serial option baud must be positive, got {options.baud}")
     return port, options
 
 

@@ -155,6 +155,11 @@ def test_missing_busy_and_wrong_version_devices():
         parse_rig_name("serial:/dev/ttyUSB0?speed=9")
     assert parse_rig_name("serial:/dev/ttyUSB0?timeout=0.1&retries=5") == \
         ("/dev/ttyUSB0", SerialOptions(timeout=0.1, retries=5))
+    assert parse_rig_name("serial:/dev/ttyUSB0?self_position=1")[1].self_position is True
+    with pytest.raises(UserError, match="serial option self_position must be 0 or 1, got '2'"):
+        parse_rig_name("serial:/dev/ttyUSB0?self_position=2")
+    with pytest.raises(UserError, match="serial option baud must be positive, got 0"):
+        parse_rig_name("serial:/dev/ttyUSB0?baud=0")
 
 
 def _crc_from_the_document(data: bytes) -> int:
