@@ -13,7 +13,9 @@ model file, by its contents, is an error, not reused; so is a summary that
 cannot be read). Then the success rate is averaged over each block of 10
 trials and over the runs, and per block a two-tailed two-sample t test
 (Student's, equal variances, ``scipy.stats.ttest_ind``; significant at
-p < 0.05) compares the systems.
+p < 0.05) compares the systems; where each system's block is the same in
+every run, and the two differ, the difference is certain (p = 0) and ``t``,
+infinite, is written as null.
 
 Writes ``OUT/robot_analog.json`` and ``OUT/robot_analog.png``.
 """
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -99,8 +102,13 @@ def block_stats(successes: dict[str, np.ndarray], block: int, alpha: float) -> d
     for j in range(a.shape[1]):
         if np.ptp(np.concatenate([a[:, j], b[:, j]])) == 0:
             t, p = 0.0, 1.0  # identical constant blocks: no difference to test
+        elif np.ptp(a[:, j]) == 0 and np.ptp(b[:, j]) == 0:
+            # two different constants: certain, but t is infinite, which JSON cannot hold
+            t, p = None, 0.0
         else:
-            res = stats.ttest_ind(a[:, j], b[:, j])
+            with warnings.catch_warnings():  # scipy's "precision loss" for nearly constant blocks: t is still right
+                warnings.simplefilter("ignore", RuntimeWarning)
+                res = stats.ttest_ind(a[:, j], b[:, j])
             t, p = float(res.statistic), float(res.pvalue)
             if math.isnan(p):
                 t, p = 0.0, 1.0
@@ -187,7 +195,11 @@ def run_command(args: AnalogArgs) -> int:
     report = robot_analog(args)
     for r in report["blocks"]:
         mark = "*" if r["significant"] else " "
+        if r["t"] is not None:
+            t = f"{r['t']:+6.2f}"
+        else:  # t = (baseline - indexed) / 0
+            t = "  -inf" if r["baseline_mean"] < r["indexed_mean"] else "  +inf"
         print(f"trials {r['trials'][0]:4d}-{r['trials'][1]:4d}: baseline {r['baseline_mean']:.2f}  "
-              f"indexed {r['indexed_mean']:.2f}  t {r['t']:+6.2f}  p {r['p']:.3f} {mark}")
+              f"indexed {r['indexed_mean']:.2f}  t {t}  p {r['p']:.3f} {mark}")
     print(f"report written to {Path(args.out) / 'robot_analog.json'}")
     return 0

@@ -29,6 +29,18 @@ def test_block_stats_is_the_two_sample_t_test():
     assert all(row["significant"] for row in out["blocks"])  # 0.3 vs 0.8 over 7 runs
     same = block_stats({"baseline": np.ones((3, 10)), "indexed": np.ones((3, 10))}, 10, 0.05)
     assert same["blocks"][0]["p"] == 1.0 and not same["blocks"][0]["significant"]
+    apart = block_stats({"baseline": np.zeros((3, 10)), "indexed": np.ones((3, 10))}, 10, 0.05)["blocks"][0]
+    assert apart["t"] is None and apart["p"] == 0.0 and apart["significant"]  # JSON holds no infinity
+
+
+def test_nearly_constant_blocks_give_scipys_t_without_its_warning(recwarn):
+    base = np.zeros((3, 10))
+    base[:, :1] = 1.0  # every run's block mean is 0.1: constant, but not exactly representable
+    idx = np.ones((3, 10))
+    idx[0, 0] = 0.0
+    row = block_stats({"baseline": base, "indexed": idx}, 10, 0.05)["blocks"][0]
+    assert row["significant"] and row["t"] < 0
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
 
 
 def test_short_experiment_runs_and_resumes(tmp_path):
