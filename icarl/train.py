@@ -350,6 +350,8 @@ def read_finished_run(out: Path, identity: dict) -> dict | None:
     no finished run. A :class:`UserError` if its ``summary.json`` cannot be
     read or is of another experiment: replacing it is the user's call."""
     path = out / "summary.json"
+    if path.exists() and not path.is_file():  # found now, not once the run is done and cannot write it
+        raise UserError(f"{path} is not a file: remove it, or give another --out")
     if not path.is_file():
         return None
     try:

@@ -221,3 +221,12 @@ def test_output_into_a_closed_pipe_stops_quietly():
     err = proc.stderr.read()
     assert proc.wait(timeout=120) == 1
     assert err == ""
+
+
+def test_a_summary_path_that_is_a_folder_is_refused_before_the_run(tmp_path, capsys):
+    out = tmp_path / "run"
+    (out / "summary.json").mkdir(parents=True)
+    assert main(["train", "--trials", "3", "--no-progress", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"icarl train: error: {out / 'summary.json'} is not a file: remove it, or give another --out\n"
+    assert not (out / "checkpoint.json").exists()  # refused before any trial
