@@ -631,6 +631,17 @@ def test_a_writer_that_fails_at_the_end_keeps_every_trial(tmp_path: Path, monkey
     assert not (tmp_path / "run" / "summary.json").exists()
 
 
+def _resume_default_run(rrd: Path, resume: Resume) -> None:
+    """Open and close a writer of the default run's recording at ``rrd``
+    that resumes as ``resume`` says, with nothing logged."""
+    config = Task.for_case(1).config
+    Writer(WriterSetup(
+        path=str(rrd), application_id=APPLICATION_ID, recording_id="train-indexed-size8-case1-seed0-kinematic",
+        labels=("rig",), geometry=BodyGeometry(), goal_radius=config.goal_radius,
+        control_period=config.control_period, start_distance=config.start_distance, learner=None,
+        response_pixels=RESPONSE_PIXELS, resume=resume)).close()
+
+
 def test_a_resume_names_the_trials_the_earlier_recording_lacks(tmp_path: Path, capsys) -> None:
     """An earlier recording with fewer trials than the checkpoint (its writer
     stopped first): the carried-over recording says which it lacks."""
@@ -638,14 +649,8 @@ def test_a_resume_names_the_trials_the_earlier_recording_lacks(tmp_path: Path, c
     train(TrainArgs(trials=10, out=tmp_path / "run", record=rrd, progress=False))
     previous = Resume.aside(rrd)
     rrd.replace(previous)
-    config = Task.for_case(1).config
     capsys.readouterr()
-    writer = Writer(WriterSetup(
-        path=str(rrd), application_id=APPLICATION_ID, recording_id="train-indexed-size8-case1-seed0-kinematic",
-        labels=("rig",), geometry=BodyGeometry(), goal_radius=config.goal_radius,
-        control_period=config.control_period, start_distance=config.start_distance, learner=None,
-        response_pixels=RESPONSE_PIXELS, resume=Resume(str(previous), (0,) * 15, (1,) * 15)))
-    writer.close()
+    _resume_default_run(rrd, Resume(str(previous), (0,) * 15, (1,) * 15))
     assert "lacks 5 of the 15 trials resumed (trials 10-14)" in capsys.readouterr().err
     assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(10))
     assert not previous.exists()
@@ -743,14 +748,8 @@ def test_an_earlier_recording_damaged_inside_is_carried_up_to_the_damage(tmp_pat
     data[middle:middle + 64] = b"\xff" * 64
     previous.write_bytes(bytes(data))
     rrd.unlink()
-    config = Task.for_case(1).config
     capsys.readouterr()
-    writer = Writer(WriterSetup(
-        path=str(rrd), application_id=APPLICATION_ID, recording_id="train-indexed-size8-case1-seed0-kinematic",
-        labels=("rig",), geometry=BodyGeometry(), goal_radius=config.goal_radius,
-        control_period=config.control_period, start_distance=config.start_distance, learner=None,
-        response_pixels=RESPONSE_PIXELS, resume=Resume(str(previous), (0,) * 10, (1,) * 10)))
-    writer.close()
+    _resume_default_run(rrd, Resume(str(previous), (0,) * 10, (1,) * 10))
     err = capsys.readouterr().err
     assert "cannot carry all of the earlier recording over" in err and "every trial from 10" in err
     held = sorted({row["trial"] for row in read_entity(rrd, "/scalars/success")})
