@@ -38,8 +38,9 @@ def write_json(path: str | Path, data: Any) -> None:
         tmp.write_text(json.dumps(data, indent=2) + "\n")
 
 
-def read_npz(path: str | Path, names: Iterable[str]) -> dict[str, np.ndarray]:
-    """The arrays ``names`` of the ``.npz`` file at ``path``. Raises
+def read_npz(path: str | Path, names: Iterable[str], optional: Iterable[str] = ()) -> dict[str, np.ndarray]:
+    """The arrays ``names`` of the ``.npz`` file at ``path``, and those of
+    ``optional`` that it has. Raises
     ``FileNotFoundError`` if there is no file, and ``ValueError`` saying what
     is wrong (empty, not a valid .npz file, an array missing) otherwise:
     numpy's own message for a file that is not a zip archive advises
@@ -55,7 +56,7 @@ def read_npz(path: str | Path, names: Iterable[str]) -> dict[str, np.ndarray]:
             missing = [name for name in names if name not in data.files]
             if missing:
                 raise ValueError(f"it has no array {missing[0]!r}")
-            return {name: data[name] for name in names}
+            return {name: data[name] for name in (*names, *optional) if name in data.files}
     except FileNotFoundError:
         raise
     except ValueError as err:

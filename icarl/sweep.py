@@ -68,6 +68,13 @@ class Settings:
                            "numerics": self.numerics}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
+    def earlier_cell_key(self, system: str) -> str:
+        """What cell files before :meth:`cell_key` carried (``config_hash``):
+        a hash of the config alone. Their seed and numerics version are
+        those of the ``sweep.json`` beside them, which is checked."""
+        text = json.dumps(self.configs[system].to_dict(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
 
 @dataclass
 class CellResult:
@@ -265,20 +272,28 @@ class SweepStore:
             if settings is None:
                 raise UserError(f"{self.root} has no sweep.json to say which sweep {path} belongs to")
         try:
-            arrays = read_npz(path, ("successes", "lengths", "cell_key"))
+            arrays = read_npz(path, ("successes", "lengths"), optional=("cell_key", "config_hash"))
             successes, lengths = arrays["successes"], arrays["lengths"]
             if successes.ndim != 2 or successes.shape != lengths.shape:
                 raise ValueError(f"successes {successes.shape} and lengths {lengths.shape} "
                                  "are not one (runs, trials) table")
+            if "cell_key" not in arrays and "config_hash" not in arrays:
+                raise ValueError("it has no array 'cell_key'")
         except (OSError, ValueError) as err:
             raise UserError(f"corrupt cell file {path} ({err}); delete it and rerun the sweep to recompute "
                             "that cell") from None
+        if cell.system not in settings.configs:
+            raise UserError(f"{self.root / 'sweep.json'} holds no {cell.system} config to check cell file {path} "
+                            f"against: rerun the sweep with {cell.system} among --systems, or delete the cell")
         other = None
         if successes.shape != (settings.runs, settings.trials):
             other = (f"{successes.shape[0]} runs of {successes.shape[1]} trials, not "
                      f"{settings.runs} of {settings.trials}")
-        elif cell.system not in settings.configs or str(arrays["cell_key"]) != settings.cell_key(cell.system):
-            other = "another config, seed or numerics version"
+        elif "cell_key" in arrays:
+            if str(arrays["cell_key"]) != settings.cell_key(cell.system):
+                other = "another config, seed or numerics version"
+        elif str(arrays["config_hash"]) != settings.earlier_cell_key(cell.system):  # made by an earlier version
+            other = "another config"
         if other is not None:
             raise UserError(f"cell file {path} is of another sweep ({other}): delete it and rerun the sweep "
                             "to recompute that cell, rather than mix sweeps")
@@ -322,8 +337,9 @@ def sweep(
     cells = list(cells)
     # The finished cells are read first, so that a damaged one, or one of
     # another sweep, stops the sweep before any work or a new sweep.json
-    store.check(settings)
-    results = {c: store.load(c, settings) for c in cells if store.has(c)}
+    merged = store.check(settings)
+    stored = {c: store.load(c, merged) for c in store.stored_cells()}  # every one: the report reads them all
+    results = {c: stored[c] for c in cells if c in stored}
     store.prepare(settings)
     missing = [c for c in cells if c not in results]
 

@@ -228,6 +228,40 @@ def test_a_cell_of_another_sweep_is_refused_not_mixed(tiny_sweep, tmp_path):
     assert not (out / "sweep.json").exists()  # nor claimed for the refused sweep
 
 
+def test_a_cell_made_by_an_earlier_version_is_still_read(tiny_sweep, tmp_path):
+    """Cells before the cell key carried a hash of the config alone
+    (``config_hash``); their seed and numerics are sweep.json's."""
+    out = copy_of(tiny_sweep, tmp_path)
+    victim = out / "cells" / "case1-baseline-size02.npz"
+    with np.load(victim) as cell:
+        successes, lengths = cell["successes"], cell["lengths"]
+    settings = SweepStore(out).load_settings()
+    before = (out / "results.csv").read_text()
+    np.savez_compressed(victim, successes=successes, lengths=lengths,
+                        config_hash=np.array(settings.earlier_cell_key("baseline")))
+    assert icarl("reproduce", "--from", str(out)).returncode == 0
+    assert icarl("reproduce", *TINY, "--out", str(out), "--no-progress").returncode == 0
+    assert (out / "results.csv").read_text() == before
+    np.savez_compressed(victim, successes=successes, lengths=lengths, config_hash=np.array("0123456789abcdef"))
+    err = one_line_error(icarl("reproduce", "--from", str(out)))
+    assert f"cell file {victim} is of another sweep (another config)" in err
+
+
+def test_a_cell_whose_system_sweep_json_lost_is_named_before_any_work(tmp_path):
+    """sweep.json lost, then rewritten by a sweep of fewer systems: the
+    other system's cells cannot be checked, and the sweep says so first."""
+    out = tmp_path / "sweep"
+    both = [*TINY[:2], "--systems", "baseline,indexed", *TINY[4:]]
+    assert main(["reproduce", *both, "--out", str(out), "--no-progress"]) == 0
+    (out / "sweep.json").unlink()
+    (out / "cells" / "case1-baseline-size02.npz").unlink()
+    err = one_line_error(icarl("reproduce", *TINY, "--out", str(out), "--no-progress"))
+    assert (f"{out / 'sweep.json'} holds no indexed config to check cell file "
+            f"{out / 'cells' / 'case1-indexed-size02.npz'} against") in err
+    assert not (out / "cells" / "case1-baseline-size02.npz").exists()  # nothing computed
+    assert main(["reproduce", *both, "--out", str(out), "--no-progress"]) == 0  # with it, it is checked
+
+
 def test_a_damaged_cell_stops_a_resumed_sweep_before_it_computes(tiny_sweep, tmp_path):
     out = copy_of(tiny_sweep, tmp_path)
     (out / "cells" / "case1-baseline-size02.npz").write_bytes(b"")
