@@ -51,11 +51,15 @@ class Inbox:
 
 def capture_native_log() -> BinaryIO:
     """Send what Rerun's native logger writes (to file descriptor 2) to a
-    temporary file, and keep ``sys.stderr``, where the writer's own one-line
+    file in memory, and keep ``sys.stderr``, where the writer's own one-line
     warnings go, on the real standard error. A failing file sink logs an
     error every flush after the first (a full disk made some forty lines);
-    the run reports the first one's cause on its one line instead."""
-    log = tempfile.TemporaryFile()
+    the run reports the first one's cause on its one line instead. In memory,
+    since the disk may be the one that is full."""
+    try:
+        log = os.fdopen(os.memfd_create("icarl-rerun-log"), "w+b")
+    except (AttributeError, OSError):  # no memfd (not Linux): a temporary file
+        log = tempfile.TemporaryFile()
     sys.stderr.flush()
     sys.stderr = open(os.dup(2), "w", buffering=1, encoding="utf-8", errors="replace")
     os.dup2(log.fileno(), 2)
@@ -66,14 +70,28 @@ _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 _NATIVE_ERROR = re.compile(r"\bERROR\s+[\w:]+:\s+(.*)")
 
 
-def first_native_error(log: BinaryIO) -> str:
-    """The message of the first error in the native log (``""`` if none)."""
+def _native_lines(log: BinaryIO) -> list[str]:
     log.seek(0)
-    for line in log.read().decode("utf-8", errors="replace").splitlines():
-        match = _NATIVE_ERROR.search(_ANSI.sub("", line))
+    lines = [_ANSI.sub("", line) for line in log.read().decode("utf-8", errors="replace").splitlines()]
+    log.seek(0, os.SEEK_END)
+    return lines
+
+
+def first_native_error(log: BinaryIO | None) -> str:
+    """The message of the first error in the native log (``""`` if none)."""
+    for line in _native_lines(log) if log is not None else ():
+        match = _NATIVE_ERROR.search(line)
         if match:
             return match.group(1).strip()
     return ""
+
+
+def relay_other_output(log: BinaryIO | None) -> None:
+    """Copy to standard error what native code wrote that is not a logged
+    error (a panic, a fatal error): it is not for the writer to hide."""
+    for line in _native_lines(log) if log is not None else ():
+        if line.strip() and not _NATIVE_ERROR.search(line):
+            print(line, file=sys.stderr)
 
 
 SYNC_POLL_S = 1.0
@@ -95,7 +113,7 @@ def sync(writer, native_log: BinaryIO | None) -> None:
             return
         except Exception:
             waited += SYNC_POLL_S
-            if (native_log is not None and first_native_error(native_log)) or waited >= CLOSE_TIMEOUT_S:
+            if first_native_error(native_log) or waited >= CLOSE_TIMEOUT_S:
                 raise
 
 
@@ -136,7 +154,8 @@ def main(read_fd: int, write_fd: int, capture_log: bool = True) -> None:
                 writer.learner(*message[1:])
         sync(writer, native_log)
         writer.close()
-        if native_log is not None and first_native_error(native_log):  # and yet the file was written
+        relay_other_output(native_log)
+        if first_native_error(native_log):  # and yet the file was written
             print(f"icarl: warning: the recording's writer reported: {first_native_error(native_log)}",
                   file=sys.stderr)
     except Exception as err:  # reported by the run, on one line
@@ -144,12 +163,15 @@ def main(read_fd: int, write_fd: int, capture_log: bool = True) -> None:
             detail = str(err).splitlines()[0] if str(err) else ""  # Rerun's messages can run to several lines
             # the native log's first error is the cause; what the SDK raised
             # after it ("Flush timed out") says less
-            cause = first_native_error(native_log) if native_log is not None else ""
+            cause = first_native_error(native_log)
             replies.send(("error", cause or f"{type(err).__name__}: {detail}"))
         except (BrokenPipeError, OSError):
-            pass
-        # Not SystemExit: at the interpreter's exit Rerun disconnects the
-        # recording, which hangs once its file sink has died. The file has
-        # failed; there is nothing left to save.
-        sys.stderr.flush()
-        os._exit(1)
+            cause = ""
+        relay_other_output(native_log)
+        if cause:
+            # The file sink has died. At the interpreter's exit Rerun would
+            # disconnect the recording, which then hangs; the file has failed,
+            # and there is nothing left to save.
+            sys.stderr.flush()
+            os._exit(1)
+        raise SystemExit(1) from None  # Rerun finishes what the file holds

@@ -560,6 +560,7 @@ def test_a_disk_that_fills_mid_recording_is_one_line_with_its_cause(tmp_path: Pa
 
     rrd = tmp_path / "run.rrd"
     env = {key: value for key, value in os.environ.items() if key != "RUST_LOG"}
+    env["TMPDIR"] = str(tmp_path / "none")  # the native log is kept in memory: the disk may be the full one
     done = subprocess.run([sys.executable, "-m", "icarl.cli", "train", "--trials", "200", "--no-progress",
                            "--out", str(tmp_path / "run"), "--record", str(rrd)],
                           capture_output=True, text=True, timeout=300, preexec_fn=file_size_limit, env=env)
