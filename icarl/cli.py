@@ -81,16 +81,34 @@ def _stdout_closed() -> bool:
     except (AttributeError, OSError, ValueError):  # no poll (Windows), or no real stdout (tests)
         return False
     if closed:
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
     return closed
+
+
+def _flushed(status: int) -> int:
+    """``status``, once standard output is flushed: what is still in its
+    buffer (a short output, ``--version``) would otherwise meet a closed
+    pipe at the interpreter's exit, with a message and status 120."""
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        if _stdout_closed():
+            return 1
+        raise
+    return status
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = build_parser(_command(argv))
-    ns = _parse(parser, argv)
     try:
-        return int(ns.handler(ns) or 0)
+        ns = _parse(parser, argv)
+    except SystemExit as done:  # --help, --version, a usage error
+        raise SystemExit(_flushed(done.code if isinstance(done.code, int) else 2 if done.code else 0)) from None
+    try:
+        return _flushed(int(ns.handler(ns) or 0))
     except (UserError, ConfigError) as err:
         print(f"icarl {ns.command}: error: {err}", file=sys.stderr)
         return 2

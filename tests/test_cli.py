@@ -212,11 +212,14 @@ def test_help_and_usage_errors_import_no_simulator():
     assert "budget" in proc.stdout and "unrecognized arguments: --bogus" in proc.stderr
 
 
-def test_output_into_a_closed_pipe_stops_quietly():
+@pytest.mark.parametrize("args", [["budget", "--sizes", "2-100"], ["budget", "--sizes", "8"], ["--version"]])
+def test_output_into_a_closed_pipe_stops_quietly(args):
     """``icarl budget | head``: once the reader has gone, no error and no
-    traceback, just a non-zero exit."""
-    proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "budget", "--sizes", "2-100"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    traceback, just a non-zero exit; for a long output, which fails as it
+    is written, and a short one, which fails when the buffer is flushed."""
+    env = {key: value for key, value in os.environ.items() if key != "PYTHONUNBUFFERED"}
+    proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     proc.stdout.close()  # before it writes anything
     err = proc.stderr.read()
     assert proc.wait(timeout=120) == 1
