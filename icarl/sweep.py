@@ -162,14 +162,19 @@ class _pool:
     def __enter__(self) -> Callable[[list], Iterator]:
         if self.workers <= 1:
             return lambda jobs: map(_job, jobs)
-        # Blocked while the workers are forked, so that none takes a Ctrl-C
-        # before its initializer ignores it; one that came meanwhile then
-        # reaches this process.
+        # A worker starts with the signal mask of the thread that forked it:
+        # with SIGINT blocked here, none can take a Ctrl-C before its
+        # initializer ignores it. (This process still can: another of its
+        # threads takes the signal, or it waits for the unblock.)
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
             self.pool = multiprocessing.get_context("fork").Pool(self.workers, initializer=_ignore_ctrl_c)
         finally:
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+            try:
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+            except BaseException:  # a Ctrl-C that came meanwhile: __exit__ will not run, so stop the pool here
+                self.__exit__()
+                raise
         return lambda jobs: self.pool.imap_unordered(_job, jobs)
 
     def __exit__(self, *exc: object) -> None:

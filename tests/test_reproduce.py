@@ -344,29 +344,35 @@ def _children(pid: int) -> list[int]:
     return [int(word) for word in path.read_text().split()] if path.exists() else []
 
 
+def _sweep_with_workers(args: list[str]) -> subprocess.Popen:
+    """A sweep in a process group of its own, once its pool's two workers run."""
+    proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "reproduce", *args],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while len(_children(proc.pid)) < 2:
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+        time.sleep(0.01)
+    return proc
+
+
 def test_ctrl_c_is_the_sweeps_to_handle_not_its_workers(tmp_path):
     """Ctrl-C reaches every process of the terminal's group: a worker that
     took it would die with a traceback (and its job with it); workers ignore
     it and the sweep, which stops them itself, reports one line."""
     args = ["--cases", "1", "--systems", "direct", "--sizes", "8", "--runs", "10", "--trials", "1500",
             "--workers", "2", "--no-progress"]
-    proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "reproduce", *args, "--out", str(tmp_path / "a")],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while len(_children(proc.pid)) < 2:  # the pool's workers
-        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
-        time.sleep(0.01)
-    for worker in _children(proc.pid):
-        os.kill(worker, signal.SIGINT)
-    _, err = proc.communicate(timeout=300)  # without the workers' own handling, their jobs were lost: a hang
-    assert proc.returncode == 0 and "Traceback" not in err, err
+    proc = _sweep_with_workers([*args, "--out", str(tmp_path / "a")])
+    try:
+        for worker in _children(proc.pid):
+            os.kill(worker, signal.SIGINT)
+        _, err = proc.communicate(timeout=300)  # had a worker taken it, its job was lost: a hang
+        assert proc.returncode == 0 and "Traceback" not in err, err
 
-    proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "reproduce", *args, "--runs", "100",
-                             "--out", str(tmp_path / "b")],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    while len(_children(proc.pid)) < 2:
-        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
-        time.sleep(0.01)
-    os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130 and err == "icarl reproduce: interrupted\n", err
+        proc = _sweep_with_workers([*args, "--runs", "100", "--out", str(tmp_path / "b")])
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 130 and err == "icarl reproduce: interrupted\n", err
+    finally:
+        if proc.poll() is None:  # a hang: leave no sweep running on the machine's cores
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
