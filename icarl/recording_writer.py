@@ -5,14 +5,15 @@ core (:mod:`icarl.recording_process`) and sends it each trial's data as numpy
 arrays; the :class:`Writer` here turns them into Rerun chunks and streams
 them to the ``.rrd`` file.
 
-**Columns, not rows.** Every entity of a trial goes to the file in one
-``send_columns`` call whose component arrays are built from numpy here, in
-the Arrow types Rerun's archetypes store (:data:`_STRIPS_TYPE`, ...), under
-the archetypes' own component descriptors. Building the archetype objects
-(``rr.LineStrips2D(...)`` and ``rr.log``) did the same work through Python
-converters, and was most of the recording's cost. A row logged this way reads
-back like one logged with ``rr.log``, less the ``log_time`` and ``log_tick``
-timelines, which nothing here uses.
+**Columns, not rows.** Each entity's rows of a trial become one Rerun chunk
+(``rr.chunk.Chunk.from_columns``) whose component arrays are built from numpy
+here, in the Arrow types Rerun's archetypes store (:data:`_STRIPS_TYPE`,
+...), under the archetypes' own component descriptors, and a trial's chunks
+go to the file in one ``send_chunks`` call (:meth:`Writer.flush`). Building
+the archetype objects (``rr.LineStrips2D(...)`` and ``rr.log``) did the same
+work through Python converters, and was most of the recording's cost. A row
+logged this way reads back like one logged with ``rr.log``, less the
+``log_time`` and ``log_tick`` timelines, which nothing here uses.
 """
 
 from __future__ import annotations
@@ -307,10 +308,7 @@ class Writer:
         if self._pending:
             self.stream.send_chunks(self._pending)
             self._pending = []
-        if wait:
-            self.stream.flush(timeout_sec=timeout_s)
-        else:
-            self.stream.flush(timeout_sec=0)
+        self.stream.flush(timeout_sec=timeout_s if wait else 0)
 
     def _index(self, trial: int, steps: np.ndarray) -> list[rr.TimeColumn]:
         """The time columns of rows at ``steps`` of trial ``trial``."""
@@ -437,8 +435,8 @@ def twists(weights: np.ndarray) -> np.ndarray:
 
 
 class _Column:
-    """A component column as ``send_columns`` reads one (the two methods of
-    ``rr.ComponentColumn``), holding its finished Arrow array: row i holds
+    """A component column as ``Chunk.from_columns`` reads one (the two
+    methods of ``rr.ComponentColumn``), holding its finished Arrow array: row i holds
     ``values[offsets[i]:offsets[i+1]]``. ``rr.ComponentColumn`` would build
     the same array through two wrappers per call, a sizable share of the
     writer's time at some twenty columns a trial."""
