@@ -410,11 +410,11 @@ class Recorder:
         self._conn.close()
         if not wait:
             return
-        status = self._writer.wait()
-        error = self._writer_error()
-        self._replies.close()
-        if error or status != 0:
-            self._fail(error or f"writer exited with status {status}")
+        try:
+            if self._writer.wait() != 0:  # (a writer that reports an error exits with status 1)
+                self._writer_gone()
+        finally:
+            self._replies.close()
 
     def __enter__(self) -> "Recorder":
         return self

@@ -155,9 +155,9 @@ def main(read_fd: int, write_fd: int, capture_log: bool = True) -> None:
         sync(writer, native_log)
         writer.close()
         relay_other_output(native_log)
-        if first_native_error(native_log):  # and yet the file was written
-            print(f"icarl: warning: the recording's writer reported: {first_native_error(native_log)}",
-                  file=sys.stderr)
+        reported = first_native_error(native_log)
+        if reported:  # and yet the file was written
+            print(f"icarl: warning: the recording's writer reported: {reported}", file=sys.stderr)
     except Exception as err:  # reported by the run, on one line
         try:
             detail = str(err).splitlines()[0] if str(err) else ""  # Rerun's messages can run to several lines
