@@ -233,13 +233,8 @@ def validate(config: Config) -> None:
     lc, tc, kc = config.learner, config.task, config.kinematic
     checks = [
         (0.0 <= lc.eligibility_decay <= 1.0, "learner.eligibility_decay must be in [0, 1]"),
-        (_positive(lc.eligibility_increment, MAX_SCALE),
-         f"learner.eligibility_increment must be positive and at most {MAX_SCALE:.0f}"),
-        (_positive(lc.initial_output_weight, MAX_SCALE),
-         f"learner.initial_output_weight must be positive and at most {MAX_SCALE:.0f}"),
-        (_positive(lc.initial_input_weight, MAX_SCALE),
-         f"learner.initial_input_weight must be positive and at most {MAX_SCALE:.0f}"),
-        (_positive(lc.gamma, MAX_SCALE), f"learner.gamma must be positive and at most {MAX_SCALE:.0f}"),
+        *((_positive(getattr(lc, name), MAX_SCALE), f"learner.{name} must be positive and at most {MAX_SCALE:.0f}")
+          for name in ("eligibility_increment", "initial_output_weight", "initial_input_weight", "gamma")),
         (lc.log_every >= 1, "learner.log_every must be at least 1"),
         (1 <= lc.log_length <= MAX_LOG_LENGTH, f"learner.log_length must be in [1, {MAX_LOG_LENGTH}]"),
         (_positive(tc.goal_radius), "task.goal_radius must be positive and finite"),

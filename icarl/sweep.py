@@ -64,16 +64,19 @@ class Settings:
         """What each cell file of ``system`` carries, so that a cell of another
         sweep is refused: a hash of the system's config, the seed and the
         numerics version (a cell's shape holds its runs and trials)."""
-        text = json.dumps({"config": self.configs[system].to_dict(), "seed": self.seed,
-                           "numerics": self.numerics}, sort_keys=True)
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        return _short_hash({"config": self.configs[system].to_dict(), "seed": self.seed,
+                            "numerics": self.numerics})
 
     def earlier_cell_key(self, system: str) -> str:
         """What cell files before :meth:`cell_key` carried (``config_hash``):
         a hash of the config alone. Their seed and numerics version are
         those of the ``sweep.json`` beside them, which is checked."""
-        text = json.dumps(self.configs[system].to_dict(), sort_keys=True)
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        return _short_hash(self.configs[system].to_dict())
+
+
+def _short_hash(data: dict) -> str:
+    text = json.dumps(data, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 @dataclass

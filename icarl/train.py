@@ -251,10 +251,9 @@ def train(args: TrainArgs) -> dict:
                 # Ctrl-C, a lost robot, a failed recording: keep the run for
                 # a resume. A trial under way is undone (even one the
                 # learner has just learned from) and drawn again on resume.
-                if running:
-                    learner.restore_state(learned)
                 try:
                     if running:
+                        learner.restore_state(learned)
                         save_checkpoint_now(before, rig_before)
                     else:
                         save_checkpoint_now(initial_rng.bit_generator.state)
