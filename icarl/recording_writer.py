@@ -243,7 +243,7 @@ class Writer:
             previous.replace(kept)
             detail = str(err).splitlines()[0] if str(err) else type(err).__name__
             if sent[0]:  # a file damaged inside, past its index: read until the damage
-                held = f"{_spans(sorted(carried))} of the earlier one and " if carried else "part of the earlier one and "
+                held = f"{_spans(sorted(carried)) if carried else 'part'} of the earlier one and "
                 print(f"icarl train: warning: cannot carry all of the earlier recording over ({detail}); kept as "
                       f"{kept}; {self.setup.path} holds {held}every trial from {trials}", file=sys.stderr)
             else:
