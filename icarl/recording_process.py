@@ -53,7 +53,7 @@ def capture_native_log() -> BinaryIO:
     """Send what Rerun's native logger writes (to file descriptor 2) to a
     file in memory, and keep ``sys.stderr``, where the writer's own one-line
     warnings go, on the real standard error. A failing file sink logs an
-    error every flush after the first (a full disk made some forty lines);
+    error every flush after the first (6 to 36 lines in runs here whose file could not grow);
     the run reports the first one's cause on its one line instead. In memory,
     since the disk may be the one that is full."""
     try:
