@@ -60,6 +60,8 @@ class MujocoConfig:
 
 MIN_TIMESTEP = 1e-6
 """The shortest physics timestep, s (50,000 physics steps per default control period)."""
+MIN_SLEW_RATE = 1.0
+"""The slowest steering servo, deg/s (a full 90 deg sweep in a minute and a half)."""
 MAX_SETTLE_TIME = 60.0
 """The longest settle at a reset, s."""
 MAX_LATENCY_PERIODS = 1000
@@ -71,8 +73,8 @@ def problems(config: MujocoConfig) -> list[str]:
     out = []
     if not (MIN_TIMESTEP <= config.timestep and math.isfinite(config.timestep)):
         out.append(f"mujoco.timestep must be at least {MIN_TIMESTEP:g} s and finite, got {config.timestep}")
-    if not config.slew_rate_deg_s > 0:
-        out.append(f"mujoco.slew_rate_deg_s must be positive, got {config.slew_rate_deg_s}")
+    if not config.slew_rate_deg_s >= MIN_SLEW_RATE:
+        out.append(f"mujoco.slew_rate_deg_s must be at least {MIN_SLEW_RATE:g}, got {config.slew_rate_deg_s}")
     if not 0 <= config.settle_time <= MAX_SETTLE_TIME:
         out.append(f"mujoco.settle_time must be in [0, {MAX_SETTLE_TIME:g}] s, got {config.settle_time}")
     n = config.noise

@@ -41,6 +41,10 @@ class MujocoRig(Rig):
         if errors:
             raise ConfigError(errors[0])
         self.physics = TruckPhysics.load(self.config.model, self.config.timestep, self.config.slew_rate_deg_s)
+        errors = self.physics.task_problems(task.config.speed, task.steering_angle)
+        if errors:
+            self.physics.free()
+            raise ConfigError(errors[0])
         period = task.config.control_period
         substeps = period / self.physics.timestep()
         self.substeps = round(substeps)
@@ -95,13 +99,22 @@ class MujocoRig(Rig):
         return self.physics.pose()
 
     def render_frame(self, width: int, height: int) -> np.ndarray:
-        """The ``top`` camera's view now, RGB uint8 (height, width, 3): the
-        frames of ``icarl render`` on this rig."""
+        """The ``top`` camera's view now (or, after :meth:`aim`, the view from
+        straight above the rectangle aimed at), RGB uint8 (height, width, 3):
+        the frames of ``icarl render`` on this rig."""
+        return self._top_camera().frame(width, height)
+
+    def aim(self, centre: tuple[float, float], half: tuple[float, float]) -> None:
+        """Film the ground rectangle ``centre`` +- ``half`` (inches) from
+        straight above: ``icarl render`` frames each episode's start and goal."""
+        self._top_camera().aim(centre, half)
+
+    def _top_camera(self):
         if self._camera is None:
             from sim.render import Camera
 
             self._camera = Camera(self.physics, "top")
-        return self._camera.frame(width, height)
+        return self._camera
 
     def close(self) -> None:
         if self._camera is not None:

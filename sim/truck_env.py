@@ -40,9 +40,10 @@ from dm_control.rl import control
 from dm_control.suite import base
 from dm_env import specs
 
+from icarl.config import ConfigError
 from icarl.robot import Outcome
 from icarl.task import Task
-from sim.mujoco_config import MujocoConfig, NoiseConfig
+from sim.mujoco_config import MujocoConfig, NoiseConfig, problems
 from sim.sensor_noise import SensorNoise
 from sim.truck_physics import TruckPhysics, packaged_model
 
@@ -76,18 +77,24 @@ class Backing(base.Task):
         self.noise.reset()
         self.steps = 0
         self._judge(physics)
-        super().initialize_episode(physics)
+        # base.Task.initialize_episode would call our after_step, counting a
+        # step and reading the noise twice; run only the base's own part.
+        base.Task.after_step(self, physics)
 
     def action_spec(self, physics: Physics) -> specs.BoundedArray:
         limit = physics.steering_limit
         return specs.BoundedArray((1,), np.float64, -limit, limit, name="steering")
 
     def before_step(self, action: np.ndarray, physics: Physics) -> None:
-        physics.set_steering(float(np.asarray(action).reshape(-1)[0]))
+        steering = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
+        if not math.isfinite(steering):
+            raise ValueError(f"steering action is not finite: {steering}")
+        physics.set_steering(steering)
 
     def after_step(self, physics: Physics) -> None:
         self.steps += 1
         self._judge(physics)
+        super().after_step(physics)
 
     def _judge(self, physics: Physics) -> None:
         pose = physics.pose()
@@ -112,7 +119,11 @@ def backing(case: int = 1, config: MujocoConfig | None = None, task: Task | None
     """The backing environment for ``case`` (or a given :class:`Task`)."""
     config = config or MujocoConfig(noise=NoiseConfig(enabled=False))
     task = task or Task.for_case(case)
-    physics = Physics.load(config.model, config.timestep, config.slew_rate_deg_s)
+    errors = problems(config)
+    physics = None if errors else Physics.load(config.model, config.timestep, config.slew_rate_deg_s)
+    errors = errors or physics.task_problems(task.config.speed, task.steering_angle)
+    if errors:
+        raise ConfigError(errors[0])
     return control.Environment(
         physics, Backing(task, config.noise, config.settle_time, random=random),
         time_limit=math.inf, control_timestep=task.config.control_period, **(environment_kwargs or {}))

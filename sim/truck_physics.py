@@ -105,6 +105,11 @@ def load_model(path: str | Path = "", timestep: float | None = None) -> mujoco.M
         raise ModelError(f"MuJoCo model {path}: the rig reads position-stage sensors only")
     if model.jnt_type[model.joint("truck_root").id] != mujoco.mjtJoint.mjJNT_FREE:
         raise ModelError(f"MuJoCo model {path}: joint 'truck_root' must be a free joint")
+    steering = model.actuator("steering").id
+    if model.actuator_dyntype[steering] != mujoco.mjtDyn.mjDYN_INTEGRATOR or model.actuator_actadr[steering] < 0:
+        # The servo's setpoint is the actuator's activation, ramped at the slew rate.
+        raise ModelError(f"MuJoCo model {path}: actuator 'steering' must be an integrator "
+                         "(an <intvelocity> servo, whose activation is the steering setpoint)")
     if timestep is not None:
         if not timestep > 0:
             raise ModelError(f"timestep must be positive, got {timestep}")
@@ -184,6 +189,27 @@ class TruckPhysics(dm_mujoco.Physics):
     def steering_limit(self) -> float:
         """The servo's setpoint limit, radians (the spec's 45 deg)."""
         return self._steer_limit
+
+    def max_speed(self) -> float:
+        """The fastest ground speed the drive can command, in/s (its control
+        range times the wheel radius; ``inf`` if the range is unlimited)."""
+        m = self.model.ptr
+        if not m.actuator_ctrllimited[self._drive_act]:
+            return math.inf
+        return float(np.abs(m.actuator_ctrlrange[self._drive_act]).min()) * self._wheel_radius_m / METRE_PER_INCH
+
+    def task_problems(self, speed: float, steering_angle: float) -> list[str]:
+        """What of a task's speed (in/s) and steering angle (radians) this
+        model cannot do: its servos would cap them without a word, and the
+        rig would no longer be the task's."""
+        out = []
+        if abs(speed) > self.max_speed() + 1e-9:
+            out.append(f"task.speed {speed:g} in/s is beyond the model's drive, which reaches "
+                       f"{self.max_speed():.2f} in/s")
+        if abs(steering_angle) > self._steer_limit + 1e-9:
+            out.append(f"task.steering_angle_deg {math.degrees(steering_angle):g} is beyond the model's "
+                       f"steering limit of {math.degrees(self._steer_limit):.2f} deg")
+        return out
 
     # ------------------------------------------------------------- readings
     def _s(self, name: str, size: int = 1) -> np.ndarray:

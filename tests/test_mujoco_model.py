@@ -78,6 +78,13 @@ def test_missing_and_malformed_models_are_named(tmp_path):
     assert issubclass(ModelError, UserError)
     with pytest.raises(ModelError, match="timestep must be positive"):
         load_model("", timestep=0.0)
+    position = tmp_path / "position.xml"  # a servo with no activation holds no setpoint to ramp
+    text = XML.read_text()
+    start = text.index('<intvelocity name="steering"')
+    position.write_text(text[:start] + '<position name="steering" joint="steering" kp="2"/>'
+                        + text[text.index("/>", start) + 2:])
+    with pytest.raises(ModelError, match="actuator 'steering' must be an integrator"):
+        load_model(position)
     assert set(REQUIRED) >= {"joint", "sensor", "site"}
 
 

@@ -16,11 +16,12 @@ from icarl.config import Config, ConfigError
 from icarl.rigs import make_rig
 from icarl.robot import InitialConditions, Outcome
 from icarl.run import setup
-from icarl.task import Task
+from icarl.task import Task, TaskConfig
 from icarl.trial import run_trial
 from sim.kinematic import KinematicRig
 from sim.mujoco_config import MujocoConfig, NoiseConfig
 from sim.mujoco_rig import MujocoRig
+from sim.truck_env import backing
 from cli_helpers import interrupted_then_resumed
 
 
@@ -136,6 +137,24 @@ def test_bad_mujoco_config_is_rejected_by_name():
     config.noise.hitch_std_deg = -0.1
     with pytest.raises(ConfigError, match="hitch_std_deg"):
         MujocoRig(Task.for_case(1), config)
+    config = quiet()
+    config.slew_rate_deg_s = 1e-310  # positive, but a ramp of inf physics steps
+    with pytest.raises(ConfigError, match="slew_rate_deg_s must be at least 1"):
+        MujocoRig(Task.for_case(1), config)
+
+
+def test_a_task_beyond_the_model_is_refused_not_capped():
+    # The drive's control range and the steering limit would silently cap
+    # them, and the rig would no longer run the task it was given.
+    for change, text in [({"speed": -30.0}, r"task.speed -30 in/s is beyond the model's drive, which reaches 2\d\.\d\d"),
+                         ({"steering_angle_deg": 60.0}, "task.steering_angle_deg 60 is beyond the model's steering "
+                                                        "limit of 45.00 deg")]:
+        task = Task.for_case(1, TaskConfig(**change))
+        with pytest.raises(ConfigError, match=text):
+            MujocoRig(task, quiet())
+        with pytest.raises(ConfigError, match=text):
+            backing(task=task)
+    MujocoRig(Task.for_case(1, TaskConfig(speed=-20.0, steering_angle_deg=45.0)), quiet()).close()
 
 
 def test_icarl_train_runs_on_the_mujoco_rig(tmp_path, capsys):

@@ -70,3 +70,44 @@ def test_suite_style_model_and_physics():
     physics = Physics.from_xml_string(xml, assets)
     assert abs(physics.trailer_length() - 11.0) < 1e-9
     assert abs(physics.wheelbase() - 7.0) < 1e-9
+
+
+def test_episode_runs_to_the_step_cap_and_reads_noise_as_the_rig_does():
+    # The environment and MujocoRig share the task's rules and the noise
+    # model: an episode capped at 5 steps takes 5 steps, and with the noise on
+    # both read the same stream (one draw per observation, none extra at reset).
+    from icarl.task import Task, TaskConfig
+    from sim.mujoco_config import MujocoConfig
+    from sim.mujoco_rig import MujocoRig
+    from icarl.robot import InitialConditions
+
+    task = Task.for_case(1, TaskConfig(max_steps=5))
+    env = backing(task=task, config=MujocoConfig(), random=2)
+    ts = env.reset()
+    initial = InitialConditions(env.physics.hitch_angle(), env.physics.pose().goal_angle)
+    env_readings = [(ts.observation["hitch_angle"][0], ts.observation["goal_angle"][0])]
+    while not ts.last():
+        ts = env.step([0.0])
+        env_readings.append((ts.observation["hitch_angle"][0], ts.observation["goal_angle"][0]))
+    assert env.task.steps == 5 and len(env_readings) == 6 and ts.reward == -1.0
+
+    rig = MujocoRig(task, MujocoConfig())
+    obs = rig.reset(initial)
+    rig_readings = [(obs.hitch_angle, obs.goal_angle)]
+    while not obs.outcome.ended:
+        obs = rig.step(0.0)
+        rig_readings.append((obs.hitch_angle, obs.goal_angle))
+    rig.close()
+    assert obs.step == 5 and obs.outcome is Outcome.FAILURE
+    np.testing.assert_allclose(env_readings, rig_readings, rtol=0, atol=1e-9)
+
+
+def test_a_non_finite_action_is_named():
+    env = backing(random=0)
+    env.reset()
+    try:
+        env.step([math.nan])
+    except ValueError as err:
+        assert "steering action is not finite" in str(err)
+    else:
+        raise AssertionError("a NaN action was accepted")
