@@ -9,8 +9,10 @@ for half a second.
 
 **Frames.** A rig that can film itself provides them: any rig with a method
 ``render_frame(width, height) -> np.ndarray`` returning an RGB ``uint8``
-image of shape (height, width, 3) (:class:`CameraRig`): the MuJoCo rig
-films its ``top`` camera under ``MUJOCO_GL=egl``. For any other rig, the
+image of shape (height, width, 3), and ``aim(centre, half)`` to frame a
+ground rectangle (:class:`CameraRig`): the MuJoCo rig films from straight
+above under ``MUJOCO_GL=egl``, aimed at each episode's start and goal as the
+drawing below is. For any other rig, the
 kinematic one included, the frame is a top-down OpenCV drawing of :meth:`Rig.pose`:
 grid every foot, goal and success circle, trailer path, trailer and truck
 outlines (``icarl.outline``), hitch point. x to the right, y up.
@@ -69,6 +71,9 @@ class CameraRig(Protocol):
 
     def render_frame(self, width: int, height: int) -> np.ndarray:
         """An RGB uint8 image (height, width, 3) of the rig as it is now."""
+
+    def aim(self, centre: tuple[float, float], half: tuple[float, float]) -> None:
+        """Frame the ground rectangle ``centre`` +- ``half`` (inches) from above."""
 
 
 @dataclass
@@ -169,15 +174,17 @@ class TopDownView:
         self.geometry = geometry
         self.goal_radius = goal_radius
         self.centre = np.zeros(2)
+        self.half = np.ones(2)
         self.scale = 1.0
 
     def fit(self, start: Pose) -> None:
-        """Frame the start pose and the goal, with a margin for the swing."""
+        """Frame the start pose and the goal, with a margin for the swing:
+        the ground rectangle ``centre`` +- ``half`` (inches)."""
         a = np.array([start.trailer_x, start.trailer_y])
         b = np.array([start.goal_x, start.goal_y])
         self.centre = (a + b) / 2.0
-        half = np.abs(b - a) / 2.0 + 24.0  # inches of margin around both
-        self.scale = min(self.width / (2 * half[0]), self.height / (2 * half[1]))
+        self.half = np.abs(b - a) / 2.0 + 24.0  # inches of margin around both
+        self.scale = min(self.width / (2 * self.half[0]), self.height / (2 * self.half[1]))
 
     def pixels(self, points: np.ndarray) -> np.ndarray:
         """World (inches, y up) to integer pixel coordinates (y down)."""
@@ -258,6 +265,8 @@ def render(args: RenderArgs) -> list[TrialResult]:
                         pose = rig.pose()
                         if obs.step == 0:
                             view.fit(pose)
+                            if isinstance(rig, CameraRig):
+                                rig.aim(tuple(view.centre), tuple(view.half))
                         path.append((pose.trailer_x, pose.trailer_y))
                         if isinstance(rig, CameraRig):
                             image = cv2.cvtColor(rig.render_frame(args.width, args.height), cv2.COLOR_RGB2BGR)

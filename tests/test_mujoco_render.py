@@ -44,3 +44,40 @@ def test_frames_render_headless_and_show_the_rig(tmp_path):
     assert red.mean() > 0.01
     changed = np.abs(frames["moved"].astype(int) - frames["top"].astype(int)).sum(axis=2) > 60
     assert 20 < changed.sum() < 0.2 * changed.size  # the rig, and only the rig, moved
+
+
+def test_camera_aimed_at_the_episode_frames_the_goal_where_the_drawing_does():
+    # Case 2 puts the goal anywhere around the trailer; the model's fixed top
+    # camera misses most of them. Aimed as icarl render's drawing is framed,
+    # the camera puts the goal on the drawing's pixel, at a size larger than
+    # the model's 640 x 480 offscreen buffer.
+    from icarl.outline import BodyGeometry
+    from icarl.render import TopDownView
+    from icarl.robot import InitialConditions
+    from icarl.task import Task
+    from sim.mujoco_config import MujocoConfig, NoiseConfig
+    from sim.mujoco_rig import MujocoRig
+    from sim.render import Camera
+
+    def goal_pixels(frame: np.ndarray) -> np.ndarray:
+        f = frame.astype(int)
+        green = (f[..., 1] - f[..., 0] > 80) & (f[..., 1] - f[..., 2] > 60)  # the goal marker
+        return np.argwhere(green)  # (row, col)
+
+    width, height = 800, 600
+    with MujocoRig(Task.for_case(2), MujocoConfig(noise=NoiseConfig(enabled=False))) as rig:
+        rig.reset(InitialConditions(0.0, 2.5))
+        camera = Camera(rig.physics, "top")
+        assert len(goal_pixels(camera.frame(width, height))) == 0  # out of the fixed camera's view
+        view = TopDownView(width, height, BodyGeometry(), 3.0)
+        pose = rig.pose()
+        view.fit(pose)
+        camera.aim(tuple(view.centre), tuple(view.half))
+        frame = camera.frame(width, height)
+        camera.close()
+    assert frame.shape == (height, width, 3)
+    found = goal_pixels(frame)
+    assert len(found) > 50
+    expected_col, expected_row = view.pixels([pose.goal_x, pose.goal_y])
+    row, col = found.mean(axis=0)
+    assert abs(row - expected_row) < 4 and abs(col - expected_col) < 4

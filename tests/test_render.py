@@ -83,8 +83,8 @@ def test_render_without_learner_state_is_a_one_line_error(tmp_path: Path, capsys
 
 
 def test_mujoco_rig_films_its_camera(run_dir: Path, tmp_path: Path) -> None:
-    """``--rig mujoco``: frames come from the model's top camera (EGL), not
-    the OpenCV drawing, and show the rig moving."""
+    """``--rig mujoco``: frames come from MuJoCo's renderer (EGL), not the
+    OpenCV drawing, and show the rig moving."""
     out = tmp_path / "mujoco.mp4"
     results = render(RenderArgs(run=run_dir, out=out, episodes=1, seed=5, width=320, height=240, rig="mujoco"))
     frames = decode(out)
