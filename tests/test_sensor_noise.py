@@ -23,7 +23,14 @@ def test_quantization_is_a_10_bit_pot_over_the_range():
     values = np.linspace(-span, span, 977)
     out = np.array([quantize(v, span, 10) for v in values])
     assert np.abs(out - values).max() <= width / 2 + 1e-12
-    assert len(np.unique(np.round(out / width - 0.5))) <= 1024
+    # every reading is a bin centre -span + (code + 1/2) width, of the value's own bin
+    codes = (out + span) / width - 0.5
+    np.testing.assert_allclose(codes, np.round(codes), rtol=0, atol=1e-6)
+    expected = np.minimum(np.floor((values + span) / width), 1023)
+    assert np.array_equal(np.round(codes), expected)
+    # so values within one bin read the same, and the 977 inputs hit 977 distinct bins
+    assert quantize(-span + 3.1 * width, span, 10) == quantize(-span + 3.9 * width, span, 10)
+    assert len(np.unique(out)) == 977
     assert quantize(10.0, span, 10) == pytest.approx(span - width / 2)  # a pot saturates
 
 
