@@ -11,7 +11,8 @@ servo (``servo``: slew-limited). Per maneuver: ``hitch_rms_deg``,
 ``position_rmse_in`` and ``max_position_error_in`` (trailer reference point),
 ``divergence_time_s`` (first time the hitch error exceeds ``--hitch-tol``
 degrees or the position error ``--position-tol`` inches; ``null`` if never),
-``duration_s``, the series ``position_error_in`` and ``hitch_error_deg``
+``duration_s`` (of the steps both traces ran), ``steps_run`` (the steps
+each rig ran, kinematic then MuJoCo), the series ``position_error_in`` and ``hitch_error_deg``
 (one value per control period), and ``max_lateral_slip_in_s`` (sideways speed of the truck's
 rear axle, sampled each period: the wheels' slip, zero in the kinematic model). Backing is unstable, so the divergence time is the figure
 to read there.
@@ -140,6 +141,9 @@ def compare(a: np.ndarray, b: np.ndarray, period: float, hitch_tol: float, posit
         "position_error_in": np.round(pos_err, 5).tolist(),
         "hitch_error_deg": np.round(hitch_err, 5).tolist(),
         "duration_s": float((n - 1) * period),
+        # Steps each trace ran (reference, compared) before its jackknife or the
+        # sequence's end: the comparison stops at the shorter.
+        "steps_run": [int(a[-1, 0]), int(b[-1, 0])],
     }
 
 

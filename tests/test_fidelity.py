@@ -59,6 +59,9 @@ def test_ideal_actuators_track_backing_until_the_jackknife(report):
         assert metrics["divergence_time_s"] is None, (m, metrics)
     assert data["open_loop"]["ideal"]["backing_straight"]["duration_s"] == pytest.approx(10.0)
     assert data["open_loop"]["ideal"]["backing_left"]["duration_s"] < 3.0  # full lock jackknifes
+    for metrics in data["open_loop"]["ideal"].values():  # and both rigs jackknife within a step
+        kinematic, mujoco = metrics["steps_run"]
+        assert abs(kinematic - mujoco) <= 1 and round(metrics["duration_s"] / 0.05) == min(kinematic, mujoco)
 
 
 def test_servo_slew_costs_a_bounded_lag(report):
