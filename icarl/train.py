@@ -219,9 +219,11 @@ def train(args: TrainArgs) -> dict:
         if problem is not None:
             raise problem
 
+    undone = 0  # aborted trials undone when the robot was lost
     try:
         with rig, bar, recorder or contextlib.nullcontext():
             running = False  # a trial under way: undone if interrupted
+            streak = None  # (trials before the aborted ones just booked, generators' and learner's states then)
             try:  # around the whole loop, so that a Ctrl-C between two trials is caught too
                 for _ in range(len(outcomes), args.trials):
                     before, rig_before = initial_rng.bit_generator.state, rig.random_state()
@@ -236,6 +238,9 @@ def train(args: TrainArgs) -> dict:
                         if result.outcome is Outcome.ABORTED:
                             tqdm.write(f"icarl train: trial {len(outcomes) - 1} aborted: "
                                        f"{result.message or 'no reason given'}", file=sys.stderr)
+                            streak = streak or (len(outcomes) - 1, before, rig_before, learned)
+                        else:
+                            streak = None
                         if recorder is not None:
                             recorder.end_trial(result)
                         if len(outcomes) % every == 0 and len(outcomes) < args.trials:
@@ -247,13 +252,23 @@ def train(args: TrainArgs) -> dict:
                             rate = ultimate_success_rate(np.array(completed[-ULTIMATE_WINDOW:]))
                             bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={rate:.2f}", refresh=False)
                         bar.update()
-            except BaseException:
+            except BaseException as err:
                 # Ctrl-C, a lost robot, a failed recording: keep the run for
                 # a resume. A trial under way is undone (even one the
                 # learner has just learned from) and drawn again on resume.
+                # A lost robot also undoes the aborted trials just before
+                # it: a robot that went quiet aborts trials until the abort
+                # limit calls it lost, and they are that outage, not trials
+                # (the learner did not learn from them).
                 try:
                     if running:
                         learner.restore_state(learned)
+                    if isinstance(err, RigDisconnected) and streak is not None:
+                        undone = len(outcomes) - streak[0]
+                        del outcomes[streak[0]:], lengths[streak[0]:]
+                        learner.restore_state(streak[3])  # as learned, with the state log of then
+                        save_checkpoint_now(streak[1], streak[2])
+                    elif running:
                         save_checkpoint_now(before, rig_before)
                     else:
                         save_checkpoint_now(initial_rng.bit_generator.state)
@@ -272,7 +287,8 @@ def train(args: TrainArgs) -> dict:
                     checkpoint.save(out, identity, learner, snapshot(initial_rng.bit_generator.state))
                     raise
     except RigDisconnected as err:
-        raise UserError(f"{err}; {len(outcomes)} finished trials and the learner saved in {out}; "
+        again = f" ({undone} aborted trials before it will be run again)" if undone else ""
+        raise UserError(f"{err}; {len(outcomes)} finished trials and the learner saved in {out}{again}; "
                         "rerun the same command to resume") from None
     elapsed = time.perf_counter() - started
     # every trial is done: checkpoint them all, since Ctrl-C could still stop what follows

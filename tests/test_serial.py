@@ -311,3 +311,32 @@ def test_each_negative_emulator_count_names_its_flag(capsys, flag, value):
 def test_a_negative_emulator_seed_is_named(capsys, flag):
     assert main(["emulate", flag, "-1"]) == 2
     assert capsys.readouterr().err == f"icarl emulate: error: {flag} must be non-negative, got -1\n"
+
+
+def test_a_robot_that_goes_quiet_is_resumed_as_if_it_never_had(tmp_path):
+    # The robot stops answering (its device stays open) 10 steps into trial 2:
+    # trials 2 and 3 abort, trial 4's RESET trips the abort limit. The aborted
+    # trials are that outage, so they are undone with the one under way and
+    # the resumed run is the uninterrupted one.
+    want = train(TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=6, seed=SEED, progress=False,
+                           out=tmp_path / "direct"))
+    lengths = want["lengths"]
+    quiet_at = 1 + (lengths[0] + 1) + (lengths[1] + 1) + 1 + 10
+    link = tmp_path / "robot"
+    args = TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=6, seed=SEED, progress=False,
+                     rig=f"serial:{link}?timeout=0.05&reset_timeout=0.05&retries=1&abort_limit=3",
+                     out=tmp_path / "run")
+    with emulator(Faults(drop=1.0, faults_after=quiet_at)) as em:
+        em.emulator.link(link)
+        with pytest.raises(UserError, match="3 trials in a row aborted") as err:
+            train(args)
+    assert "2 finished trials and the learner saved" in str(err.value)
+    assert "(2 aborted trials before it will be run again)" in str(err.value)
+    saved = json.loads((tmp_path / "run" / "checkpoint.json").read_text())
+    assert saved["outcomes"] == want["outcomes"][:2]
+    with emulator() as em:
+        em.emulator.link(link)
+        summary = train(args)
+    assert summary["outcomes"] == want["outcomes"] and summary["lengths"] == want["lengths"]
+    a, b = np.load(tmp_path / "run" / "learner.npz"), np.load(tmp_path / "direct" / "learner.npz")
+    assert all(np.array_equal(a[k], b[k]) for k in a.files if k != "meta")
