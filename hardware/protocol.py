@@ -267,6 +267,15 @@ MESSAGES: dict[int, type[Message]] = {
 }
 
 
+def hello_version(frame: Frame) -> int | None:
+    """The version a HELLO_REPLY frame carries, read from its first payload
+    byte, which is the version in every version of the protocol (the rest
+    of the layout may differ); ``None`` for any other frame."""
+    if frame.type != MessageType.HELLO_REPLY or not frame.payload:
+        return None
+    return frame.payload[0]
+
+
 def decode_message(frame: Frame) -> Message:
     """The message in ``frame``; raises :class:`ProtocolError` for an unknown
     type or a payload of the wrong length."""

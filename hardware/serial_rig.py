@@ -182,13 +182,15 @@ class SerialRig(Rig):
     # -- internals --------------------------------------------------------
 
     def _handshake(self) -> None:
-        reply = self._request(P.Hello(P.VERSION), (P.HelloReply,), self.options.timeout)
+        reply = self._request(P.Hello(P.VERSION), (P.HelloReply, P.Status), self.options.timeout)
         if reply is None:
             raise UserError(f"no robot answers on {self.port_name} (no HELLO reply after "
                             f"{self.options.retries + 1} tries of {self.options.timeout} s)")
+        if isinstance(reply, P.Status):
+            raise UserError(f"robot on {self.port_name} refused HELLO({P.VERSION}): "
+                            f"{_name(P.TrialStatus, reply.status)} with fault {_name(P.FaultCode, reply.fault)}")
         if reply.version != P.VERSION:
-            raise UserError(f"robot on {self.port_name} speaks protocol version {reply.version}, "
-                            f"this host speaks version {P.VERSION}")
+            raise UserError(self._version_mismatch(reply.version))
         period_us = round(self.task.config.control_period * 1e6)
         if reply.control_period_us != period_us:
             raise UserError(f"robot on {self.port_name} has a control period of {reply.control_period_us} us, "
@@ -196,6 +198,9 @@ class SerialRig(Rig):
         if reply.max_steps != self.task.config.max_steps:
             raise UserError(f"robot on {self.port_name} caps trials at {reply.max_steps} steps, "
                             f"the task at {self.task.config.max_steps}")
+
+    def _version_mismatch(self, version: int) -> str:
+        return f"robot on {self.port_name} speaks protocol version {version}, this host speaks version {P.VERSION}"
 
     def _observe(self, reply: P.Message | None, what: str) -> Observation:
         if reply is None:
@@ -259,6 +264,10 @@ class SerialRig(Rig):
                 try:
                     reply = P.decode_message(frame)
                 except P.ProtocolError:
+                    version = P.hello_version(frame)
+                    if P.HelloReply in expect and version is not None and version != P.VERSION:
+                        # another version's HELLO_REPLY may be laid out otherwise; its byte 0 is the version
+                        raise UserError(self._version_mismatch(version)) from None
                     self.stats.protocol_errors += 1
                     continue
                 if not isinstance(reply, expect):
