@@ -44,6 +44,10 @@ _OUTCOME_STATUS = {
 }
 
 
+MAX_LATENCY = 60.0
+"""The longest a reply may be held back, seconds."""
+
+
 @dataclass
 class Faults:
     """Seeded line faults; probabilities are per frame."""
@@ -69,6 +73,8 @@ class Faults:
             value = getattr(self, name)
             if not value >= 0:  # NaN too
                 raise UserError(f"--{name.replace('_', '-')} must be non-negative, got {value}")
+        if not self.latency <= MAX_LATENCY:
+            raise UserError(f"--latency must be at most {MAX_LATENCY:.0f} s, got {self.latency}")
         check_seed(self.seed, "--fault-seed")
 
 
@@ -159,14 +165,16 @@ class Emulator:
         self._stop.set()
 
     def close(self) -> None:
+        # Only our own link: another emulator started since may have taken the
+        # name. Before the pty is closed, so no new one can have its number yet.
+        if self._link is not None and self._link.is_symlink() and os.readlink(self._link) == self.device:
+            self._link.unlink(missing_ok=True)
         for fd in (self.master, self._slave):
             try:
                 os.close(fd)
             except OSError:
                 pass
         self.master = self._slave = -1
-        if self._link is not None and self._link.is_symlink():
-            self._link.unlink(missing_ok=True)
 
     def _receive(self, frame: P.Frame) -> None:
         self.stats.requests += 1

@@ -220,6 +220,9 @@ MAX_SUBSTEPS = 10_000
 tests compare with 256)."""
 MAX_DISTANCE = 10_000.0
 """The largest start distance, inches."""
+MAX_CONTROL_PERIOD = 60.0
+"""The longest control period, seconds (the serial protocol sends it in
+microseconds as a 32-bit count, which holds up to 4294 s)."""
 
 
 def _positive(value: float, most: float = math.inf) -> bool:
@@ -241,7 +244,8 @@ def validate(config: Config) -> None:
         (tc.goal_radius < tc.start_distance <= MAX_DISTANCE,
          f"task.start_distance must exceed task.goal_radius and be at most {MAX_DISTANCE:.0f}"),
         (1 <= tc.max_steps <= MAX_STEPS, f"task.max_steps must be in [1, {MAX_STEPS}]"),
-        (_positive(tc.control_period), "task.control_period must be positive and finite"),
+        (_positive(tc.control_period, MAX_CONTROL_PERIOD),
+         f"task.control_period must be positive and at most {MAX_CONTROL_PERIOD:.0f} s"),
         (math.isfinite(tc.speed) and tc.speed < 0, "task.speed must be negative and finite (in/s: the rig backs)"),
         (0 < tc.steering_angle_deg < 90, "task.steering_angle_deg must be in (0, 90)"),
         (1 <= kc.substeps <= MAX_SUBSTEPS, f"kinematic.substeps must be in [1, {MAX_SUBSTEPS}]"),

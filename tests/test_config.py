@@ -54,7 +54,7 @@ def test_round_trip_through_dict():
     # NaN compares false with everything; each check must still fail on it
     ("[task]\nspeed = nan\n", "task.speed must be negative and finite"),
     ("[task]\nspeed = 5.0\n", "task.speed must be negative"),
-    ("[task]\ncontrol_period = inf\n", "task.control_period must be positive and finite"),
+    ("[task]\ncontrol_period = inf\n", "task.control_period must be positive and at most 60 s"),
     ("[task]\nstart_distance = inf\n", "task.start_distance must exceed task.goal_radius and be at most 10000"),
     ("[task]\nstart_distance = 1e308\n", "task.start_distance must exceed task.goal_radius and be at most 10000"),
     ("[task]\nmax_steps = 40000\n", "task.max_steps must be in [1, 32767]"),

@@ -7,7 +7,9 @@ thread and drives it with ``SerialRig`` through pyserial, exactly as
 
 import json
 import os
+import re
 import signal
+import struct
 import subprocess
 import sys
 
@@ -180,7 +182,6 @@ def _frame_from_the_document(seq: int, type_: int, payload: bytes) -> bytes:
 
 def test_hand_built_frames_are_understood():
     # a "firmware author's" frames, built from the document without hardware.protocol
-    import struct
     import termios
     import tty
 
@@ -307,6 +308,32 @@ def test_each_negative_emulator_count_names_its_flag(capsys, flag, value):
     assert capsys.readouterr().err == f"icarl emulate: error: {flag} must be non-negative, got {value}\n"
 
 
+@pytest.mark.parametrize("value", ["inf", "1e9"])
+def test_an_endless_emulator_latency_is_named(capsys, value):
+    assert main(["emulate", "--latency", value]) == 2
+    assert capsys.readouterr().err == f"icarl emulate: error: --latency must be at most 60 s, got {float(value)}\n"
+
+
+def test_a_control_period_past_the_protocol_is_named(tmp_path, capsys):
+    config = tmp_path / "slow.toml"
+    config.write_text("[task]\ncontrol_period = 5000.0\n")  # 5e9 us: past the protocol's u32
+    assert main(["emulate", "--config", str(config)]) == 2
+    assert capsys.readouterr().err == "icarl emulate: error: task.control_period must be positive and at most 60 s\n"
+
+
+def test_a_stopped_emulator_leaves_a_newer_emulators_link(tmp_path):
+    link = tmp_path / "robot"
+    with emulator() as old:
+        old.emulator.link(link)
+        with emulator() as new:
+            new.emulator.link(link)
+            old.close()  # the old emulator stops after the new one took the name
+            assert os.readlink(link) == new.device
+            with serial_rig(str(link), timeout=0.5):
+                pass
+    assert not link.exists() and not link.is_symlink()
+
+
 @pytest.mark.parametrize("flag", ["--seed", "--fault-seed"])
 def test_a_negative_emulator_seed_is_named(capsys, flag):
     assert main(["emulate", flag, "-1"]) == 2
@@ -340,3 +367,50 @@ def test_a_robot_that_goes_quiet_is_resumed_as_if_it_never_had(tmp_path):
     assert summary["outcomes"] == want["outcomes"] and summary["lengths"] == want["lengths"]
     a, b = np.load(tmp_path / "run" / "learner.npz"), np.load(tmp_path / "direct" / "learner.npz")
     assert all(np.array_equal(a[k], b[k]) for k in a.files if k != "meta")
+
+
+def _hand_built_robot(reply_for):
+    """A robot on a real pty that answers every frame it gets with
+    ``reply_for(frame)``; returns (device, stop)."""
+    import select
+    import threading
+    import tty
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    done = threading.Event()
+
+    def serve():
+        decoder = P.FrameDecoder()
+        while not done.is_set():
+            ready, _, _ = select.select([master], [], [], 0.05)
+            if ready:
+                for frame in decoder.feed(os.read(master, 256)):
+                    os.write(master, reply_for(frame))
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+
+    def stop():
+        done.set()
+        thread.join()
+        os.close(master)
+        os.close(slave)
+
+    return os.ttyname(slave), stop
+
+
+@pytest.mark.parametrize("reply_for, message", [
+    # a version-2 robot whose HELLO_REPLY has a new field: named by its version byte, not "no robot answers"
+    (lambda f: P.encode_frame(f.seq, P.MessageType.HELLO_REPLY, struct.pack("<BIHB", 2, 50000, 1000, 7)),
+     "speaks protocol version 2, this host speaks version 1"),
+    (lambda f: P.Status(P.TrialStatus.FAULT, P.FaultCode.BAD_REQUEST, 0).encode(f.seq),
+     "refused HELLO(1): FAULT with fault BAD_REQUEST"),
+])
+def test_a_robot_of_another_version_is_named_as_such(reply_for, message):
+    device, stop = _hand_built_robot(reply_for)
+    try:
+        with pytest.raises(UserError, match=re.escape(message)):
+            serial_rig(device, timeout=0.2, retries=1)
+    finally:
+        stop()
