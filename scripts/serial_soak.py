@@ -11,7 +11,9 @@ finished trial was lost or changed.
 
 Prints: frames on the line, % corrupted or dropped, corrupt frames accepted
 (must be 0), stale/duplicate frames rejected, trials aborted, trials lost
-(must be 0). Exit status 1 if a must-be-zero count is not zero.
+(finished trials that a later checkpoint or the finished run no longer
+holds; must be 0), checkpoints whose trials the finished run changed (must
+be 0). Exit status 1 if a must-be-zero count is not zero.
 """
 
 from __future__ import annotations
@@ -106,7 +108,11 @@ def disconnect_part(ns: argparse.Namespace) -> dict:
                     saved.append(json.loads((args.out / "checkpoint.json").read_text())["outcomes"])
         final = summary["outcomes"]
         changed = sum(any(a != b for a, b in zip(s, final)) for s in saved)
-        lost = (args.trials - len(final)) + sum(max(0, len(s) - len(final)) for s in saved)
+        # Finished trials a later checkpoint (or the finished run) no longer
+        # holds: each resume starts from the checkpoint before it, so they
+        # must only grow.
+        later = saved[1:] + [final]
+        lost = (args.trials - len(final)) + sum(max(0, len(a) - len(b)) for a, b in zip(saved, later))
     return {"disconnect_trials": args.trials, "line_pulls": pulls, "resumes": summary.get("resumes", 0),
             "trials_aborted_in_run": final.count("aborted"), "trials_lost": lost,
             "checkpoints_changed_later": changed}
