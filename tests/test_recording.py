@@ -272,22 +272,21 @@ def test_two_rigs_overlaid_in_two_colours(tmp_path: Path) -> None:
 
 def _recording_run(tmp_path: Path, rrd: Path) -> subprocess.Popen:
     """A long ``icarl train --record`` run (in a session of its own, with its
-    writer), once its recording reads back at least 5 trials."""
+    writer), once its first checkpoint is written: with ``--record`` that
+    comes once the recording holds the checkpoint's 50 trials. (Polling the
+    growing file itself instead can miss for minutes on a loaded machine:
+    each read of it may end mid-message.)"""
     cmd = [sys.executable, "-m", "icarl.cli", "train", "--trials", "100000", "--no-progress",
            "--out", str(tmp_path / "run"), "--record", str(rrd)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
-    deadline = time.monotonic() + 120
-    seen = 0
-    while seen < 5:
+    checkpoint = tmp_path / "run" / "checkpoint.json"
+    deadline = time.monotonic() + 300
+    while not checkpoint.exists():
         if proc.poll() is not None or time.monotonic() > deadline:
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGKILL)
-            pytest.fail(f"the run recorded nothing in 120 s: {proc.stderr.read().decode()}")
-        time.sleep(0.3)
-        try:
-            seen = len(read_entity(rrd, "/scalars/success"))
-        except Exception:  # the writer is mid-message; read again
-            seen = 0
+            pytest.fail(f"the run wrote no checkpoint in 300 s: {proc.stderr.read().decode()}")
+        time.sleep(0.1)
     return proc
 
 
@@ -570,29 +569,28 @@ def test_a_disk_that_fills_mid_recording_is_one_line_with_its_cause(tmp_path: Pa
     assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["trials_done"] > 0
 
 
-def _writer_pid() -> int:
-    """The pid of this process's one recording writer."""
-    children = [pid for task in Path(f"/proc/{os.getpid()}/task").iterdir()
-                for pid in (task / "children").read_text().split()]
-    assert len(children) == 1, children
-    return int(children[0])
-
-
 def test_ctrl_c_after_the_writer_died_reports_both(tmp_path: Path, monkeypatch, capsys) -> None:
     """The writer dies, then Ctrl-C comes during trial 30: the run keeps its
     29 trials, and the recording's failure is reported beside the interruption."""
     import icarl.train
 
     real_run_trial, calls = icarl.train.run_trial, []
+    real_init, recorders = Recorder.__init__, []
+
+    def init(self: Recorder, *args, **kwargs) -> None:
+        real_init(self, *args, **kwargs)
+        recorders.append(self)
 
     def run_trial(*args, **kwargs):
         calls.append(None)
         if len(calls) == 30:
-            os.kill(_writer_pid(), signal.SIGKILL)
+            # this run's writer (an earlier test's may still be finishing its file)
+            os.kill(recorders[0]._writer.pid, signal.SIGKILL)
             time.sleep(0.5)  # the run goes on only once the writer is gone
             raise KeyboardInterrupt
         return real_run_trial(*args, **kwargs)
 
+    monkeypatch.setattr(Recorder, "__init__", init)
     monkeypatch.setattr(icarl.train, "run_trial", run_trial)
     with pytest.raises(KeyboardInterrupt):
         train(TrainArgs(trials=100, out=tmp_path / "run", record=tmp_path / "run.rrd", progress=False))
