@@ -383,7 +383,11 @@ class Recorder:
     def sync(self) -> None:
         """Return once the writer has written and flushed everything sent so
         far (however long a backlog takes, while the writer lives)."""
-        wanted = self.request_sync()
+        self.wait_synced(self.request_sync())
+
+    def wait_synced(self, wanted: int) -> None:
+        """Return once the writer has answered sync request ``wanted``
+        (:meth:`request_sync`); :class:`UserError` if the writer failed."""
         try:
             while self._answered < wanted:
                 if self._replies.poll(1.0):

@@ -58,6 +58,14 @@ from icarl.trial import run_trial
 
 CHECKPOINT_EVERY = 50
 """Trials between checkpoints on a simulated rig (every trial on a serial one)."""
+CHECKPOINTS_AHEAD = 4
+"""With a recording, the most checkpoints the run may have asked the writer
+to sync before it waits for the oldest: the saved checkpoint is then never
+more than this many checkpoint intervals behind the trials run. The
+writer is the slower of the two, so a long run would otherwise leave it
+further behind with every trial (hundreds of trials, which a SIGKILL
+loses); a bound this loose is met only in long runs, which wait for the
+writer at the end all the same."""
 
 
 @dataclass
@@ -177,7 +185,8 @@ def train(args: TrainArgs) -> dict:
     # every trial it does, so that a resume finds them all. Rather than wait
     # for the writer, the run copies the checkpoint, asks the writer to sync,
     # and goes on; the copy is written when the writer answers (a few trials
-    # later, or at the first checkpoint, once the writer has started).
+    # later, or at the first checkpoint, once the writer has started). A
+    # writer CHECKPOINTS_AHEAD checkpoints behind is waited for.
     waiting: collections.deque[tuple[int, Learner, checkpoint.Progress]] = collections.deque()
 
     def snapshot(rng_state: dict, rig_rng_state: dict | None = None) -> checkpoint.Progress:
@@ -188,11 +197,15 @@ def train(args: TrainArgs) -> dict:
                                    elapsed_s=time.perf_counter() - started)
 
     def save_checkpoint(rng_state: dict) -> None:
-        """Checkpoint the run so far (see above)."""
+        """Checkpoint the run so far (see above). With a recording, a run
+        :data:`CHECKPOINTS_AHEAD` checkpoints ahead of its writer waits for
+        the oldest."""
         if recorder is None:
             checkpoint.save(out, identity, learner, snapshot(rng_state))
         else:
             waiting.append((recorder.request_sync(), copy.deepcopy(learner), snapshot(rng_state)))
+            if len(waiting) > CHECKPOINTS_AHEAD:
+                recorder.wait_synced(waiting[0][0])
             save_synced()
 
     def save_synced() -> None:

@@ -755,3 +755,34 @@ def test_an_earlier_recording_damaged_inside_is_carried_up_to_the_damage(tmp_pat
     assert 0 < len(held) < 10 and f"holds trials 0-{held[-1]} of the earlier one" in err
     assert held == list(range(held[-1] + 1))
     assert (tmp_path / "run.rrd.unreadable").read_bytes() == bytes(data)
+
+
+def test_a_run_waits_for_a_writer_too_many_checkpoints_behind(tmp_path: Path, monkeypatch) -> None:
+    """A writer slow to answer (its replies are read only when the run waits
+    for one): the run goes on past checkpoints the writer has not answered,
+    up to CHECKPOINTS_AHEAD of them, then waits for the oldest, so the saved
+    checkpoint is never more than 250 trials behind the trials run."""
+    import icarl.checkpoint
+    import icarl.train
+
+    real_run_trial, calls = icarl.train.run_trial, []
+    real_save, saves = icarl.checkpoint.save, []
+
+    def run_trial(*args, **kwargs):
+        calls.append(None)
+        return real_run_trial(*args, **kwargs)
+
+    def save(out, identity, learner, progress):
+        saves.append((len(calls), len(progress.outcomes)))
+        real_save(out, identity, learner, progress)
+
+    monkeypatch.setattr(Recorder, "synced", lambda self: self._answered)  # answers pile up unread
+    monkeypatch.setattr(icarl.train, "run_trial", run_trial)
+    monkeypatch.setattr(icarl.checkpoint, "save", save)
+    summary = train(TrainArgs(trials=500, out=tmp_path / "run", record=tmp_path / "run.rrd", record_every=25,
+                              progress=False))
+    assert len(summary["outcomes"]) == 500
+    assert (icarl.train.CHECKPOINTS_AHEAD, icarl.train.CHECKPOINT_EVERY) == (4, 50)
+    # the checkpoint of trial 50 is saved when the one of trial 250 is due, and so
+    # on; the last ones only with the finished run, which waits for the writer
+    assert saves == [(250, 50), (300, 100), (350, 150), (400, 200), (450, 250), (500, 500)]
