@@ -2,6 +2,8 @@
 outcomes of an uninterrupted run; a foreign or damaged one is refused."""
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -214,3 +216,21 @@ def test_ctrl_c_between_two_trials_checkpoints_every_finished_trial(tmp_path, mo
     assert json.loads((a.run_dir() / checkpoint.PROGRESS).read_text())["trials_done"] == 5
     monkeypatch.undo()
     assert train(a)["outcomes"] == train(args(tmp_path, "whole"))["outcomes"]
+
+
+def test_a_write_that_fails_for_lack_of_space_names_the_file(tmp_path):
+    # A full disk fails the write (here a file-size limit: EFBIG, as ENOSPC
+    # would be), with an error that names no file; atomic_path names it.
+    target = tmp_path / "results.json"
+    code = (
+        "import resource, signal\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (10_000, 10_000))\n"
+        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+        "from icarl.io import atomic_path\n"
+        f"with atomic_path({str(target)!r}) as tmp, open(tmp, 'wb') as fh:\n"
+        "    fh.write(b'x' * 100_000)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 1
+    assert f"OSError: [Errno 27] File too large: '{target}'" in done.stderr
+    assert list(tmp_path.iterdir()) == []  # nor is the temporary file left
