@@ -120,8 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as err:  # the machine's, not the input's: a full disk, a file system gone read-only
         print(f"icarl {ns.command}: error: {err}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print(f"icarl {ns.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as err:  # its message, if any, says what was kept
+        print(f"icarl {ns.command}: interrupted" + (f": {err}" if err.args else ""), file=sys.stderr)
         return 130
 
 

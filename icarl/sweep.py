@@ -355,7 +355,11 @@ def sweep(
         store.save(result, settings)
         results[result.cell] = result
 
-    run_cells(missing, settings, workers, on_cell, progress, desc)
+    try:
+        run_cells(missing, settings, workers, on_cell, progress, desc)
+    except KeyboardInterrupt:
+        raise KeyboardInterrupt(f"{len(results)} of {len(cells)} cells saved in {store.root}; "
+                                "rerun the same command to resume") from None
     return [results[c] for c in cells]
 
 

@@ -233,6 +233,7 @@ def train(args: TrainArgs) -> dict:
             raise problem
 
     undone = 0  # aborted trials undone when the robot was lost
+    saved = False  # the run stopped early and its checkpoint is written
     try:
         with rig, bar, recorder or contextlib.nullcontext():
             running = False  # a trial under way: undone if interrupted
@@ -285,9 +286,11 @@ def train(args: TrainArgs) -> dict:
                         save_checkpoint_now(before, rig_before)
                     else:
                         save_checkpoint_now(initial_rng.bit_generator.state)
+                    saved = True
                 except UserError:
                     pass  # a failed recording: the interruption is what to report
                 except KeyboardInterrupt:  # Ctrl-C again while waiting for the writer: stop now
+                    saved = True  # save_checkpoint_now saves before it lets that through
                     if recorder is not None:
                         recorder.close(wait=False)
                 raise
@@ -299,6 +302,11 @@ def train(args: TrainArgs) -> dict:
                     # while the writer caught up: keep every trial for a resume
                     checkpoint.save(out, identity, learner, snapshot(initial_rng.bit_generator.state))
                     raise
+    except KeyboardInterrupt:
+        if not saved:
+            raise
+        raise KeyboardInterrupt(f"{len(outcomes)} finished trials and the learner saved in {out}; "
+                                "rerun the same command to resume") from None
     except RigDisconnected as err:
         again = f" ({undone} aborted trials before it will be run again)" if undone else ""
         raise UserError(f"{err}; {len(outcomes)} finished trials and the learner saved in {out}{again}; "

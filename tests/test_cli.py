@@ -188,6 +188,10 @@ def test_interrupted_run_leaves_no_summary(tmp_path):
     proc.wait(timeout=60)
     assert proc.returncode == 130
     assert not (out / "summary.json").exists()
+    done = json.loads((out / "checkpoint.json").read_text())["trials_done"]
+    last = proc.stderr.read().strip().splitlines()[-1]
+    assert last == (f"icarl train: interrupted: {done} finished trials and the learner saved in {out}; "
+                    "rerun the same command to resume")
 
 
 def test_each_command_lists_the_help_its_own_parser_uses():

@@ -371,7 +371,9 @@ def test_ctrl_c_is_the_sweeps_to_handle_not_its_workers(tmp_path):
         proc = _sweep_with_workers([*args, "--runs", "100", "--out", str(tmp_path / "b")])
         os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=120)
-        assert proc.returncode == 130 and err == "icarl reproduce: interrupted\n", err
+        # one cell, interrupted before it finished: what was kept, and how to go on
+        assert proc.returncode == 130 and err == (f"icarl reproduce: interrupted: 0 of 1 cells saved in "
+                                                  f"{tmp_path / 'b'}; rerun the same command to resume\n"), err
     finally:
         if proc.poll() is None:  # a hang: leave no sweep running on the machine's cores
             os.killpg(proc.pid, signal.SIGKILL)
