@@ -146,9 +146,16 @@ def reproduce(args: ReproduceArgs) -> list[Path]:
     done = {r.cell: r for r in results}
     merged = store.load_settings()  # this sweep's and the other systems' the directory holds
     written = write_report(args.out, [done.get(c) or store.load(c, merged) for c in store.stored_cells()])
-    print(f"{cells_done(len(results) - loaded, loaded, args.out)} in {elapsed:.1f} s; wrote "
-          + ", ".join(str(p) for p in written))
+    print(f"{cells_done(len(results) - loaded, loaded, args.out)} in {elapsed:.1f} s; {wrote(written)}")
     return written
+
+
+def wrote(written: list[Path]) -> str:
+    """``"wrote A, B"``, saying so when there is no learning-curve figure."""
+    text = "wrote " + ", ".join(str(p) for p in written)
+    if not any(p.name.startswith("learning_curves") for p in written):
+        text += " (no learning curves: they plot sizes 5 and 8, which the sweep lacks)"
+    return text
 
 
 def cells_done(computed: int, loaded: int, out: Path) -> str:
@@ -166,5 +173,5 @@ def report_only(source: Path) -> int:
     if settings is None or not store.stored_cells():
         raise UserError(f"{source} holds no sweep (no sweep.json or no cells)")
     written = write_report(source, [store.load(c, settings) for c in store.stored_cells()])
-    print("wrote " + ", ".join(str(p) for p in written))
+    print(wrote(written))
     return 0

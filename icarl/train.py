@@ -128,6 +128,8 @@ def validate(args: TrainArgs) -> None:
         raise UserError(f"--trials must be at least 1, got {args.trials}")
     check_rig(args.rig)
     check_record_every(args.record_every)
+    if args.record is None and args.record_every != TrainArgs.record_every:
+        raise UserError("--record-every needs --record PATH.rrd (it chooses which trials the recording keeps)")
     if args.record is not None:
         check_record_path(args.record, recording_id_for(args.system, args.size, args.case, args.seed, args.rig))
 

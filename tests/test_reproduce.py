@@ -23,9 +23,11 @@ def icarl(*args):
     return subprocess.run([sys.executable, "-m", "icarl.cli", *args], capture_output=True, text=True)
 
 
-def test_reproduce_writes_tables_figures_and_raw_results(tmp_path):
+def test_reproduce_writes_tables_figures_and_raw_results(tmp_path, capsys):
     out = tmp_path / "sweep"
     assert main(["reproduce", *SMALL, "--out", str(out), "--no-progress", "--workers", "1"]) == 0
+    assert capsys.readouterr().out.endswith(
+        "(no learning curves: they plot sizes 5 and 8, which the sweep lacks)\n")
     rows = list(csv.DictReader((out / "results.csv").open()))
     assert list(rows[0]) == ["case", "system", "size", "runs", "trials", "ultimate_success_rate",
                              "ci95_low", "ci95_high"]
