@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from icarl.config import Config
 from icarl.errors import UserError
@@ -76,6 +77,7 @@ class FidelityArgs:
     config: Path | None = None
     figure: bool = True
     record: Path | None = None
+    progress: bool = True
 
 
 def steering_sequence(name: str, steps: int, angle: float, rng: np.random.Generator) -> np.ndarray:
@@ -157,6 +159,8 @@ def open_loop(config: Config, task: Task, args: FidelityArgs) -> tuple[dict, dic
     initial = InitialConditions(0.0, 0.0)
     metrics: dict = {"ideal": {}, "servo": {}}
     traces: dict = {}
+    bar = tqdm(total=len(DIRECTIONS) * len(MANEUVERS), unit="maneuver", desc="open loop",
+               disable=not args.progress, dynamic_ncols=True, mininterval=0.5)
     for direction, sign in DIRECTIONS.items():
         t = open_loop_task(task, sign * abs(task.config.speed))
         kin = KinematicRig(t, config.kinematic)
@@ -177,8 +181,10 @@ def open_loop(config: Config, task: Task, args: FidelityArgs) -> tuple[dict, dic
                 tr = trace(rig, initial, seq)
                 traces[key][actuators] = tr
                 metrics[actuators][key] = compare(ref, tr, period, args.hitch_tol, args.position_tol)
+            bar.update()
         for rig in rigs.values():
             rig.close()
+    bar.close()
     return metrics, traces
 
 
@@ -206,7 +212,9 @@ def closed_loop(config: Config, args: FidelityArgs) -> dict:
         rigs = [stack.enter_context(make_rig(name, task, mc)) for name in names]
         if recorder is not None:
             stack.enter_context(recorder)
-        for k, row in enumerate(initials):
+        bar = stack.enter_context(tqdm(initials, unit="trial", desc="closed loop", disable=not args.progress,
+                                       dynamic_ncols=True, mininterval=0.5))
+        for k, row in enumerate(bar):
             for name, rig, track in zip(names, rigs, tracks):
                 track.clear()
                 hook = (lambda obs, track=track, rig=rig: track.record(obs, rig)) if recorder else None
@@ -315,6 +323,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--position-tol", type=float, default=d.position_tol, help=f"inches (default {d.position_tol})")
     p.add_argument("--config", type=Path, help="TOML file overriding the default config")
     p.add_argument("--no-figure", dest="figure", action="store_false", help="skip fidelity.png")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
     p.add_argument("--record", type=Path, metavar="PATH.rrd",
                    help="write a Rerun recording of the closed-loop trials, both rigs overlaid (file sink only)")
     p.set_defaults(handler=lambda ns: run_command(

@@ -35,6 +35,7 @@ from typing import Protocol, runtime_checkable
 
 import cv2
 import numpy as np
+from tqdm import tqdm
 
 from icarl.config import Config
 from icarl.errors import UserError
@@ -86,6 +87,7 @@ class RenderArgs:
     width: int = 640
     height: int = 480
     rig: str | None = None
+    progress: bool = True
 
     def out_path(self) -> Path:
         return Path(self.out) if self.out is not None else Path(self.run) / "episodes.mp4"
@@ -103,6 +105,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--width", type=int, default=d.width, help=f"frame width, pixels (default {d.width})")
     p.add_argument("--height", type=int, default=d.height, help=f"frame height, pixels (default {d.height})")
     p.add_argument("--rig", help="rig to film on (default: the run's rig)")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.set_defaults(handler=lambda ns: run_command(RenderArgs(**{k: getattr(ns, k) for k in
                                                                  RenderArgs.__dataclass_fields__})))
 
@@ -256,8 +259,10 @@ def render(args: RenderArgs) -> list[TrialResult]:
             if not writer.isOpened():
                 raise UserError(f"OpenCV cannot write an MP4 video ({args.width}x{args.height} at {args.fps:g} fps) "
                                 f"to {out}")
-            with rig:
+            with rig, tqdm(unit="frame", disable=not args.progress, mininterval=0.5,
+                                bar_format="{desc}{n_fmt} frames [{elapsed}, {rate_fmt}]") as bar:
                 for k in range(args.episodes):
+                    bar.set_description(f"episode {k + 1}/{args.episodes}", refresh=False)
                     path: list[tuple[float, float]] = []
                     frame: list[np.ndarray] = []
 
@@ -274,6 +279,7 @@ def render(args: RenderArgs) -> list[TrialResult]:
                             image = view.draw(pose, np.array(path))
                         frame[:] = [overlay(image, k + 1, args.episodes, obs)]
                         writer.write(frame[0])
+                        bar.update()
 
                     results.append(run_trial(rig, learner, task, task.sample_initial(rng), on_step=on_step))
                     for _ in range(hold_frames(args.fps)):
