@@ -52,8 +52,9 @@ from icarl.outline import BodyGeometry
 from icarl.plots import learning_curve
 from icarl.recording import Recorder, Resume, check_record_every, check_record_path, recording_id_for
 from icarl.rigs import check_rig, make_rig
-from icarl.robot import Outcome, RigDisconnected
+from icarl.robot import InitialConditions, Outcome, RigDisconnected
 from icarl.run import check_run, setup
+from icarl.task import Task
 from icarl.trial import run_trial
 
 CHECKPOINT_EVERY = 50
@@ -122,6 +123,19 @@ def _fields(ns: argparse.Namespace) -> dict:
     return {k: getattr(ns, k) for k in TrainArgs.__dataclass_fields__}
 
 
+def load_kernels(task: Task, learner: Learner, config: Config, say: bool) -> None:
+    """Compile (or load from numba's cache) the kernels a trial calls, with
+    a scratch trial of a copy of the learner on a kinematic rig, so that the
+    progress bar's first trial, its ETA and the run's elapsed time leave
+    the compilation out. ``say``: tell a first run why it waits."""
+    from sim.jit import cache_is_cold
+    from sim.kinematic import KinematicRig
+
+    if say and cache_is_cold():
+        print("icarl train: compiling the kernels (the first run only; they are cached)", file=sys.stderr)
+    run_trial(KinematicRig(task, config.kinematic), copy.deepcopy(learner), task, InitialConditions(0.0, 0.0))
+
+
 def validate(args: TrainArgs) -> None:
     check_run(args.system, args.size, args.case, args.seed)
     if args.trials < 1:
@@ -179,6 +193,7 @@ def train(args: TrainArgs) -> dict:
                             geometry=BodyGeometry(wheelbase=config.kinematic.wheelbase),
                             recording_id=recording_id_for(args.system, args.size, args.case, args.seed, args.rig),
                             resume=resume)
+    load_kernels(task, learner, config, args.progress)
     started = time.perf_counter() - progress.elapsed_s
     bar = tqdm(total=args.trials, initial=len(outcomes), unit="trial", disable=not args.progress, dynamic_ncols=True,
                mininterval=0.5, desc=f"{args.system} size {args.size} case {args.case}")

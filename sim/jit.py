@@ -32,6 +32,16 @@ if "NUMBA_CACHE_DIR" not in os.environ:
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
     numba.config.CACHE_DIR = str(base / "icarl-testbed" / "numba" / _source_hash())
 
+_COLD = not Path(numba.config.CACHE_DIR).is_dir()  # before any kernel of this process is compiled
+
+
+def cache_is_cold() -> bool:
+    """Whether no kernel of these sources was in the on-disk cache when this
+    process started: the first run compiles them all (seconds), later ones
+    load them."""
+    return _COLD
+
+
 kernel = njit(cache=True)
 """Decorator for every compiled kernel of the project."""
 

@@ -237,3 +237,17 @@ def test_a_summary_path_that_is_a_folder_is_refused_before_the_run(tmp_path, cap
     err = capsys.readouterr().err
     assert err == f"icarl train: error: {out / 'summary.json'} is not a file: remove it, or give another --out\n"
     assert not (out / "checkpoint.json").exists()  # refused before any trial
+
+
+def test_a_first_run_says_it_compiles_before_its_progress_bar(tmp_path):
+    # numba compiles the kernels on a run's first trial: seconds that would
+    # sit in the bar's first trial and its ETA. They are loaded before the bar,
+    # and a run that finds the cache empty says why it waits; the next is quiet.
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    for k, expect_message in ((0, True), (1, False)):
+        r = subprocess.run([sys.executable, "-m", "icarl.cli", "train", "--trials", "3", "--out", str(tmp_path / f"r{k}")],
+                           capture_output=True, text=True, env=env)
+        assert r.returncode == 0, r.stderr
+        said = r.stderr.startswith("icarl train: compiling the kernels (the first run only; they are cached)\n")
+        assert said is expect_message, r.stderr
+        assert "3/3" in r.stderr  # the bar follows
