@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
 import tempfile
@@ -14,6 +15,30 @@ from typing import Any, Iterable, Iterator
 import numpy as np
 
 from icarl.errors import UserError
+
+
+LOCK_NAME = ".lock"
+"""The file in a run or sweep directory that a process working in it holds a lock on."""
+
+
+@contextlib.contextmanager
+def directory_lock(directory: str | Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``directory`` (which must exist) while the
+    block runs: :class:`UserError` if another process holds it, so that two
+    runs never write one directory. The lock is released when its holder
+    exits, however it exits; the empty lock file stays."""
+    path = Path(directory) / LOCK_NAME
+    fh = open(path, "a")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        fh.close()
+        raise UserError(f"{directory} is in use by another icarl process (it holds {path}): "
+                        "wait for it to finish, or choose another --out") from None
+    try:
+        yield
+    finally:
+        fh.close()
 
 
 @contextlib.contextmanager

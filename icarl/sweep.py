@@ -28,7 +28,7 @@ from icarl import NUMERICS
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.fast import run_fast
-from icarl.io import atomic_path, is_count, read_json_object, read_npz, write_json
+from icarl.io import atomic_path, directory_lock, is_count, read_json_object, read_npz, write_json
 from icarl.learner import SYSTEM_CODES
 from icarl.metrics import ULTIMATE_WINDOW
 from icarl.robot import Outcome
@@ -356,7 +356,8 @@ def sweep(
         results[result.cell] = result
 
     try:
-        run_cells(missing, settings, workers, on_cell, progress, desc)
+        with directory_lock(store.root):  # a second sweep into the directory would redo every cell
+            run_cells(missing, settings, workers, on_cell, progress, desc)
     except KeyboardInterrupt:
         raise KeyboardInterrupt(f"{len(results)} of {len(cells)} cells saved in {store.root}; "
                                 "rerun the same command to resume") from None

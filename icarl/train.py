@@ -45,7 +45,7 @@ from tqdm import tqdm
 from icarl import NUMERICS, __version__, checkpoint
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
-from icarl.io import ensure_writable_dir, read_json_object, write_json
+from icarl.io import directory_lock, ensure_writable_dir, read_json_object, write_json
 from icarl.learner import Learner
 from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success_rate
 from icarl.outline import BodyGeometry
@@ -160,6 +160,12 @@ def train(args: TrainArgs) -> dict:
         ensure_writable_dir(out)
     except OSError as err:
         raise UserError(f"cannot write to output directory {out}: {err.strerror or err}") from None
+    with directory_lock(out):  # a second run would resume off this one's checkpoints and write over it
+        return _train(args, config, identity, out)
+
+
+def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
+    """The run of :func:`train`, in its locked directory ``out``."""
     task, learner, initial_rng = setup(args.system, args.size, args.case, config, args.seed)
     try:
         resumed = checkpoint.load(out, identity)

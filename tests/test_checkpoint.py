@@ -234,3 +234,27 @@ def test_a_write_that_fails_for_lack_of_space_names_the_file(tmp_path):
     assert done.returncode == 1
     assert f"OSError: [Errno 27] File too large: '{target}'" in done.stderr
     assert list(tmp_path.iterdir()) == []  # nor is the temporary file left
+
+
+def test_a_run_directory_in_use_is_refused(tmp_path, monkeypatch, capsys):
+    # A second run into the directory of one under way would resume off its
+    # live checkpoint and write over it: while a run holds its directory, the
+    # same command elsewhere is refused with one line.
+    import icarl.train
+
+    out = tmp_path / "run"
+    real_run_trial, codes = icarl.train.run_trial, []
+
+    def run_trial(*args, **kwargs):
+        if not codes:  # during the first trial of the first run: the same command again
+            codes.append(main(["train", "--trials", "3", "--out", str(out), "--no-progress"]))
+        return real_run_trial(*args, **kwargs)
+
+    monkeypatch.setattr(icarl.train, "run_trial", run_trial)
+    assert main(["train", "--trials", "3", "--out", str(out), "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert codes == [2]
+    assert err == (f"icarl train: error: {out} is in use by another icarl process (it holds {out / '.lock'}): "
+                   "wait for it to finish, or choose another --out\n")
+    # once the first has finished, the directory is free again
+    assert main(["train", "--trials", "3", "--out", str(out), "--no-progress"]) == 0

@@ -380,3 +380,17 @@ def test_ctrl_c_is_the_sweeps_to_handle_not_its_workers(tmp_path):
         if proc.poll() is None:  # a hang: leave no sweep running on the machine's cores
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+def test_a_sweep_directory_in_use_is_refused(tmp_path, capsys):
+    # Two identical sweeps into one directory each computed every cell.
+    from icarl.io import directory_lock
+
+    out = tmp_path / "sweep"
+    assert main(["reproduce", *SMALL, "--out", str(out), "--no-progress", "--workers", "1", "--sizes", "2"]) == 0
+    capsys.readouterr()
+    with directory_lock(out):  # as a sweep under way holds it
+        assert main(["reproduce", *SMALL, "--out", str(out), "--no-progress", "--workers", "1"]) == 2
+    assert capsys.readouterr().err == (f"icarl reproduce: error: {out} is in use by another icarl process "
+                                       f"(it holds {out / '.lock'}): wait for it to finish, or choose another --out\n")
+    assert not (out / "cells" / "case1-baseline-size03.npz").exists()
