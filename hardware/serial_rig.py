@@ -46,6 +46,12 @@ _STATUS_OUTCOME = {
 }
 
 
+BOUND_MARGIN_DEG = 5.0
+"""How far past (or short of) the task's failure bounds, degrees, a reading
+must be for the robot's judgement of it to count as another case's: a real
+robot's limit switch and angle sensors need not agree to the degree."""
+
+
 @dataclass
 class SerialOptions:
     """Host-side link settings (``docs/hardware-protocol.md`` section 5)."""
@@ -214,9 +220,29 @@ class SerialRig(Rig):
         if reply.status not in _STATUS_OUTCOME or not (math.isfinite(reply.hitch_angle) and math.isfinite(reply.goal_angle)):
             return self._abort(f"robot sent an unusable reading (status {reply.status}) on {what}")
         outcome = _STATUS_OUTCOME[P.TrialStatus(reply.status)]
+        self._check_bounds(reply, outcome)
         self._aborts_in_a_row = 0
         self._ended = outcome.ended
         return Observation(reply.hitch_angle, reply.goal_angle, reply.step, outcome)
+
+    def _check_bounds(self, reply: P.Reading, outcome: Outcome) -> None:
+        """Stop the run if the robot plainly judges by other bounds than the
+        task's (it was started for another case, or another config): a
+        failure well inside the task's bounds before its step cap, or a
+        trial still running well outside them. The handshake cannot check
+        the bounds, which protocol v1 does not carry."""
+        t, margin = self.task, math.radians(BOUND_MARGIN_DEG)
+        hitch, goal = abs(reply.hitch_angle), abs(reply.goal_angle)
+        inside = hitch < t.hitch_limit - margin and goal < t.goal_limit - margin
+        outside = hitch > t.hitch_limit + margin or goal > t.goal_limit + margin
+        if (outcome is Outcome.FAILURE and inside and reply.step < t.config.max_steps) or \
+                (outcome is Outcome.RUNNING and outside):
+            goal_bound = "none" if math.isinf(t.goal_limit) else f"+-{math.degrees(t.goal_limit):g} deg"
+            raise UserError(
+                f"robot on {self.port_name} reported {outcome.name} at step {reply.step} with hitch "
+                f"{math.degrees(reply.hitch_angle):.1f} deg and goal {math.degrees(reply.goal_angle):.1f} deg, "
+                f"against this task's case {t.case.number} bounds (hitch +-{math.degrees(t.hitch_limit):g} deg, "
+                f"goal {goal_bound}): is the robot set up for another case?")
 
     def _abort(self, message: str) -> Observation:
         self.stats.aborted_trials += 1

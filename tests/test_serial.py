@@ -414,3 +414,25 @@ def test_a_robot_of_another_version_is_named_as_such(reply_for, message):
             serial_rig(device, timeout=0.2, retries=1)
     finally:
         stop()
+
+
+def test_a_robot_judging_another_case_is_named(tmp_path):
+    # Protocol v1 carries no case: a robot started for case 1 fails a case-2
+    # start whose goal angle is past 90 deg at step 0, and a case-2 robot
+    # goes on past a case-1 host's 90 deg goal bound. Either stops the run.
+    from icarl.robot import InitialConditions
+    from icarl.task import Task
+
+    for robot_case, host_case, goal_deg, reported in ((1, 2, 150.0, "FAILURE"), (2, 1, 120.0, "RUNNING")):
+        robot, robot_task = build("kinematic", robot_case, None)
+        with EmulatorThread(Emulator(robot, robot_task)) as em:
+            with SerialRig(Task.for_case(host_case), em.device, SerialOptions(timeout=0.5)) as rig:
+                with pytest.raises(UserError, match=re.escape(
+                        f"reported {reported} at step 0 with hitch 0.0 deg and goal {goal_deg:.1f} deg, against "
+                        f"this task's case {host_case} bounds") + ".*is the robot set up for another case"):
+                    rig.reset(InitialConditions(0.0, np.radians(goal_deg)))
+    # the same case on both sides: the same start is judged alike
+    robot, robot_task = build("kinematic", 2, None)
+    with EmulatorThread(Emulator(robot, robot_task)) as em:
+        with SerialRig(Task.for_case(2), em.device, SerialOptions(timeout=0.5)) as rig:
+            assert rig.reset(InitialConditions(0.0, np.radians(150.0))).outcome is Outcome.RUNNING
