@@ -128,12 +128,13 @@ def load_kernels(task: Task, learner: Learner, config: Config, say: bool) -> Non
     a scratch trial of a copy of the learner on a kinematic rig, so that the
     progress bar's first trial, its ETA and the run's elapsed time leave
     the compilation out. ``say``: tell a first run why it waits."""
+    from icarl import trial  # not this module's name for run_trial, which counts the run's trials in tests
     from sim.jit import cache_is_cold
     from sim.kinematic import KinematicRig
 
     if say and cache_is_cold():
         print("icarl train: compiling the kernels (the first run only; they are cached)", file=sys.stderr)
-    run_trial(KinematicRig(task, config.kinematic), copy.deepcopy(learner), task, InitialConditions(0.0, 0.0))
+    trial.run_trial(KinematicRig(task, config.kinematic), copy.deepcopy(learner), task, InitialConditions(0.0, 0.0))
 
 
 def validate(args: TrainArgs) -> None:
