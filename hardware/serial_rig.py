@@ -47,9 +47,9 @@ _STATUS_OUTCOME = {
 
 
 BOUND_MARGIN_DEG = 5.0
-"""How far past (or short of) the task's failure bounds, degrees, a reading
-must be for the robot's judgement of it to count as another case's: a real
-robot's limit switch and angle sensors need not agree to the degree."""
+"""How far past (or short of) the task's failure bounds, degrees, a start's
+reading must be for the robot's judgement of it to count as another case's:
+a real robot's limit switch and angle sensors need not agree to the degree."""
 
 
 @dataclass
@@ -226,17 +226,21 @@ class SerialRig(Rig):
         return Observation(reply.hitch_angle, reply.goal_angle, reply.step, outcome)
 
     def _check_bounds(self, reply: P.Reading, outcome: Outcome) -> None:
-        """Stop the run if the robot plainly judges by other bounds than the
-        task's (it was started for another case, or another config): a
-        failure well inside the task's bounds before its step cap, or a
-        trial still running well outside them. The handshake cannot check
-        the bounds, which protocol v1 does not carry."""
+        """Stop the run if the robot plainly judges its start by other bounds
+        than the task's (it was started for another case, or another
+        config): a start that fails well inside the task's bounds, or runs
+        well outside them. The handshake cannot check the bounds, which
+        protocol v1 does not carry. Only the start (step 0) is checked: there
+        the reading is the fresh pose the host asked for (or the robot chose),
+        far from the bounds; later readings may lag the robot's judgement
+        (sensor latency) or stray from it (noise) by more than the margin."""
+        if reply.step != 0:
+            return
         t, margin = self.task, math.radians(BOUND_MARGIN_DEG)
         hitch, goal = abs(reply.hitch_angle), abs(reply.goal_angle)
         inside = hitch < t.hitch_limit - margin and goal < t.goal_limit - margin
         outside = hitch > t.hitch_limit + margin or goal > t.goal_limit + margin
-        if (outcome is Outcome.FAILURE and inside and reply.step < t.config.max_steps) or \
-                (outcome is Outcome.RUNNING and outside):
+        if (outcome is Outcome.FAILURE and inside) or (outcome is Outcome.RUNNING and outside):
             goal_bound = "none" if math.isinf(t.goal_limit) else f"+-{math.degrees(t.goal_limit):g} deg"
             raise UserError(
                 f"robot on {self.port_name} reported {outcome.name} at step {reply.step} with hitch "

@@ -436,3 +436,19 @@ def test_a_robot_judging_another_case_is_named(tmp_path):
     with EmulatorThread(Emulator(robot, robot_task)) as em:
         with SerialRig(Task.for_case(2), em.device, SerialOptions(timeout=0.5)) as rig:
             assert rig.reset(InitialConditions(0.0, np.radians(150.0))).outcome is Outcome.RUNNING
+
+
+def test_a_robot_whose_readings_lag_its_judgement_is_not_taken_for_another_case():
+    # A MuJoCo robot with 0.1 s of sensor latency fails a trial at the hitch
+    # limit while it still reads 83 deg: the same case, judged on fresher
+    # angles than it reports. Only a trial's start is held to the bounds.
+    from icarl.rigs import make_rig
+    from icarl.task import Task
+
+    config = Config.defaults(SYSTEM)
+    config.mujoco.noise.latency_periods = 2
+    robot_task = Task.for_case(CASE, config.task)
+    with EmulatorThread(Emulator(make_rig("mujoco", robot_task, config), robot_task)) as em, \
+            serial_rig(em.device, timeout=2.0) as rig:
+        results, _, _ = run_trials(rig, 15)
+    assert len(results) == 15 and any(r.outcome is Outcome.FAILURE and r.steps > 0 for r in results)
