@@ -252,12 +252,14 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
                 recorder.sync()
             except (UserError, KeyboardInterrupt) as err:
                 problem = err
+        nonlocal saved
         checkpoint.save(out, identity, learner, snapshot(rng_state, rig_rng_state))
+        saved = True
         if problem is not None:
             raise problem
 
     undone = 0  # aborted trials undone when the robot was lost
-    saved = False  # the run stopped early and its checkpoint is written
+    saved = False  # the run stopped early, and the checkpoint of where it stopped is written
     try:
         with rig, bar, recorder or contextlib.nullcontext():
             running = False  # a trial under way: undone if interrupted
@@ -310,11 +312,9 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
                         save_checkpoint_now(before, rig_before)
                     else:
                         save_checkpoint_now(initial_rng.bit_generator.state)
-                    saved = True
                 except UserError:
                     pass  # a failed recording: the interruption is what to report
                 except KeyboardInterrupt:  # Ctrl-C again while waiting for the writer: stop now
-                    saved = True  # save_checkpoint_now saves before it lets that through
                     if recorder is not None:
                         recorder.close(wait=False)
                 raise
@@ -325,6 +325,7 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
                     # the last trials' recording failed (a full disk), or Ctrl-C
                     # while the writer caught up: keep every trial for a resume
                     checkpoint.save(out, identity, learner, snapshot(initial_rng.bit_generator.state))
+                    saved = True
                     raise
     except KeyboardInterrupt:
         if not saved:

@@ -258,3 +258,30 @@ def test_a_run_directory_in_use_is_refused(tmp_path, monkeypatch, capsys):
                    "wait for it to finish, or choose another --out\n")
     # once the first has finished, the directory is free again
     assert main(["train", "--trials", "3", "--out", str(out), "--no-progress"]) == 0
+
+
+def test_ctrl_c_again_while_the_checkpoint_is_written_claims_no_save(tmp_path, monkeypatch, capsys):
+    # Ctrl-C during trial 55, then again while the checkpoint of the 54
+    # finished trials is being written: the disk holds the one of trial 50,
+    # and the message must not say 54 were saved.
+    import icarl.train
+
+    real_run_trial, real_save, calls = icarl.train.run_trial, checkpoint.save, []
+
+    def run_trial(*args, **kwargs):
+        calls.append(None)
+        if len(calls) == 55:
+            raise KeyboardInterrupt
+        return real_run_trial(*args, **kwargs)
+
+    def save(out, identity, learner, progress):
+        if len(progress.outcomes) == 54:
+            raise KeyboardInterrupt
+        real_save(out, identity, learner, progress)
+
+    monkeypatch.setattr(icarl.train, "run_trial", run_trial)
+    monkeypatch.setattr(checkpoint, "save", save)
+    out = tmp_path / "run"
+    assert main(["train", "--trials", "100", "--out", str(out), "--no-progress"]) == 130
+    assert capsys.readouterr().err == "icarl train: interrupted\n"
+    assert json.loads((out / "checkpoint.json").read_text())["trials_done"] == 50
