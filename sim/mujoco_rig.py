@@ -41,7 +41,8 @@ class MujocoRig(Rig):
         if errors:
             raise ConfigError(errors[0])
         self.physics = TruckPhysics.load(self.config.model, self.config.timestep, self.config.slew_rate_deg_s)
-        errors = self.physics.task_problems(task.config.speed, task.steering_angle)
+        self.physics.place(InitialConditions(0.0, 0.0), task.config.start_distance, self.config.settle_time)
+        errors = self.physics.task_problems(task.config.speed, task.steering_angle)  # at the settled radius
         if errors:
             self.physics.free()
             raise ConfigError(errors[0])

@@ -41,7 +41,7 @@ from dm_control.suite import base
 from dm_env import specs
 
 from icarl.config import ConfigError
-from icarl.robot import Outcome
+from icarl.robot import InitialConditions, Outcome
 from icarl.task import Task
 from sim.mujoco_config import MujocoConfig, NoiseConfig, problems
 from sim.sensor_noise import SensorNoise
@@ -121,7 +121,9 @@ def backing(case: int = 1, config: MujocoConfig | None = None, task: Task | None
     task = task or Task.for_case(case)
     errors = problems(config)
     physics = None if errors else Physics.load(config.model, config.timestep, config.slew_rate_deg_s)
-    errors = errors or physics.task_problems(task.config.speed, task.steering_angle)
+    if not errors:  # the speed is judged at the radius the wheels settle to
+        physics.place(InitialConditions(0.0, 0.0), task.config.start_distance, config.settle_time)
+        errors = physics.task_problems(task.config.speed, task.steering_angle)
     if errors:
         raise ConfigError(errors[0])
     return control.Environment(

@@ -191,19 +191,20 @@ class TruckPhysics(dm_mujoco.Physics):
         return self._steer_limit
 
     def max_speed(self) -> float:
-        """The fastest ground speed the drive can command, in/s (its control
-        range times the wheel radius; ``inf`` if the range is unlimited)."""
+        """The fastest ground speed the drive can command, in/s: its control
+        range over :meth:`drive_command`'s ratio (``inf`` if unlimited)."""
         m = self.model.ptr
         if not m.actuator_ctrllimited[self._drive_act]:
             return math.inf
-        return float(np.abs(m.actuator_ctrlrange[self._drive_act]).min()) * self._wheel_radius_m / METRE_PER_INCH
+        return float(np.abs(m.actuator_ctrlrange[self._drive_act]).min()) / self.drive_command(1.0)
 
     def task_problems(self, speed: float, steering_angle: float) -> list[str]:
         """What of a task's speed (in/s) and steering angle (radians) this
         model cannot do: its servos would cap them without a word, and the
-        rig would no longer be the task's."""
+        rig would no longer be the task's. The speed is judged at the
+        rolling radius of the last :meth:`place` (the wheel radius before)."""
         out = []
-        if abs(speed) > self.max_speed() + 1e-9:
+        if abs(speed) > self.max_speed() * (1 + 1e-12):
             out.append(f"task.speed {speed:g} in/s is beyond the model's drive, which reaches "
                        f"{self.max_speed():.2f} in/s")
         if abs(steering_angle) > self._steer_limit + 1e-9:
@@ -259,7 +260,11 @@ class TruckPhysics(dm_mujoco.Physics):
         """Drive at ``speed`` in/s (negative backs) through the differential,
         using the loaded rolling radius (the axle height found at rest, as
         a calibrated odometer would; the soft contacts sink a little)."""
-        self.data.ctrl[self._drive_act] = speed * METRE_PER_INCH / self._rolling_radius_m
+        self.data.ctrl[self._drive_act] = self.drive_command(speed)
+
+    def drive_command(self, speed: float) -> float:
+        """The drive's command (mean rear-wheel spin, rad/s) for a ground speed in in/s."""
+        return speed * METRE_PER_INCH / self._rolling_radius_m
 
     def set_steering(self, angle: float) -> None:
         """The steering servo's target, radians, clipped to the steering limit."""

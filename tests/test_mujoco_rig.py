@@ -146,7 +146,8 @@ def test_bad_mujoco_config_is_rejected_by_name():
 def test_a_task_beyond_the_model_is_refused_not_capped():
     # The drive's control range and the steering limit would silently cap
     # them, and the rig would no longer run the task it was given.
-    for change, text in [({"speed": -30.0}, r"task.speed -30 in/s is beyond the model's drive, which reaches 2\d\.\d\d"),
+    for change, text in [({"speed": -30.0}, r"task.speed -30 in/s is beyond the model's drive, which reaches 19\.95"),
+                         ({"speed": -20.0}, r"task.speed -20 in/s"),  # the settled wheels need 20.05 rad/s of 20
                          ({"steering_angle_deg": 60.0}, "task.steering_angle_deg 60 is beyond the model's steering "
                                                         "limit of 45.00 deg")]:
         task = Task.for_case(1, TaskConfig(**change))
@@ -154,7 +155,10 @@ def test_a_task_beyond_the_model_is_refused_not_capped():
             MujocoRig(task, quiet())
         with pytest.raises(ConfigError, match=text):
             backing(task=task)
-    MujocoRig(Task.for_case(1, TaskConfig(speed=-20.0, steering_angle_deg=45.0)), quiet()).close()
+    rig = MujocoRig(Task.for_case(1, TaskConfig(speed=-19.9, steering_angle_deg=45.0)), quiet())
+    rig.reset(InitialConditions(0.0, 0.0))
+    assert abs(rig.physics.data.ctrl[rig.physics._drive_act]) <= 20.0  # the command the servo is held to
+    rig.close()
 
 
 def test_icarl_train_runs_on_the_mujoco_rig(tmp_path, capsys):
