@@ -81,7 +81,8 @@ class TrainArgs:
     out: Path | None = None
     progress: bool = True
     record: Path | None = None
-    record_every: int = 1
+    record_every: int | None = None
+    """With ``record``: keep the world view of every Nth trial (``None``: every trial)."""
 
     def run_dir(self) -> Path:
         """``--out``, or ``runs/SYSTEM-sizeN-caseN-seedN``, followed by the
@@ -114,8 +115,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.add_argument("--record", type=Path, metavar="PATH.rrd",
                    help="also write a Rerun recording of the run to this file (file sink only)")
-    p.add_argument("--record-every", type=int, default=d.record_every, metavar="N",
-                   help=f"with --record, keep the world view of every Nth trial only (default {d.record_every})")
+    p.add_argument("--record-every", type=int, default=None, metavar="N",
+                   help="with --record, keep the world view of every Nth trial only (default 1: every trial)")
     p.set_defaults(handler=lambda ns: run_command(TrainArgs(**_fields(ns))))
 
 
@@ -142,8 +143,9 @@ def validate(args: TrainArgs) -> None:
     if args.trials < 1:
         raise UserError(f"--trials must be at least 1, got {args.trials}")
     check_rig(args.rig)
-    check_record_every(args.record_every)
-    if args.record is None and args.record_every != TrainArgs.record_every:
+    if args.record_every is not None:
+        check_record_every(args.record_every)
+    if args.record is None and args.record_every is not None:
         raise UserError("--record-every needs --record PATH.rrd (it chooses which trials the recording keeps)")
     if args.record is not None:
         check_record_path(args.record, recording_id_for(args.system, args.size, args.case, args.seed, args.rig))
@@ -194,7 +196,7 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
                       f"at trial {len(outcomes)}", file=sys.stderr)
         else:
             Resume.aside(Path(args.record)).unlink(missing_ok=True)  # left by another run
-        recorder = Recorder(args.record, task, learner=learner, record_every=args.record_every,
+        recorder = Recorder(args.record, task, learner=learner, record_every=args.record_every or 1,
                             # the world view is ground truth, which a serial robot (protocol v1) does not report
                             world=not args.rig.startswith("serial:"),
                             geometry=BodyGeometry(wheelbase=config.kinematic.wheelbase),

@@ -410,9 +410,10 @@ def test_record_every_zero_is_a_one_line_error(tmp_path: Path, capsys) -> None:
     err = one_line_error(capsys, ["train", "--trials", "2", "--no-progress", "--out", str(tmp_path / "run"),
                                   "--record", str(tmp_path / "x.rrd"), "--record-every", "0"])
     assert "--record-every must be at least 1, got 0" in err
-    err = one_line_error(capsys, ["train", "--trials", "2", "--no-progress", "--out", str(tmp_path / "run"),
-                                  "--record-every", "5"])  # without --record it would do nothing
-    assert "--record-every needs --record PATH.rrd" in err
+    for every in ("5", "1"):  # without --record it would do nothing, whatever N
+        err = one_line_error(capsys, ["train", "--trials", "2", "--no-progress", "--out", str(tmp_path / "run"),
+                                      "--record-every", every])
+        assert "--record-every needs --record PATH.rrd" in err
     assert not (tmp_path / "run").exists()
 
 
