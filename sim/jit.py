@@ -32,7 +32,9 @@ if "NUMBA_CACHE_DIR" not in os.environ:
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
     numba.config.CACHE_DIR = str(base / "icarl-testbed" / "numba" / _source_hash())
 
-_COLD = not Path(numba.config.CACHE_DIR).is_dir()  # before any kernel of this process is compiled
+# Before any kernel of this process is compiled: no index file yet (a folder
+# of NUMBA_CACHE_DIR's choosing may exist and be empty).
+_COLD = not any(Path(numba.config.CACHE_DIR).rglob("*.nbi"))
 
 
 def cache_is_cold() -> bool:

@@ -243,6 +243,7 @@ def test_a_first_run_says_it_compiles_before_its_progress_bar(tmp_path):
     # numba compiles the kernels on a run's first trial: seconds that would
     # sit in the bar's first trial and its ETA. They are loaded before the bar,
     # and a run that finds the cache empty says why it waits; the next is quiet.
+    (tmp_path / "cache").mkdir()  # a cache folder given, and empty
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     for k, expect_message in ((0, True), (1, False)):
         r = subprocess.run([sys.executable, "-m", "icarl.cli", "train", "--trials", "3", "--out", str(tmp_path / f"r{k}")],
