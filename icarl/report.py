@@ -3,7 +3,8 @@
 * ``results.csv``: ``case,system,size,runs,trials,ultimate_success_rate,
   ci95_low,ci95_high``; the rate is the mean over runs of each run's success
   rate over its last 50 trials, a fraction in 0..1, and the interval is the
-  t-interval of that mean over runs.
+  95% t-interval of that mean over runs, clipped to 0..1 (``nan`` for a
+  single run).
 * ``results.md``: one table per case like the paper's (sizes as rows,
   systems as columns, percent), case 1 beside the paper's Table 1.
 * ``learning_curves_case{N}.png``: success rate per trial averaged over runs,
@@ -60,11 +61,10 @@ def summarize(result: CellResult) -> Row:
     rates = result.ultimate_success_rates()
     n = rates.size
     mean = float(rates.mean())
-    if n > 1:
-        half = float(stats.t.ppf(0.975, n - 1) * rates.std(ddof=1) / math.sqrt(n))
-    else:
-        half = float("nan")
     c = result.cell
+    if n < 2:  # no interval from one run (max and min would turn NaN into 0 and 1)
+        return Row(c.case, c.system, c.size, n, result.successes.shape[1], mean, math.nan, math.nan)
+    half = float(stats.t.ppf(0.975, n - 1) * rates.std(ddof=1) / math.sqrt(n))
     return Row(c.case, c.system, c.size, n, result.successes.shape[1], mean,
                max(0.0, mean - half), min(1.0, mean + half))
 
