@@ -97,3 +97,27 @@ def test_an_out_that_is_a_file_is_refused(tmp_path, capsys):
     blocker.write_text("")
     assert main(["calibrate", "--out", str(blocker), "--no-progress", "--candidates", "1"]) == 2
     assert "exists and is not a directory" in capsys.readouterr().err
+
+
+def test_the_search_ranks_by_the_claims_before_the_score_and_confirms_on_fresh_runs(tmp_path, monkeypatch):
+    # Candidate 1 has the best score but breaks direct ICARL's claim (no
+    # degradation at size 10): the claim-keeping candidates go first, at the
+    # search and at the confirmation, which runs on the next seed.
+    import icarl.calibrate as cal
+
+    calls = []
+    rates = {0: {5: 0.90, 10: 0.80}, 1: {5: 0.90, 10: 0.90}, 2: {5: 0.92, 10: 0.80}}
+    scores = {0: 30.0, 1: 10.0, 2: 20.0}
+
+    def evaluate(args, system, index, stage, params, runs, seed):
+        calls.append((stage, index, runs, seed))
+        return cal.Evaluation(system, index, stage, params, rates[index], scores[index])
+
+    monkeypatch.setattr(cal, "evaluate", evaluate)
+    args = CalibrateArgs(systems=["direct"], sizes=[5, 10], candidates=3, runs=4, confirm=2, confirm_runs=7,
+                         trials=20, seed=5, workers=1, out=tmp_path, progress=False)
+    chosen = cal.calibrate(args)["direct"]
+    assert not cal.meets_claims(rates[1], "direct") and cal.meets_claims(rates[2], "direct")
+    assert calls == [("search", 0, 4, 5), ("search", 1, 4, 5), ("search", 2, 4, 5),
+                     ("confirm", 2, 7, 6), ("confirm", 0, 7, 6)]
+    assert chosen.index == 2 and chosen.stage == "confirm"
