@@ -25,7 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from icarl import NUMERICS
-from icarl.config import Config
+from icarl.config import MAX_STEPS, Config, validate
 from icarl.errors import UserError
 from icarl.fast import run_fast
 from icarl.io import atomic_path, directory_lock, is_count, read_json_object, read_npz, write_json
@@ -247,8 +247,10 @@ class SweepStore:
                     raise ValueError(f"configs names an unknown system {system!r}")
                 if not isinstance(config, dict):
                     raise ValueError(f"configs.{system} must be an object, got {type(config).__name__}")
-            return Settings(numbers["runs"], numbers["trials"], numbers["seed"],
-                            {s: Config.from_dict(c) for s, c in configs.items()}, numerics)
+            loaded = {s: Config.from_dict(c) for s, c in configs.items()}
+            for config in loaded.values():
+                validate(config)  # a value out of its range is a damaged file, not another sweep
+            return Settings(numbers["runs"], numbers["trials"], numbers["seed"], loaded, numerics)
         except KeyError as err:
             raise UserError(f"{path} is not a sweep description: it has no {err}") from None
         except (OSError, ValueError) as err:  # json's and Config's errors are ValueErrors
@@ -285,6 +287,10 @@ class SweepStore:
             if successes.ndim != 2 or successes.shape != lengths.shape:
                 raise ValueError(f"successes {successes.shape} and lengths {lengths.shape} "
                                  "are not one (runs, trials) table")
+            if not (np.issubdtype(successes.dtype, np.integer) and ((successes == 0) | (successes == 1)).all()):
+                raise ValueError("successes are not all 0 or 1")
+            if not (np.issubdtype(lengths.dtype, np.integer) and ((lengths >= 0) & (lengths <= MAX_STEPS)).all()):
+                raise ValueError(f"lengths are not all whole numbers of steps in [0, {MAX_STEPS}]")
             if "cell_key" not in arrays and "config_hash" not in arrays:
                 raise ValueError("it has no array 'cell_key'")
         except (OSError, ValueError) as err:

@@ -193,6 +193,13 @@ def copy_of(sweep_dir, tmp_path):
     (lambda p: np.savez(p.with_suffix(""), successes=np.zeros((2, 5), np.uint8)), "it has no array 'lengths'"),
     (lambda p: np.savez(p.with_suffix(""), successes=np.zeros((2, 5)), lengths=np.zeros((2, 4)), cell_key="k"),
      "successes (2, 5) and lengths (2, 4) are not one (runs, trials) table"),
+    # values no run can give: they reported a rate of 7 (with its interval's low end above its high end)
+    (lambda p: np.savez(p.with_suffix(""), successes=np.full((2, 5), 7, np.uint8),
+                        lengths=np.ones((2, 5), np.int16), cell_key="k"), "successes are not all 0 or 1"),
+    (lambda p: np.savez(p.with_suffix(""), successes=np.full((2, 5), np.nan), lengths=np.ones((2, 5), np.int16),
+                        cell_key="k"), "successes are not all 0 or 1"),
+    (lambda p: np.savez(p.with_suffix(""), successes=np.ones((2, 5), np.uint8), lengths=np.full((2, 5), -3),
+                        cell_key="k"), "lengths are not all whole numbers of steps in [0, 32767]"),
 ])
 def test_damaged_cell_file_is_a_one_line_error_when_resuming_and_from(tiny_sweep, tmp_path, damage, problem):
     out = copy_of(tiny_sweep, tmp_path)
@@ -299,6 +306,9 @@ def test_files_that_are_not_cell_names_are_passed_over(tiny_sweep, tmp_path):
     ('{"runs": 2, "trials": 5, "seed": 0, "configs": {"fancy": {}}}', "configs names an unknown system 'fancy'"),
     ('{"runs": 2, "trials": 5, "seed": 0}', "it has no 'configs'"),
     ('[2, 5, 0]', "not a JSON object but list"),
+    # a config value out of its range: a damaged file, not a sweep of another config
+    ('{"runs": 2, "trials": 5, "seed": 0, "configs": {"baseline": {"learner": {"eligibility_decay": 7.0}}}}',
+     "learner.eligibility_decay must be in [0, 1]"),
 ])
 def test_sweep_json_of_the_wrong_shape_is_a_one_line_error(tiny_sweep, tmp_path, text, problem):
     out = copy_of(tiny_sweep, tmp_path)
