@@ -37,6 +37,11 @@ def test_fast_path_continues_a_run_in_chunks():
     first, _ = run_fast(b, task, initials[:30])
     second, _ = run_fast(b, task, initials[30:])
     assert whole.tolist() == first.tolist() + second.tolist()
+    # and the learner ends where the whole run left it: the second chunk's
+    # schedules go on from trial 30 (the outcomes alone can agree without it)
+    assert a.trial == b.trial == 80
+    for x, y in zip(a.arrays(), b.arrays()):
+        np.testing.assert_array_equal(x, y)
 
 
 def test_fast_path_refuses_a_learner_it_would_misuse():

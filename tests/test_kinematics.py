@@ -179,3 +179,11 @@ def test_substeps_config_changes_nothing_visible():
         for k in range(100):
             rig.step(math.radians(45) * (1 if k % 10 < 5 else -1))
     assert a.pose().trailer_x == pytest.approx(b.pose().trailer_x, abs=1e-7)
+
+
+def test_a_goal_dead_behind_reads_plus_pi_even_from_a_negative_zero():
+    # (-pi, pi]: atan2 gives -pi for a cross product of -0.0 (sin th0 = -0.0,
+    # the goal straight ahead of the trailer); the learner's input would
+    # flip from +1 to -1 and select another neuron.
+    state = np.array([11.0, 0.0, -0.0, 1.0, -0.0, 0.0, 1.0])
+    assert kinematics.sense(state, 72.0, 0.0, 11.0)[1] == math.pi

@@ -171,3 +171,30 @@ def test_setup_is_deterministic_and_seed_dependent():
     # The trials' initial conditions do not depend on the system.
     _, _, r_base = setup("baseline", 6, 1, Config.defaults("baseline"), 11)
     assert setup("indexed", 6, 1, config, 11)[2].uniform() == r_base.uniform()
+
+
+@pytest.mark.parametrize("log_every,steps", [(1, 10), (1, 100), (5, 7)])
+def test_a_failure_moves_the_partition_by_alpha_gamma_over_the_logged_count(log_every, steps):
+    """A constant input x for ``steps`` steps, then failure: its n =
+    ceil(steps / log_every) logged states replay at rate alpha gamma / n, so
+    every unit within W of the winner ends at x + (w0 - x)(1 - alpha gamma / n)^n
+    and every other unit is where it was."""
+    import math
+
+    task = Task.for_case(1)
+    config = Config.defaults("indexed")
+    config.learner.log_every = log_every
+    lc = config.learner
+    learner = Learner("indexed", 6, task.case.input_bounds, config, np.random.default_rng(0))
+    x = 0.3
+    w0 = learner.w_hitch.copy()
+    winner = int(np.argmin(np.abs(w0 - x)))
+    for _ in range(steps):
+        learner.act(x * task.case.input_bounds[0], 0.0)
+    learner.end_trial(False)
+    n = -(-steps // log_every)
+    width = int(math.floor(lc.input_neighborhood.start + 0.5))
+    factor = (1 - lc.alpha.start * lc.gamma / n) ** n
+    for u in range(6):
+        want = x + (w0[u] - x) * factor if abs(u - winner) <= width else w0[u]
+        assert learner.w_hitch[u] == pytest.approx(want, rel=1e-9, abs=1e-12)
