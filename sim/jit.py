@@ -4,7 +4,8 @@ numba's cache notices an edit to a function's own file but not to the
 kernels it calls from other files, so a stale cached caller would silently
 run old equations. The cache therefore lives in a folder named by a hash of
 every module of the ``sim`` and ``icarl`` packages: any edit compiles afresh.
-Set ``NUMBA_CACHE_DIR`` to choose the folder yourself.
+Set ``NUMBA_CACHE_DIR`` to move it: the hash-named folder then goes inside
+that one (a bare NUMBA_CACHE_DIR would bring the stale callers back).
 """
 
 from __future__ import annotations
@@ -28,12 +29,13 @@ def _source_hash() -> str:
     return digest.hexdigest()[:16]
 
 
-if "NUMBA_CACHE_DIR" not in os.environ:
-    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-    numba.config.CACHE_DIR = str(base / "icarl-testbed" / "numba" / _source_hash())
+if "NUMBA_CACHE_DIR" in os.environ:
+    _BASE = Path(os.environ["NUMBA_CACHE_DIR"]) / "icarl-testbed"
+else:
+    _BASE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "icarl-testbed" / "numba"
+numba.config.CACHE_DIR = str(_BASE / _source_hash())
 
-# Before any kernel of this process is compiled: no index file yet (a folder
-# of NUMBA_CACHE_DIR's choosing may exist and be empty).
+# Before any kernel of this process is compiled: no index file yet.
 _COLD = not any(Path(numba.config.CACHE_DIR).rglob("*.nbi"))
 
 

@@ -252,3 +252,7 @@ def test_a_first_run_says_it_compiles_before_its_progress_bar(tmp_path):
         said = r.stderr.startswith("icarl train: compiling the kernels (the first run only; they are cached)\n")
         assert said is expect_message, r.stderr
         assert "3/3" in r.stderr  # the bar follows
+    # inside the folder given, a folder named by the sources' hash: an edit to
+    # any kernel compiles afresh, not only an edit to a cached caller's own file
+    (named,) = (tmp_path / "cache" / "icarl-testbed").iterdir()
+    assert len(named.name) == 16 and any(named.rglob("*.nbi"))
