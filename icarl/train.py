@@ -183,6 +183,9 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
     outcomes, lengths = progress.outcomes, progress.lengths
     completed = completed_successes(outcomes).tolist()  # grown as trials finish, for the progress bar
     every = 1 if args.rig.startswith("serial:") else CHECKPOINT_EVERY
+    # before the rig and the recording writer exist: a Ctrl-C in a first run's
+    # compile leaves nothing open (no robot, no writer) to wind down
+    load_kernels(task, learner, config, args.progress)
     rig = make_rig(args.rig, task, config)
     if resumed is not None and progress.rig_rng_state is not None and rig.random_state() is not None:
         rig.set_random_state(progress.rig_rng_state)  # the sensor noise goes on where it stopped
@@ -202,7 +205,6 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
                             geometry=BodyGeometry(wheelbase=config.kinematic.wheelbase),
                             recording_id=recording_id_for(args.system, args.size, args.case, args.seed, args.rig),
                             resume=resume)
-    load_kernels(task, learner, config, args.progress)
     started = time.perf_counter() - progress.elapsed_s
     bar = tqdm(total=args.trials, initial=len(outcomes), unit="trial", disable=not args.progress, dynamic_ncols=True,
                mininterval=0.5, desc=f"{args.system} size {args.size} case {args.case}")
