@@ -26,7 +26,7 @@ from dm_control.rl import control
 from icarl.config import ConfigError
 from icarl.robot import InitialConditions, Observation, Outcome, Pose, Rig
 from icarl.task import Task
-from sim.mujoco_config import MujocoConfig, problems
+from sim.mujoco_config import MujocoConfig
 from sim.sensor_noise import SensorNoise
 from sim.truck_physics import TruckPhysics
 
@@ -37,15 +37,8 @@ class MujocoRig(Rig):
     def __init__(self, task: Task, config: MujocoConfig | None = None) -> None:
         self.task = task
         self.config = config or MujocoConfig()
-        errors = problems(self.config)
-        if errors:
-            raise ConfigError(errors[0])
-        self.physics = TruckPhysics.load(self.config.model, self.config.timestep, self.config.slew_rate_deg_s)
-        self.physics.place(InitialConditions(0.0, 0.0), task.config.start_distance, self.config.settle_time)
-        errors = self.physics.task_problems(task.config.speed, task.steering_angle)  # at the settled radius
-        if errors:
-            self.physics.free()
-            raise ConfigError(errors[0])
+        self.physics = TruckPhysics.for_task(self.config, task.config.speed, task.steering_angle,
+                                             task.config.start_distance)
         period = task.config.control_period
         substeps = period / self.physics.timestep()
         self.substeps = round(substeps)

@@ -40,10 +40,9 @@ from dm_control.rl import control
 from dm_control.suite import base
 from dm_env import specs
 
-from icarl.config import ConfigError
-from icarl.robot import InitialConditions, Outcome
+from icarl.robot import Outcome
 from icarl.task import Task
-from sim.mujoco_config import MujocoConfig, NoiseConfig, problems
+from sim.mujoco_config import MujocoConfig, NoiseConfig
 from sim.sensor_noise import SensorNoise
 from sim.truck_physics import TruckPhysics, packaged_model
 
@@ -119,13 +118,7 @@ def backing(case: int = 1, config: MujocoConfig | None = None, task: Task | None
     """The backing environment for ``case`` (or a given :class:`Task`)."""
     config = config or MujocoConfig(noise=NoiseConfig(enabled=False))
     task = task or Task.for_case(case)
-    errors = problems(config)
-    physics = None if errors else Physics.load(config.model, config.timestep, config.slew_rate_deg_s)
-    if not errors:  # the speed is judged at the radius the wheels settle to
-        physics.place(InitialConditions(0.0, 0.0), task.config.start_distance, config.settle_time)
-        errors = physics.task_problems(task.config.speed, task.steering_angle)
-    if errors:
-        raise ConfigError(errors[0])
+    physics = Physics.for_task(config, task.config.speed, task.steering_angle, task.config.start_distance)
     return control.Environment(
         physics, Backing(task, config.noise, config.settle_time, random=random),
         time_limit=math.inf, control_timestep=task.config.control_period, **(environment_kwargs or {}))

@@ -35,9 +35,11 @@ from dm_control import mujoco as dm_mujoco
 from dm_control.mujoco import wrapper
 from dm_control.rl import control
 
+from icarl.config import ConfigError
 from icarl.errors import UserError
 from icarl.robot import InitialConditions, Pose
 from sim import kinematics, models
+from sim.mujoco_config import MujocoConfig, problems
 
 METRE_PER_INCH = 0.0254
 MODEL_FILE = "truck_trailer.xml"
@@ -138,6 +140,24 @@ class TruckPhysics(dm_mujoco.Physics):
             # The model's steering command range is the slew rate, so a model
             # saved or opened in the viewer moves like the rig does.
             physics.model.actuator_ctrlrange[physics._steer_act] = (-physics.slew_rate, physics.slew_rate)
+        return physics
+
+    @classmethod
+    def for_task(cls, config: MujocoConfig, speed: float, steering_angle: float, start_distance: float) -> "TruckPhysics":
+        """:meth:`load` for a rig configured by ``config`` that runs a task at
+        ``speed`` (in/s) and ``steering_angle`` (radians): ``ConfigError`` for
+        a config :func:`sim.mujoco_config.problems` refuses, or a task the
+        model cannot follow (:meth:`task_problems`, judged once the wheels
+        have settled, at the radius the drive is commanded with)."""
+        errors = problems(config)
+        if errors:
+            raise ConfigError(errors[0])
+        physics = cls.load(config.model, config.timestep, config.slew_rate_deg_s)
+        physics.place(InitialConditions(0.0, 0.0), start_distance, config.settle_time)
+        errors = physics.task_problems(speed, steering_angle)
+        if errors:
+            physics.free()
+            raise ConfigError(errors[0])
         return physics
 
     def _reload_from_data(self, data) -> None:  # dm_control hook: (re)bind ids
