@@ -219,9 +219,8 @@ class SweepStore:
         return Settings(settings.runs, settings.trials, settings.seed, {**stored.configs, **settings.configs})
 
     def prepare(self, settings: Settings) -> None:
-        """Create the directory and write ``sweep.json``, once :meth:`check`
-        has passed."""
-        settings = self.check(settings)
+        """Create the directory and write ``sweep.json`` with ``settings``:
+        what :meth:`check` returned."""
         try:
             self.cells_dir.mkdir(parents=True, exist_ok=True)
             write_json(self.root / "sweep.json", {
@@ -354,7 +353,7 @@ def sweep(
     merged = store.check(settings)
     stored = {c: store.load(c, merged) for c in store.stored_cells()}  # every one: the report reads them all
     results = {c: stored[c] for c in cells if c in stored}
-    store.prepare(settings)
+    store.prepare(merged)
     missing = [c for c in cells if c not in results]
 
     def on_cell(result: CellResult) -> None:
