@@ -32,6 +32,8 @@ def run_trials(
     e: np.ndarray,
     e_time: np.ndarray,
     log: np.ndarray,
+    cells: np.ndarray,
+    counts: np.ndarray,
     first_trial: int,
     initials: np.ndarray,
     task_values: np.ndarray,
@@ -61,11 +63,12 @@ def run_trials(
             outcome = judge(hitch, goal, distance, steps, goal_radius, hitch_limit, goal_limit, max_steps)
             if outcome != _RUNNING:
                 break
-            output, _ = act(p, w_hitch, w_goal, w_grid, v, e, e_time, log, steps, hitch, goal)
+            output, _ = act(p, w_hitch, w_goal, w_grid, v, e, e_time, log, cells, counts, steps, hitch, goal)
             geometry = left if bang_bang(output, steering_angle) > 0.0 else right
             kinematics.advance(state, geometry, substeps)
             steps += 1
-        learn(p, w_hitch, w_goal, w_grid, v, e, e_time, log, steps, outcome == _SUCCESS, first_trial + k)
+        learn(p, w_hitch, w_goal, w_grid, v, e, e_time, log, cells, counts, steps, outcome == _SUCCESS,
+              first_trial + k)
         outcomes[k] = outcome
         lengths[k] = steps
 
@@ -92,7 +95,7 @@ def run_fast(
     outcomes = np.zeros(n, dtype=np.int64)
     lengths = np.zeros(n, dtype=np.int64)
     run_trials(
-        np.zeros(kinematics.STATE_SIZE), learner.params, *learner.arrays(), learner.trial,
+        np.zeros(kinematics.STATE_SIZE), learner.params, *learner.kernel_arrays(), learner.trial,
         np.ascontiguousarray(initials, dtype=np.float64), values, tc.max_steps, kc.substeps, outcomes, lengths,
     )
     learner.trial += n

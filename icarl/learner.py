@@ -15,6 +15,12 @@ time step) and :func:`learn` (the end of a trial), built from the equations in
   cooperation after every trial.
 
 Inputs are divided by the case's bounds so the input space is [-1, 1]^2.
+
+Direct ICARL's per-step winner search goes through a cache of candidate
+neurons per square of the input space (``network.select_2d_cached``), which
+picks the same neuron as the full search; the cache is derived from the
+weights, so it is neither saved nor compared, and it is cleared whenever
+they change.
 """
 
 from __future__ import annotations
@@ -104,13 +110,21 @@ def act(
     e: np.ndarray,
     e_time: np.ndarray,
     log: np.ndarray,
+    cells: np.ndarray,
+    counts: np.ndarray,
     t: int,
     hitch_angle: float,
     goal_angle: float,
 ) -> tuple[float, int]:
-    """Step ``t`` of a trial: select, fire, log; return (output, neuron)."""
+    """Step ``t`` of a trial: select, fire, log; return (output, neuron).
+    Direct ICARL selects through its winner cache where it has one
+    (``cells``, ``counts``: ``network.select_2d_cached``), which gives
+    :func:`select`'s neuron."""
     x0, x1 = normalize(p, hitch_angle, goal_angle)
-    k = select(p, w_hitch, w_goal, w_grid, x0, x1)
+    if counts.shape[0] > 0:
+        k = network.select_2d_cached(w_grid, cells, counts, x0, x1)
+    else:
+        k = select(p, w_hitch, w_goal, w_grid, x0, x1)
     network.fire(e, e_time, k, t, p.increment, p.decay)
     if p.system != BASELINE and t % p.log_every == 0:
         row = t // p.log_every
@@ -130,6 +144,8 @@ def learn(
     e: np.ndarray,
     e_time: np.ndarray,
     log: np.ndarray,
+    cells: np.ndarray,
+    counts: np.ndarray,
     steps: int,
     success: bool,
     trial: int,
@@ -153,6 +169,7 @@ def learn(
                 win = network.width_schedule(p.win_start, p.win_end, p.win_tau, trial)
                 if p.system == DIRECT:
                     network.partition_update_2d(w_grid, p.size, log, count, win, rate)
+                    network.clear_cache(counts)
                 else:
                     network.partition_update_1d(w_hitch, log[:, 0], count, win, rate)
                     network.partition_update_1d(w_goal, log[:, 1], count, win, rate)
@@ -166,6 +183,18 @@ def clear_trial(e: np.ndarray, e_time: np.ndarray) -> None:
 
 
 _ARRAYS = ("w_hitch", "w_goal", "w_grid", "v", "e", "e_time", "log")
+"""The learner's state: what is saved, copied and compared."""
+
+
+def _winner_cache(system: str, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """An empty winner cache (``network.select_2d_cached``): derived from
+    the weights, so it is not saved, and it must be cleared whenever they
+    change outside :func:`learn`. Only direct ICARL of at least
+    ``network.CACHE_MIN_NEURONS`` neurons has one (others get empty arrays)."""
+    neurons = size * size if system == "direct" else 0
+    squares = network.CELLS * network.CELLS if neurons >= network.CACHE_MIN_NEURONS else 0
+    return (np.zeros((squares, network.CELL_CAPACITY), dtype=np.int32),
+            np.full(squares, network.UNBUILT, dtype=np.int32))
 
 
 class Learner:
@@ -222,20 +251,21 @@ class Learner:
         self.e_time = np.zeros(n, dtype=np.int64)
         log_rows = 0 if code == BASELINE else lc.log_length
         self.log = np.zeros((log_rows, 2))
+        self.cells, self.counts = _winner_cache(system, size)
         self.params = make_params(system, size, self.input_bounds, config)
 
     # -- the step-by-step interface -------------------------------------
 
     def act(self, hitch_angle: float, goal_angle: float) -> float:
         """Select and fire for one step; return the output value."""
-        output, _ = act(self.params, *self.arrays(), self.t, hitch_angle, goal_angle)
+        output, _ = act(self.params, *self.kernel_arrays(), self.t, hitch_angle, goal_angle)
         self.t += 1
         return float(output)
 
     def end_trial(self, success: bool) -> None:
         """Learn from the trial's signal (unless frozen) and start a new trial."""
         if self.learning:
-            learn(self.params, *self.arrays(), self.t, bool(success), self.trial)
+            learn(self.params, *self.kernel_arrays(), self.t, bool(success), self.trial)
             self.trial += 1
         else:
             clear_trial(self.e, self.e_time)
@@ -264,7 +294,12 @@ class Learner:
         return float(e.sum())
 
     def arrays(self) -> tuple[np.ndarray, ...]:
+        """The state arrays, in the order of ``_ARRAYS``."""
         return tuple(getattr(self, name) for name in _ARRAYS)
+
+    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
+        """The arrays :func:`act` and :func:`learn` take: the state, then the winner cache."""
+        return (*self.arrays(), self.cells, self.counts)
 
     # -- in memory: undoing a trial -------------------------------------
 
@@ -278,6 +313,7 @@ class Learner:
         arrays, self.trial, self.t = state
         for mine, saved in zip(self.arrays(), arrays):
             mine[...] = saved
+        network.clear_cache(self.counts)
 
     # -- persistence ----------------------------------------------------
 
@@ -293,7 +329,7 @@ class Learner:
             "config": self.config.to_dict(),
         }
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, meta=np.array(json.dumps(meta)), **dict(zip(_ARRAYS, self.arrays())))
+            np.savez(fh, meta=np.array(json.dumps(meta)), **{name: getattr(self, name) for name in _ARRAYS})
 
     @classmethod
     def load(cls, path: str | Path) -> "Learner":
@@ -319,6 +355,7 @@ class Learner:
             raise ValueError(f"{path} is not a learner state: {err}") from None
         for name, value in arrays.items():
             setattr(learner, name, value)
+        learner.cells, learner.counts = _winner_cache(learner.system, learner.size)
         return learner
 
 

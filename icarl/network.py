@@ -98,6 +98,105 @@ def select_2d(weights: np.ndarray, x0: float, x1: float) -> int:
     return k0
 
 
+# The winner cache. Between partition updates direct ICARL's input weights
+# stay fixed, so the candidates for nearest neuron of any input in a small
+# square of the input space can be listed once and reused: every step then
+# scans a few neurons instead of eta^2. The cache is a grid of
+# CELLS x CELLS squares over [-1, 1]^2, each built when an input first falls
+# in it, and it answers exactly as select_2d does (see select_2d_cached).
+
+CELLS = 16
+"""Squares per side of the winner cache's grid over [-1, 1]^2."""
+CELL_CAPACITY = 32
+"""Candidates a square of the cache holds; a square with more is searched in full."""
+CACHE_MIN_NEURONS = 25
+"""Maps of fewer neurons (sizes 2-4) have no cache: their full search is
+as fast (timed with ``icarl.fast.run_fast`` at sizes 2-6, both cases)."""
+UNBUILT = -1
+"""A square's count before it is built."""
+CROWDED = -2
+"""A square's count when more than CELL_CAPACITY neurons are candidates."""
+_HALF_CELLS = 0.5 * CELLS
+_CELL_WIDTH = 2.0 / CELLS
+# A square is widened by this on every side, so that an input put in it by
+# the rounded (x + 1) * CELLS / 2 lies inside it for certain.
+_CELL_SLACK = 1e-9
+# The bound on the nearest distance is raised by this fraction: the squared
+# distances the scan compares carry a few units of rounding (about 1e-16
+# relative) that the bound must cover.
+_BOUND_SLACK = 1e-12
+
+
+@step_kernel
+def cell_candidates(weights: np.ndarray, row: int, col: int, out: np.ndarray) -> int:
+    """List in ``out``, ascending, every neuron that can be the nearest to
+    some point of square (row, col) of the cache grid; return how many, or
+    :data:`CROWDED` if more than ``out`` holds.
+
+    No point of the square is farther from neuron k than the square's
+    farthest corner, so the nearest neuron of any point there is within
+    B = min_k (farthest corner of k)^2; a neuron whose nearest point of the
+    square is beyond B can never win there, and every other is listed."""
+    lo0 = -1.0 + row * _CELL_WIDTH - _CELL_SLACK
+    hi0 = lo0 + _CELL_WIDTH + 2.0 * _CELL_SLACK
+    lo1 = -1.0 + col * _CELL_WIDTH - _CELL_SLACK
+    hi1 = lo1 + _CELL_WIDTH + 2.0 * _CELL_SLACK
+    bound = math.inf
+    for k in range(weights.shape[0]):
+        w0, w1 = weights[k, 0], weights[k, 1]
+        far0, far1 = max(w0 - lo0, hi0 - w0), max(w1 - lo1, hi1 - w1)
+        bound = min(bound, far0 * far0 + far1 * far1)
+    bound *= 1.0 + _BOUND_SLACK
+    count = 0
+    for k in range(weights.shape[0]):
+        w0, w1 = weights[k, 0], weights[k, 1]
+        near0 = max(lo0 - w0, 0.0, w0 - hi0)
+        near1 = max(lo1 - w1, 0.0, w1 - hi1)
+        if near0 * near0 + near1 * near1 <= bound:
+            if count == out.shape[0]:
+                return CROWDED
+            out[count] = k
+            count += 1
+    return count
+
+
+@step_kernel
+def select_2d_cached(weights: np.ndarray, cells: np.ndarray, counts: np.ndarray, x0: float, x1: float) -> int:
+    """:func:`select_2d` through the winner cache (``cells`` holds each
+    square's candidates, ``counts`` how many, :data:`UNBUILT` before the
+    square is built): the same neuron, ties included, since every neuron
+    that can be nearest is a candidate and the candidates are scanned in
+    ascending order with the same squared distances. Inputs outside
+    [-1, 1]^2 (a noisy reading past its bound) and crowded squares are
+    searched in full. ``counts`` must be reset to UNBUILT whenever the
+    weights change (:func:`clear_cache`)."""
+    if not (-1.0 <= x0 <= 1.0 and -1.0 <= x1 <= 1.0):
+        return select_2d(weights, x0, x1)
+    cell = min(int((x0 + 1.0) * _HALF_CELLS), CELLS - 1) * CELLS + min(int((x1 + 1.0) * _HALF_CELLS), CELLS - 1)
+    count = counts[cell]
+    if count == UNBUILT:
+        count = cell_candidates(weights, cell // CELLS, cell % CELLS, cells[cell])
+        counts[cell] = count
+    if count == CROWDED:
+        return select_2d(weights, x0, x1)
+    best = cells[cell, 0]
+    a, b = weights[best, 0] - x0, weights[best, 1] - x1
+    best_d = a * a + b * b
+    for m in range(1, count):
+        k = cells[cell, m]
+        a, b = weights[k, 0] - x0, weights[k, 1] - x1
+        d = a * a + b * b
+        if d < best_d:
+            best, best_d = k, d
+    return best
+
+
+@step_kernel
+def clear_cache(counts: np.ndarray) -> None:
+    """Forget every square of the winner cache (the weights have changed)."""
+    counts[:] = UNBUILT
+
+
 # Eligibility. The spec's rule is: a selected neuron fires (e <- e + I), and
 # every time step every eligibility decays (e <- delta e). Decaying all
 # eta^2 traces every step costs O(eta^2) per step; instead each trace keeps the

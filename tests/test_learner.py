@@ -198,3 +198,51 @@ def test_a_failure_moves_the_partition_by_alpha_gamma_over_the_logged_count(log_
     for u in range(6):
         want = x + (w0[u] - x) * factor if abs(u - winner) <= width else w0[u]
         assert learner.w_hitch[u] == pytest.approx(want, rel=1e-9, abs=1e-12)
+
+
+def _assert_cache_matches_weights(learner):
+    """Every built square of the winner cache lists what building it from
+    the current weights would list: the cache never answers for old weights."""
+    from icarl import network
+
+    out = np.zeros(network.CELL_CAPACITY, dtype=np.int32)
+    built = np.flatnonzero(learner.counts != network.UNBUILT)
+    for cell in built:
+        count = network.cell_candidates(learner.w_grid, cell // network.CELLS, cell % network.CELLS, out)
+        assert learner.counts[cell] == count
+        if count > 0:
+            np.testing.assert_array_equal(learner.cells[cell, :count], out[:count])
+    return len(built)
+
+
+def test_the_winner_cache_follows_every_change_of_the_weights(tmp_path):
+    """learn() after a failure, restore_state and load all leave a cache
+    that matches the weights; and the cache is not saved with the state."""
+    from icarl.fast import run_fast
+
+    task, learner, rng = setup("direct", 8, 1, Config.defaults("direct"), 2)
+    built = failures = 0
+    for _ in range(40):
+        before = learner.w_grid.copy()
+        outcomes, _ = run_fast(learner, task, task.sample_initials(rng, 1))
+        failures += int(not np.array_equal(before, learner.w_grid))
+        built += _assert_cache_matches_weights(learner)
+    assert failures > 5 and built > 50  # both paths were exercised
+    saved = learner.copy_state()
+    drive(learner, steps=50)
+    learner.end_trial(False)  # moves the weights and rebuilds squares from them
+    drive(learner, steps=50, seed=6)
+    learner.restore_state(saved)
+    _assert_cache_matches_weights(learner)
+    learner.save(tmp_path / "learner.npz")
+    assert set(np.load(tmp_path / "learner.npz").files) == {"meta", "w_hitch", "w_goal", "w_grid", "v", "e",
+                                                              "e_time", "log"}
+    loaded = Learner.load(tmp_path / "learner.npz")
+    assert loaded.counts.shape == learner.counts.shape and np.all(loaded.counts == -1)
+
+
+@pytest.mark.parametrize("system, size, cached", [("direct", 4, False), ("direct", 5, True),
+                                                  ("baseline", 8, False), ("indexed", 8, False)])
+def test_only_direct_maps_of_25_neurons_or_more_have_a_winner_cache(system, size, cached):
+    learner = make(system, size=size)
+    assert (learner.counts.shape[0] > 0) == cached

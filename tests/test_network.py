@@ -56,6 +56,84 @@ def test_select_2d_is_the_first_nearest_of_a_plain_scan(size):
             assert network.select_2d(w, x0, x1) == int(np.argmin(d))
 
 
+def _empty_cache(capacity=network.CELL_CAPACITY):
+    squares = network.CELLS * network.CELLS
+    return np.zeros((squares, capacity), dtype=np.int32), np.full(squares, network.UNBUILT, dtype=np.int32)
+
+
+def _cache_inputs(rng, n):
+    """Inputs over and past [-1, 1]^2, with exact square edges, the corners
+    and the square's own edges +-1 ulp, where a rounded square index errs."""
+    edges = -1.0 + np.arange(network.CELLS + 1) * (2.0 / network.CELLS)
+    edges = np.concatenate([edges, np.nextafter(edges, 2.0), np.nextafter(edges, -2.0)])
+    inputs = [rng.uniform(-1.1, 1.1, (n, 2)), rng.choice(edges, (n, 2)),
+              np.column_stack([rng.choice(edges, n), rng.uniform(-1, 1, n)]),
+              [[1.0, 1.0], [-1.0, -1.0], [1.0, -1.0], [np.nan, 0.0], [0.0, np.inf]]]
+    return np.concatenate(inputs)
+
+
+@pytest.mark.parametrize("layout", ["uniform", "lattice", "cluster", "coarse"])
+def test_the_winner_cache_picks_what_select_2d_picks(layout):
+    """Through the cache, every input gets select_2d's neuron, ties and
+    square edges included, and the squares it builds list at most
+    CELL_CAPACITY neurons."""
+    rng = np.random.default_rng(5)
+    size = 8
+    if layout == "uniform":
+        w = rng.uniform(-1, 1, (size * size, 2))
+    elif layout == "lattice":  # many exact ties between neighbours
+        g = (2.0 * np.arange(size) + 1.0 - size) / size
+        w = np.array([[a, b] for a in g for b in g])
+    elif layout == "cluster":  # a trained map's weights bunch up: crowded squares
+        w = rng.normal(0.3, 0.02, (size * size, 2))
+    else:
+        w = np.round(rng.uniform(-1, 1, (size * size, 2)) * 2) / 2
+    inputs = _cache_inputs(rng, 3000)
+    if layout == "coarse":
+        inputs = np.concatenate([inputs, np.round(inputs * 4) / 4])
+    cells, counts = _empty_cache()
+    for x0, x1 in inputs:
+        assert network.select_2d_cached(w, cells, counts, x0, x1) == network.select_2d(w, x0, x1), (x0, x1)
+    built = counts[counts != network.UNBUILT]
+    assert len(built) > 0
+    assert np.all((built == network.CROWDED) | ((built >= 1) & (built <= network.CELL_CAPACITY)))
+    if layout == "cluster":
+        assert np.any(built == network.CROWDED)
+    if layout == "uniform":
+        assert np.all(built != network.CROWDED) and built.mean() < 16  # the point: far fewer than 64
+
+
+def test_a_cache_square_lists_every_neuron_that_wins_in_it():
+    """A square's list holds each neuron that is the nearest for some input
+    in the square, found by a dense scan of it, and is ascending."""
+    rng = np.random.default_rng(9)
+    w = rng.uniform(-1, 1, (64, 2))
+    out = np.zeros(64, dtype=np.int32)
+    width = 2.0 / network.CELLS
+    for row, col in [(0, 0), (7, 8), (15, 15), (3, 12)]:
+        count = network.cell_candidates(w, row, col, out)
+        listed = list(out[:count])
+        assert listed == sorted(listed)
+        a = np.linspace(-1 + row * width, -1 + (row + 1) * width, 40)
+        b = np.linspace(-1 + col * width, -1 + (col + 1) * width, 40)
+        winners = {network.select_2d(w, x0, x1) for x0 in a for x1 in b}
+        assert winners <= set(listed)
+    assert network.cell_candidates(w, 7, 8, np.zeros(1, dtype=np.int32)) == network.CROWDED
+
+
+def test_a_cleared_cache_forgets_old_weights():
+    """A square built from old weights answers for them until cleared: this
+    is why learn() clears the cache when the partition moves."""
+    w = np.array([[0.0, 0.0], [0.9, 0.9]])
+    cells, counts = _empty_cache()
+    assert network.select_2d_cached(w, cells, counts, 0.01, 0.01) == 0
+    w[1] = [0.01, 0.01]  # neuron 1 now sits on the input, but the square lists only 0
+    assert network.select_2d_cached(w, cells, counts, 0.01, 0.01) == 0
+    network.clear_cache(counts)
+    assert np.all(counts == network.UNBUILT)
+    assert network.select_2d_cached(w, cells, counts, 0.01, 0.01) == 1
+
+
 def test_eligibility_fire_and_decay_match_the_per_step_rule():
     rng = np.random.default_rng(1)
     n, steps, inc, delta = 6, 300, 1.0, 0.97
