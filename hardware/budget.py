@@ -8,8 +8,10 @@ learner is configured as the paper's robot had it: a state log of every 5th
 state, 200 entries (``LearnerConfig.log_every = 5``, ``log_length = 200``),
 and compact numbers (``--number float32`` or ``int16`` fixed point).
 
-Operation counts (``d`` = 2 inputs, ``eta`` = size, ``W`` = a neighborhood
-width at trial 0, where the schedules are widest, ``L`` = log entries):
+Operation counts (``d`` = 2 inputs, ``eta`` = size, ``W`` = the widest
+neighborhood its schedule reaches: its start, or its rounded end if it grows,
+``L`` = the log entries a trial can fill: ``log_length``, or fewer when
+``task.max_steps / log_every`` is fewer):
 
 * classify, per step: distance evaluations, ``d eta`` (baseline, indexed) or
   ``eta^d`` 2-vector distances (direct);
@@ -17,6 +19,7 @@ width at trial 0, where the schedules are widest, ``L`` = log entries):
   logged inputs, selection plus the neighborhood's weight moves;
 * cooperation, per trial: the neighborhood terms summed over all ``eta^d``
   output neurons, ``sum_i |N_i|`` (about ``eta^d (2W+1)^d``, fewer at edges);
+  none when beta is 0 throughout (``network.smooth`` then does nothing);
 * output update, per trial: ``eta^d`` weights (plus bringing ``eta^d``
   eligibilities up to date).
 """
@@ -26,12 +29,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from icarl import network
-from icarl.config import SYSTEMS, Config
+from icarl.config import SYSTEMS, Config, Schedule
 from icarl.errors import UserError
 from icarl.learner import Learner
 from icarl.reproduce import parse_sizes, parse_systems
@@ -71,6 +75,14 @@ class Budget:
     output_update_ops_per_trial: int
 
 
+def widest(schedule: Schedule) -> int:
+    """The widest neighborhood a width schedule reaches: it is monotone from
+    its start toward its end, so its start, or its end rounded when it grows
+    (an upper bound: an end of exactly k + 0.5 is approached, never reached)."""
+    return max(network.width_schedule(schedule.start, schedule.end, schedule.tau, 0),
+               int(math.floor(schedule.end + 0.5)))
+
+
 def budget(system: str, size: int, config: Config, number: str = "float64") -> Budget:
     """The resources of a fresh ``system`` learner of ``size`` under ``config``,
     counting ``number`` bytes per stored value. The eligibility step stamps
@@ -90,9 +102,8 @@ def budget(system: str, size: int, config: Config, number: str = "float64") -> B
 
     partition = 0
     if system != "baseline":
-        w_in = network.width_schedule(lc.input_neighborhood.start, lc.input_neighborhood.end,
-                                      lc.input_neighborhood.tau, 0)
-        entries = learner.log.shape[0]
+        w_in = widest(lc.input_neighborhood)
+        entries = min(learner.log.shape[0], -(-config.task.max_steps // lc.log_every))
         if direct:
             # worst case: the winner's full (clipped) neighborhood
             hood = max(network.neighborhood_2d(k, size, w_in).shape[0] for k in range(size * size))
@@ -102,9 +113,8 @@ def budget(system: str, size: int, config: Config, number: str = "float64") -> B
             partition = entries * (learner.w_hitch.size + learner.w_goal.size + 2 * hood)
 
     cooperation = 0
-    if system != "baseline":
-        w_out = network.width_schedule(lc.output_neighborhood.start, lc.output_neighborhood.end,
-                                       lc.output_neighborhood.tau, 0)
+    if system != "baseline" and max(lc.beta.start, lc.beta.end) > 0.0:
+        w_out = widest(lc.output_neighborhood)
         if w_out > 0:
             cooperation = sum(network.neighborhood_2d(k, size, w_out).shape[0] for k in range(output_values))
 
@@ -176,6 +186,7 @@ def run_command(ns: argparse.Namespace) -> int:
         if len(logs) == 1:  # (a --config may set the log per system)
             [(every, length)] = logs
             what += f" (log every {'' if every == 1 else _ordinal(every) + ' '}state, {length} entries)"
-        print(f"Resources per learner, {what}, {number} numbers; ops at trial 0 (widest neighborhoods).\n")
+        print(f"Resources per learner, {what}, {number} numbers; ops with the widest neighborhoods "
+              "the schedules reach.\n")
         print(markdown(rows))
     return 0

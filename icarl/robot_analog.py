@@ -10,12 +10,20 @@ Each run is an ``icarl train`` run written to ``OUT/SYSTEM/run-K/``; a run
 whose ``summary.json`` exists is reused, so an interrupted experiment resumes
 where it stopped (a run made with other settings, another config or another
 model file, by its contents, is an error, not reused; so is a summary that
-cannot be read). Then the success rate is averaged over each block of 10
+cannot be read; every run already in ``--out`` is checked before any is
+trained). Then the success rate is averaged over each block of 10
 trials and over the runs, and per block a two-tailed two-sample t test
 (Student's, equal variances, ``scipy.stats.ttest_ind``; significant at
 p < 0.05) compares the systems; where each system's block is the same in
 every run, and the two differ, the difference is certain (p = 0) and ``t``,
 infinite, is written as null.
+
+A trial the rig aborted (a robot that stopped answering, physics that gave
+NaN) taught the learner nothing, so it is missing, not a failure: a run's
+block rate is over its completed trials, a run whose block has none is left
+out of that block, the block reports how many trials each system lost, and
+a block with fewer than two runs of a system is not tested (``t`` and ``p``
+null).
 
 Writes ``OUT/robot_analog.json`` and ``OUT/robot_analog.png``.
 """
@@ -55,18 +63,24 @@ class AnalogArgs:
     progress: bool = True
 
 
+OUTCOME_VALUES = {"success": 1.0, "failure": 0.0, "aborted": math.nan}
+"""A trial's value in the block rates, by its outcome in ``summary.json``."""
+
+
 def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
-    """Successes, shape (runs, trials), per system; reuses finished runs."""
-    out: dict[str, np.ndarray] = {}
-    for system in SYSTEMS:
-        rows = []
-        for k in range(args.runs):
-            run = TrainArgs(system=system, size=args.size, case=1, trials=args.trials, seed=args.seed + k,
-                            rig=args.rig, config=args.config, out=Path(args.out) / system / f"run-{k}",
-                            progress=args.progress)
-            summary = finished_run(run, args.trials) or train(run)
-            rows.append(np.array(summary["successes"], dtype=float))
-        out[system] = np.array(rows)
+    """Per system, shape (runs, trials): 1 for a success, 0 for a failure,
+    NaN for an aborted trial. Reuses finished runs, all checked before any
+    run is trained: a bad one late in the order is not found hours into the
+    experiment."""
+    runs = {(system, k): TrainArgs(system=system, size=args.size, case=1, trials=args.trials,
+                                   seed=args.seed + k, rig=args.rig, config=args.config,
+                                   out=Path(args.out) / system / f"run-{k}", progress=args.progress)
+            for system in SYSTEMS for k in range(args.runs)}
+    finished = {key: finished_run(run, args.trials) for key, run in runs.items()}
+    out = {system: np.empty((args.runs, args.trials)) for system in SYSTEMS}
+    for (system, k), run in runs.items():
+        summary = finished[system, k] or train(run)
+        out[system][k] = [OUTCOME_VALUES[o] for o in summary["outcomes"]]
     return out
 
 
@@ -74,49 +88,64 @@ def finished_run(run: TrainArgs, trials: int) -> dict | None:
     """The summary of ``run`` if its directory holds it finished, ``None``
     if it does not yet (:func:`icarl.train.read_finished_run`: a summary of
     another experiment, or one that cannot be read, is a :class:`UserError`),
-    checked to hold ``trials`` successes of 0 or 1."""
+    checked to hold ``trials`` outcomes of :data:`OUTCOME_VALUES`."""
     summary = read_finished_run(run.run_dir(), run_identity(run, Config.load(run.config, run.system)))
     if summary is None:
         return None
-    successes = summary.get("successes")
+    outcomes = summary.get("outcomes")
     problem = None
-    if not isinstance(successes, list):
-        problem = f"successes is {json.dumps(successes)[:20]}, not a list"
-    elif len(successes) != trials:
-        problem = f"successes has {len(successes)} entries, not {trials}"
-    elif any(s not in (0, 1) for s in successes):
-        problem = "successes holds values other than 0 and 1"
+    if not isinstance(outcomes, list):
+        problem = f"outcomes is {json.dumps(outcomes)[:20]}, not a list"
+    elif len(outcomes) != trials:
+        problem = f"outcomes has {len(outcomes)} entries, not {trials}"
+    elif any(not isinstance(o, str) or o not in OUTCOME_VALUES for o in outcomes):
+        problem = "outcomes holds values other than " + ", ".join(OUTCOME_VALUES)
     if problem:
         raise UserError(f"{run.run_dir() / 'summary.json'} is not a run summary ({problem}): "
                         "delete it, or give another --out")
     return summary
 
 
+def _mean(values: np.ndarray) -> float | None:
+    return float(values.mean()) if values.size else None
+
+
 def block_stats(successes: dict[str, np.ndarray], block: int, alpha: float) -> dict:
-    """Per-block means over runs and the two-sample t test between systems."""
+    """Per-block means over runs and the two-sample t test between systems.
+    ``successes`` holds NaN for aborted trials: each run's block rate is
+    over its completed trials, and a run with none in a block is left out of it."""
     from scipy import stats
 
-    blocks = {s: a.reshape(a.shape[0], -1, block).mean(axis=2) for s, a in successes.items()}
-    a, b = blocks["baseline"], blocks["indexed"]
+    blocks, aborted = {}, {}
+    for s, values in successes.items():
+        by_block = values.reshape(values.shape[0], -1, block)
+        aborted[s] = np.isnan(by_block).sum(axis=(0, 2))
+        with warnings.catch_warnings():  # numpy's "mean of empty slice" for a block with no completed trial
+            warnings.simplefilter("ignore", RuntimeWarning)
+            blocks[s] = np.nanmean(by_block, axis=2)
     rows = []
-    for j in range(a.shape[1]):
-        if np.ptp(np.concatenate([a[:, j], b[:, j]])) == 0:
+    for j in range(blocks["baseline"].shape[1]):
+        a, b = (blocks[s][:, j][~np.isnan(blocks[s][:, j])] for s in ("baseline", "indexed"))
+        if min(a.size, b.size) < 2:
+            t, p = None, None  # too few runs with a completed trial here to test
+        elif np.ptp(np.concatenate([a, b])) == 0:
             t, p = 0.0, 1.0  # identical constant blocks: no difference to test
-        elif np.ptp(a[:, j]) == 0 and np.ptp(b[:, j]) == 0:
+        elif np.ptp(a) == 0 and np.ptp(b) == 0:
             # two different constants: certain, but t is infinite, which JSON cannot hold
             t, p = None, 0.0
         else:
             with warnings.catch_warnings():  # scipy's "precision loss" for nearly constant blocks: t is still right
                 warnings.simplefilter("ignore", RuntimeWarning)
-                res = stats.ttest_ind(a[:, j], b[:, j])
+                res = stats.ttest_ind(a, b)
             t, p = float(res.statistic), float(res.pvalue)
             if math.isnan(p):
                 t, p = 0.0, 1.0
         rows.append({"block": j + 1, "trials": [j * block + 1, (j + 1) * block],
-                     "baseline_mean": float(a[:, j].mean()), "indexed_mean": float(b[:, j].mean()),
-                     "t": t, "p": p, "significant": p < alpha})
+                     "baseline_mean": _mean(a), "indexed_mean": _mean(b),
+                     "t": t, "p": p, "significant": p is not None and p < alpha,
+                     "aborted": {s: int(aborted[s][j]) for s in successes}})
     return {"blocks": rows,
-            "final_block": {"baseline": float(a[:, -1].mean()), "indexed": float(b[:, -1].mean())}}
+            "final_block": {"baseline": rows[-1]["baseline_mean"], "indexed": rows[-1]["indexed_mean"]}}
 
 
 def figure(path: Path, report: dict) -> None:
@@ -128,8 +157,11 @@ def figure(path: Path, report: dict) -> None:
     rows = report["blocks"]
     x = [r["trials"][1] for r in rows]
     fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot(x, [r["baseline_mean"] for r in rows], "o-", label="baseline, size 8")
-    ax.plot(x, [r["indexed_mean"] for r in rows], "s-", label="indexed ICARL, size 8")
+    def means(system: str) -> list[float]:
+        return [math.nan if r[f"{system}_mean"] is None else r[f"{system}_mean"] for r in rows]
+
+    ax.plot(x, means("baseline"), "o-", label="baseline, size 8")
+    ax.plot(x, means("indexed"), "s-", label="indexed ICARL, size 8")
     for r in rows:
         if r["significant"]:
             ax.annotate("*", (r["trials"][1], max(r["baseline_mean"], r["indexed_mean"]) + 0.03), ha="center")
@@ -168,7 +200,8 @@ def robot_analog(args: AnalogArgs) -> dict:
     successes = run_all(args)
     report = {"case": 1, "size": args.size, "runs": args.runs, "trials": args.trials, "block": args.block,
               "seed": args.seed, "alpha": args.alpha, "rig": args.rig, **block_stats(successes, args.block, args.alpha),
-              "successes": {s: a.astype(int).tolist() for s, a in successes.items()}}
+              "successes": {s: [[None if math.isnan(v) else int(v) for v in run] for run in a]
+                            for s, a in successes.items()}}
     figure(Path(args.out) / "robot_analog.png", report)
     write_json(Path(args.out) / "robot_analog.json", report)
     return report
@@ -195,11 +228,17 @@ def run_command(args: AnalogArgs) -> int:
     report = robot_analog(args)
     for r in report["blocks"]:
         mark = "*" if r["significant"] else " "
-        if r["t"] is not None:
-            t = f"{r['t']:+6.2f}"
+        if r["p"] is None:
+            t = p = "     -"
+        elif r["t"] is not None:
+            t, p = f"{r['t']:+6.2f}", f"{r['p']:.3f}"
         else:  # t = (baseline - indexed) / 0
-            t = "  -inf" if r["baseline_mean"] < r["indexed_mean"] else "  +inf"
-        print(f"trials {r['trials'][0]:4d}-{r['trials'][1]:4d}: baseline {r['baseline_mean']:.2f}  "
-              f"indexed {r['indexed_mean']:.2f}  t {t}  p {r['p']:.3f} {mark}")
+            t, p = ("  -inf" if r["baseline_mean"] < r["indexed_mean"] else "  +inf"), f"{r['p']:.3f}"
+        base, idx = (" -  " if m is None else f"{m:.2f}" for m in (r["baseline_mean"], r["indexed_mean"]))
+        lost = ""
+        if any(r["aborted"].values()):
+            lost = f"  (aborted: baseline {r['aborted']['baseline']}, indexed {r['aborted']['indexed']})"
+        print(f"trials {r['trials'][0]:4d}-{r['trials'][1]:4d}: baseline {base}  "
+              f"indexed {idx}  t {t}  p {p} {mark}{lost}")
     print(f"report written to {Path(args.out) / 'robot_analog.json'}")
     return 0

@@ -32,12 +32,14 @@ import time
 import numpy as np
 
 from hardware.budget import embedded_config
-from icarl.config import SYSTEMS, Config
+from icarl.config import Config
+from icarl.errors import UserError
 from icarl.fast import run_fast
 from icarl.io import write_json
 from icarl.metrics import ultimate_success_rate
+from icarl.reproduce import parse_systems
 from icarl.robot import Outcome
-from icarl.run import setup
+from icarl.run import check_size, setup
 
 CONFIGS = ("full", "log5", "log5+float32", "log5+int16")
 INPUT_STEP, INPUT_LIMIT = 2.0**-14, 2.0
@@ -89,8 +91,17 @@ def main() -> int:
     p.add_argument("--trials", type=int, default=500)
     p.add_argument("--json", help="also write the figures to this file")
     ns = p.parse_args()
-    systems = ns.systems.split(",")
-    assert all(s in SYSTEMS for s in systems), systems
+    try:
+        systems = parse_systems(ns.systems)
+        check_size(ns.size)
+    except UserError as err:
+        p.error(str(err))
+    if ns.case not in (1, 2):
+        p.error(f"--case must be 1 or 2, got {ns.case}")
+    if ns.runs < 2:
+        p.error(f"--runs must be at least 2 for a standard error, got {ns.runs}")
+    if ns.trials < 1:
+        p.error(f"--trials must be at least 1, got {ns.trials}")
     figures = {"size": ns.size, "case": ns.case, "runs": ns.runs, "trials": ns.trials, "results": {}}
     print(f"case {ns.case}, size {ns.size}, {ns.runs} runs (seeds 0..{ns.runs - 1}) of {ns.trials} trials; "
           "ultimate success rate (last 50 trials), mean +- standard error\n")

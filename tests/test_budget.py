@@ -90,3 +90,48 @@ def test_the_heading_names_the_state_log_the_config_sets(capsys, tmp_path):
     out = capsys.readouterr().out
     assert "full (log every 2nd state, 300 entries)" in out
     assert "| indexed | 8 |" in out
+
+
+def test_widths_are_the_widest_the_schedules_reach_and_beta_zero_has_no_cooperation():
+    """A growing schedule is counted at its end, not its start; beta 0
+    throughout skips cooperation, as network.smooth does."""
+    config = Config.defaults("indexed")
+    config.learner.input_neighborhood = Schedule(0.0, 2.0, 100.0)
+    config.learner.output_neighborhood = Schedule(0.0, 1.0, 100.0)
+    grows = budget("indexed", 8, config)
+    config.learner.input_neighborhood = Schedule(2.0, 0.0, 100.0)
+    config.learner.output_neighborhood = Schedule(1.0, 0.0, 100.0)
+    shrinks = budget("indexed", 8, config)
+    assert grows.partition_ops_per_trial == shrinks.partition_ops_per_trial == 1000 * (2 * 8 + 2 * 5)
+    assert grows.cooperation_ops_per_trial == shrinks.cooperation_ops_per_trial > 0
+    config.learner.beta = Schedule(0.0, 0.0, 100.0)
+    assert budget("indexed", 8, config).cooperation_ops_per_trial == 0
+    config.learner.beta = Schedule(0.0, 0.5, 100.0)  # grows from 0: cooperates after trial 0
+    assert budget("indexed", 8, config).cooperation_ops_per_trial == shrinks.cooperation_ops_per_trial
+
+
+def test_partition_ops_count_only_the_log_entries_a_trial_can_fill():
+    config = Config.defaults("indexed")
+    config.learner.input_neighborhood = Schedule(0.0, 0.0, 100.0)
+    config.learner.log_every = 5  # a 1000-step trial logs 200 of the 1000 entries
+    b = budget("indexed", 8, config)
+    assert b.partition_ops_per_trial == 200 * (2 * 8 + 2 * 1)
+    assert b.state_log_bytes == 1000 * 2 * 8  # what the learner allocates
+    config.task.max_steps = 7
+    assert budget("indexed", 8, config).partition_ops_per_trial == 2 * (2 * 8 + 2 * 1)
+
+
+@pytest.mark.parametrize("flags,message", [
+    (["--systems", "foo"], "unknown system 'foo'"),
+    (["--size", "1"], "--size must be in 2..100, got 1"),
+    (["--runs", "1"], "--runs must be at least 2 for a standard error, got 1"),
+])
+def test_the_embedded_cost_script_refuses_bad_flags_in_one_line(flags, message):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "scripts" / "embedded_cost.py"
+    done = subprocess.run([sys.executable, str(script), *flags], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert message in done.stderr.strip().splitlines()[-1]  # argparse's usage, then the one error line

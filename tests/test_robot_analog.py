@@ -33,6 +33,46 @@ def test_block_stats_is_the_two_sample_t_test():
     assert apart["t"] is None and apart["p"] == 0.0 and apart["significant"]  # JSON holds no infinity
 
 
+def test_the_p_value_is_students_two_tailed_with_pooled_variance():
+    """p is two-tailed with n1 + n2 - 2 degrees of freedom (Student's): with
+    unequal spreads Welch's p differs, and a one-tailed p is half or 1 - half."""
+    from scipy import stats
+
+    base = np.zeros((7, 10))
+    base[:, :2] = 1.0
+    base[0, :] = 1.0  # one run far off: the baseline's spread is much the larger
+    idx = np.ones((7, 10))
+    idx[:, 0] = [0, 0, 1, 1, 0, 1, 0]
+    row = block_stats({"baseline": base, "indexed": idx}, 10, 0.05)["blocks"][0]
+    a, b = base.mean(axis=1), idx.mean(axis=1)
+    assert row["p"] == pytest.approx(2 * stats.t.sf(abs(row["t"]), df=len(a) + len(b) - 2))
+    assert row["p"] != pytest.approx(stats.ttest_ind(a, b, equal_var=False).pvalue, rel=1e-3)
+
+
+def test_aborted_trials_are_missing_not_failures():
+    """An aborted trial is left out of its run's block rate; a run with no
+    completed trial in a block is left out of the block; with fewer than two
+    runs left there is no test; and the block counts what was lost."""
+    base = np.zeros((3, 20))
+    base[:, :10] = [[1] * 5 + [np.nan] * 5, [1] * 10, [0] * 5 + [1] * 5]  # rates 1, 1, 0.5
+    base[1:, 10:] = np.nan  # block 2: only run 0 completed anything
+    idx = np.ones((3, 20))
+    out = block_stats({"baseline": base, "indexed": idx}, 10, 0.05)["blocks"]
+    assert out[0]["baseline_mean"] == pytest.approx(2.5 / 3)
+    assert out[0]["aborted"] == {"baseline": 5, "indexed": 0}
+    assert out[1]["baseline_mean"] == 0.0 and out[1]["aborted"] == {"baseline": 20, "indexed": 0}
+    assert out[1]["t"] is None and out[1]["p"] is None and not out[1]["significant"]
+
+
+def test_every_earlier_run_is_checked_before_any_is_trained(kinematic_out, tmp_path, capsys):
+    out = Path(shutil.copytree(kinematic_out, tmp_path / "out"))
+    shutil.rmtree(out / "baseline")
+    (out / "indexed" / "run-1" / "summary.json").write_text("{")
+    err = one_line_error(capsys, [*KINEMATIC, "--out", str(out)])
+    assert "indexed/run-1/summary.json is not a run summary" in err
+    assert not (out / "baseline").exists() or not any((out / "baseline").rglob("summary.json"))
+
+
 def test_nearly_constant_blocks_give_scipys_t_without_its_warning(recwarn):
     base = np.zeros((3, 10))
     base[:, :1] = 1.0  # every run's block mean is 0.1: constant, but not exactly representable
@@ -100,12 +140,14 @@ def kinematic_out(tmp_path_factory):
     (lambda s: "[1, 2]", "is not a run summary (not a JSON object but list): delete it, or give another --out"),
     (lambda s: "null", "is not a run summary (not a JSON object but NoneType)"),
     (lambda s: "{", "is not a run summary (not readable JSON (Expecting property name"),
-    (lambda s: json.dumps({**s, "successes": s["successes"][:7]}),
-     "is not a run summary (successes has 7 entries, not 10): delete it, or give another --out"),
-    (lambda s: json.dumps({**s, "successes": "1111111111"}),
-     "is not a run summary (successes is \"1111111111\", not a list)"),
-    (lambda s: json.dumps({**s, "successes": [2] * 10}),
-     "is not a run summary (successes holds values other than 0 and 1)"),
+    (lambda s: json.dumps({**s, "outcomes": s["outcomes"][:7]}),
+     "is not a run summary (outcomes has 7 entries, not 10): delete it, or give another --out"),
+    (lambda s: json.dumps({**s, "outcomes": "1111111111"}),
+     "is not a run summary (outcomes is \"1111111111\", not a list)"),
+    (lambda s: json.dumps({**s, "outcomes": ["success"] * 9 + ["running"]}),
+     "is not a run summary (outcomes holds values other than success, failure, aborted)"),
+    (lambda s: json.dumps({**s, "outcomes": [1] * 10}),
+     "is not a run summary (outcomes holds values other than success, failure, aborted)"),
 ])
 def test_an_unreadable_earlier_summary_is_a_one_line_error(kinematic_out, tmp_path, capsys, edit, problem):
     out = Path(shutil.copytree(kinematic_out, tmp_path / "out"))
