@@ -298,8 +298,12 @@ class Learner:
         return tuple(getattr(self, name) for name in _ARRAYS)
 
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
-        """The arrays :func:`act` and :func:`learn` take: the state, then the winner cache."""
-        return (*self.arrays(), self.cells, self.counts)
+        """The arrays :func:`act` and :func:`learn` take: the state (in the
+        order of ``_ARRAYS``), then the winner cache. Spelled out, as it runs
+        every step of the interface path: the loop of :meth:`arrays` costs
+        several times as much."""
+        return (self.w_hitch, self.w_goal, self.w_grid, self.v, self.e, self.e_time, self.log,
+                self.cells, self.counts)
 
     # -- in memory: undoing a trial -------------------------------------
 

@@ -246,3 +246,9 @@ def test_the_winner_cache_follows_every_change_of_the_weights(tmp_path):
 def test_only_direct_maps_of_25_neurons_or_more_have_a_winner_cache(system, size, cached):
     learner = make(system, size=size)
     assert (learner.counts.shape[0] > 0) == cached
+
+
+def test_kernel_arrays_are_the_state_arrays_then_the_cache():
+    learner = make("direct", size=5)
+    assert [id(a) for a in learner.kernel_arrays()] == [id(a) for a in (*learner.arrays(), learner.cells,
+                                                                          learner.counts)]
