@@ -22,6 +22,11 @@ neighborhood its schedule reaches: its start, or its rounded end if it grows,
   none when beta is 0 throughout (``network.smooth`` then does nothing);
 * output update, per trial: ``eta^d`` weights (plus bringing ``eta^d``
   eligibilities up to date).
+
+Direct ICARL's winner cache on the host (``network.select_2d_cached``) is a
+speed structure that picks the same neuron as the full search; it is not
+part of the algorithm a robot runs, and is neither counted in the bytes nor
+in the classify operations (``eta^2`` here, as the spec has them).
 """
 
 from __future__ import annotations
