@@ -46,11 +46,13 @@ from icarl.config import Config
 from icarl.errors import UserError
 from icarl.io import atomic_path, ensure_writable_dir, write_json
 from icarl.outline import BodyGeometry
-from icarl.recording import Recorder, Track, check_record_path
+from icarl import NUMERICS
+from icarl.recording import Recorder, Track, check_record_path, recording_id_for
 from icarl.robot import InitialConditions, Outcome, Rig
 from icarl.run import check_run, setup
 from icarl.task import Case, Task
 from icarl.trial import run_trial
+from icarl.train import check_model, rig_model_digest
 
 MANEUVERS = ("straight", "left", "right", "alternating", "random")
 DIRECTIONS = {"backing": -1.0, "forward": 1.0}
@@ -207,7 +209,7 @@ def closed_loop(config: Config, args: FidelityArgs) -> dict:
     if args.record is not None:
         recorder = Recorder(args.record, task, labels=names,
                             geometry=BodyGeometry(wheelbase=config.kinematic.wheelbase),
-                            recording_id=recording_id(args))
+                            recording_id=recording_id(args, config))
     with contextlib.ExitStack() as stack:
         rigs = [stack.enter_context(make_rig(name, task, mc)) for name in names]
         if recorder is not None:
@@ -275,17 +277,27 @@ def validate(args: FidelityArgs) -> None:
     if not (args.hitch_tol > 0 and args.position_tol > 0):
         raise UserError("--hitch-tol and --position-tol must be positive")
     if args.record is not None:
-        check_record_path(args.record, recording_id(args))
+        if args.trials < 1:
+            raise UserError("--record needs --trials of at least 1: it records the closed-loop trials")
+        check_record_path(args.record)  # whose recording it holds is checked once the config is read
 
 
-def recording_id(args: FidelityArgs) -> str:
-    return f"fidelity-{args.system}-size{args.size}-case{args.case}-seed{args.seed}"
+def recording_id(args: FidelityArgs, config: Config) -> str:
+    """The recording id of this comparison: what makes its closed-loop
+    trials what they are, digested (:func:`icarl.recording.recording_id_for`)."""
+    identity = {"system": args.system, "size": args.size, "case": args.case, "seed": args.seed,
+                "trials": args.trials, "train_trials": args.train_trials, "config": config.to_dict(),
+                "numerics": NUMERICS, "model_sha256": rig_model_digest("mujoco", config)}
+    return recording_id_for("fidelity", identity)
 
 
 def fidelity(args: FidelityArgs) -> dict:
     """Run the comparison; write and return the report."""
     validate(args)
     config = Config.load(args.config, args.system)
+    check_model("mujoco", config)
+    if args.record is not None:  # before the open-loop maneuvers: refused now, not minutes later
+        check_record_path(args.record, recording_id(args, config))
     try:
         ensure_writable_dir(args.out)
     except OSError as err:

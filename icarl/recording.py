@@ -67,6 +67,8 @@ one-line warning. An earlier file that cannot be read back is kept as
 from __future__ import annotations
 
 import fcntl
+import hashlib
+import json
 import math
 import os
 import subprocess
@@ -99,9 +101,16 @@ POSITIVE_COLOUR = np.array([40, 110, 220], dtype=np.float64)  # output >= 0: ste
 NEGATIVE_COLOUR = np.array([220, 60, 40], dtype=np.float64)  # output < 0: steer -
 
 
-def recording_id_for(system: str, size: int, case: int, seed: int, rig: str) -> str:
-    """The recording id of a training run: the same run gets the same id."""
-    return f"train-{system}-size{size}-case{case}-seed{seed}-{rig}"
+def recording_id_for(kind: str, identity: dict) -> str:
+    """The recording id of a ``kind`` run ("train", "fidelity") whose
+    identity is ``identity`` (for training, ``icarl.train.run_identity``:
+    what a resume must agree on). Its readable parts, then a digest of the
+    whole identity: the same run gets the same id, and runs that differ in
+    anything else (trials, config, numerics, model file) get different ids,
+    so one is never replaced by, nor resumed into, the other's file."""
+    digest = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:12]
+    parts = [identity[key] for key in ("system", "size", "case", "seed")]
+    return f"{kind}-{parts[0]}-size{parts[1]}-case{parts[2]}-seed{parts[3]}-{identity.get('rig', 'both')}-{digest}"
 
 
 def check_record_path(path: str | Path, recording_id: str | None = None, keep_unreadable: bool = False) -> Path:
@@ -134,7 +143,11 @@ def check_record_path(path: str | Path, recording_id: str | None = None, keep_un
                         "give another path, or delete it")
     if keep_unreadable and held is None and path.stat().st_size > 0:
         kept = path.with_name(path.name + ".unreadable")
-        path.replace(kept)
+        try:
+            path.replace(kept)
+        except OSError as err:
+            raise UserError(f"--record {path} cannot be read back as a recording, and cannot be kept aside as "
+                            f"{kept.name}: {err.strerror or err}; move it, or give another path") from None
         print(f"icarl: warning: {path} cannot be read back as a recording; kept as {kept}", file=sys.stderr)
     return path
 
@@ -264,7 +277,7 @@ class Recorder:
         self.record_every = check_record_every(record_every)
         self.world = world  # False for a rig without ground truth (a serial robot)
         self.labels = tuple(labels)
-        self.trial = 0 if resume is None else len(resume.successes)
+        self.trial = 0 if resume is None else len(resume.outcomes)
         self.next_step = 0 if resume is None else sum(resume.observations)
         self._track = Track(self.labels[0])
         self._world_trial = True
@@ -302,8 +315,10 @@ class Recorder:
     # -- training -----------------------------------------------------------
 
     def world_trial(self, trial: int) -> bool:
-        """Whether trial ``trial`` keeps its world view (every Nth trial)."""
-        return self.world and trial % self.record_every == 0
+        """Whether trial ``trial`` keeps its per-step data (every Nth trial):
+        the world view and the true angles where the rig reports ground
+        truth, the readings on any rig."""
+        return trial % self.record_every == 0
 
     def trial_hook(self, rig: Rig) -> StepHook:
         """The ``on_step`` hook for the next trial of ``icarl train``."""
@@ -312,7 +327,7 @@ class Recorder:
         self._eligibility_sum = math.nan
         track, learner = self._track, self.learner
         steps, readings, poses, truth = track.steps, track.readings, track.poses, track.truth
-        world = self._world_trial
+        world = self._world_trial and self.world
 
         def on_step(obs: Observation) -> None:
             # Track.record spelled out: this runs every step.
@@ -358,7 +373,7 @@ class Recorder:
         state = None
         if learner is not None:  # copies: the learner goes on changing
             state = (learner.w_hitch.copy(), learner.w_goal.copy(), learner.w_grid.copy(), response_map(learner))
-        self._send(("learner", trial, self.next_step + result.steps, int(result.outcome is Outcome.SUCCESS),
+        self._send(("learner", trial, self.next_step + result.steps, int(result.outcome),
                     result.steps, np.asarray(readings, dtype=np.float64), float(eligibility_sum), state))
 
     def request_sync(self) -> int:
@@ -542,8 +557,9 @@ def read_entity(path: str | Path, entity: str, static: bool = False) -> list[dic
     the recording at ``path``, ordered by (trial, step): each a dict of the
     timelines (``trial``, ``step``; ``sim_time`` in seconds) and the component
     columns by name (``"LineStrips2D:strips"``, ...), as Python lists. With
-    ``static`` the static rows instead (no timelines). Files cut short by a
-    crash read up to their last complete chunk."""
+    ``static`` the static rows instead (no timelines). A file that a killed
+    run left without its footer reads in full; one cut inside a message (its
+    writer killed mid-write) does not read at all: rerun's reader raises."""
     from rerun.chunk import RrdReader
 
     rows: list[dict] = []

@@ -122,7 +122,11 @@ def main(read_fd: int, write_fd: int, capture_log: bool = True) -> None:
     close the file on ``close`` or when the run's process is gone (EOF).
     ``capture_log``: see :func:`capture_native_log` (off when the user has
     set ``RUST_LOG``, and so asked to see that log)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's to handle; we finish the file
+    # Ctrl-C, and a hangup or terminate sent to the whole process group (a
+    # closed terminal, `timeout`, a batch scheduler), are the run's to act on:
+    # the writer finishes what it was sent and closes the file on EOF.
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, signal.SIG_IGN)
     inbox = Inbox(read_fd)
     native_log = capture_native_log() if capture_log else None
     replies = Connection(write_fd, readable=False)

@@ -31,7 +31,8 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
-from icarl.metrics import ULTIMATE_WINDOW, rolling_rate
+from icarl.errors import UserError
+from icarl.metrics import ULTIMATE_WINDOW, ultimate_success_rate
 from icarl.outline import BodyGeometry, circle, outlines
 from icarl.robot import Outcome
 
@@ -102,10 +103,11 @@ def blueprint(labels: Sequence[str] = ("rig",), learner: bool = True, extent: fl
 class Resume:
     """Where a resumed run's recording picks up: the file of the earlier
     recording (``None``: nothing to carry over), and the run's finished
-    trials: their successes (1/0) and the observations each took (steps + 1)."""
+    trials: their outcomes (``Outcome`` codes) and the observations each
+    took (steps + 1)."""
 
     previous: str | None
-    successes: tuple[int, ...]
+    outcomes: tuple[int, ...]
     observations: tuple[int, ...]
 
     @staticmethod
@@ -120,11 +122,15 @@ class Resume:
         previous = cls.aside(path)
         if not previous.exists():
             if path.exists() and path.stat().st_size > 0:
-                path.replace(previous)
+                try:
+                    path.replace(previous)
+                except OSError as err:
+                    raise UserError(f"--record {path}: cannot set the earlier recording aside as {previous.name} "
+                                    f"to resume it: {err.strerror or err}") from None
             else:
                 previous = None
         return cls(None if previous is None else str(previous),
-                   tuple(int(o is Outcome.SUCCESS) for o in outcomes), tuple(n + 1 for n in lengths))
+                   tuple(int(o) for o in outcomes), tuple(n + 1 for n in lengths))
 
 
 def sim_time_column(steps: np.ndarray, control_period: float) -> rr.TimeColumn:
@@ -181,7 +187,7 @@ class Writer:
         self.geometry = setup.geometry
         self.labels = setup.labels
         self.shape = setup.learner
-        self.successes: list[int] = []
+        self.completed: list[int] = []  # 1/0 per completed trial, for the rolling rate
         self._pending: list = []
         # Held for the writer's life: a later run on this path waits for it
         # (icarl.recording.check_record_path), since after Ctrl-C the run
@@ -198,9 +204,9 @@ class Writer:
             np.array([BOUNDARY_COLOUR, TWIST_COLOUR], dtype=np.uint8)).as_arrow_array().to_numpy()
         self._log_static()
         if setup.resume is not None:
-            self.successes = list(setup.resume.successes)
+            self.completed = [int(o == Outcome.SUCCESS) for o in setup.resume.outcomes if o != Outcome.ABORTED]
             if setup.resume.previous is not None:
-                self._carry(Path(setup.resume.previous), len(setup.resume.successes))
+                self._carry(Path(setup.resume.previous), len(setup.resume.outcomes))
 
     def _carry(self, previous: Path, trials: int) -> None:
         """Copy the temporal data of trials ``0..trials-1`` from an earlier
@@ -240,7 +246,10 @@ class Writer:
             self.stream.send_chunks(kept_chunks())
         except Exception as err:  # rerun reports a bad file in several exception types
             kept = previous.with_name(previous.name.replace(".before-resume", ".unreadable"))
-            previous.replace(kept)
+            try:
+                previous.replace(kept)
+            except OSError:  # (a folder that takes no renames) it stays where it is, under its aside name
+                kept = previous
             detail = str(err).splitlines()[0] if str(err) else type(err).__name__
             if sent[0]:  # a file damaged inside, past its index: read until the damage
                 held = f"{_spans(sorted(carried)) if carried else 'part'} of the earlier one and "
@@ -274,13 +283,20 @@ class Writer:
         for track in tracks:
             self._log_track(trial, first, *track)
 
-    def learner(self, trial: int, step: int, success: int, steps: int, readings: np.ndarray,
+    def learner(self, trial: int, step: int, outcome: int, steps: int, readings: np.ndarray,
                 eligibility_sum: float, state: tuple | None) -> None:
         """Scalars, partition map, response map and input trajectory of one
-        trial, at its last step ``step``."""
+        trial, at its last step ``step``. An aborted trial (``outcome``) is
+        no success and no failure: its ``success`` is NaN, and the rate is
+        over the last completed trials, as the run's own rate is."""
         index = self._index(trial, np.array([step]))
-        self.successes.append(success)
-        rate = rolling_rate(np.array(self.successes), ULTIMATE_WINDOW)[-1]
+        if outcome == Outcome.ABORTED:
+            success = math.nan
+            readings = readings[np.isfinite(readings).all(axis=1)]  # the reading the robot did not send
+        else:
+            success = int(outcome == Outcome.SUCCESS)
+            self.completed.append(success)
+        rate = ultimate_success_rate(np.array(self.completed), ULTIMATE_WINDOW)
         for name, value in (("success", success), ("success_rate", rate), ("trial_length", steps),
                             ("eligibility_sum", eligibility_sum)):
             self._send(f"scalars/{name}", index, _row(_SCALARS, pa.array([float(value)])))
@@ -352,13 +368,14 @@ class Writer:
 
     def _log_track(self, trial: int, first: int, label: str, steps: np.ndarray, readings: np.ndarray,
                    poses: np.ndarray, truth: np.ndarray) -> None:
-        n = poses.shape[0]
-        if n == 0:
-            return
         steps = first + steps
+        index = self._index(trial, steps)
+        n = poses.shape[0]
+        if n == 0:  # a rig without ground truth (a serial robot): its readings, and NaN for the truth
+            self._log_angles(label, index, readings, np.full_like(readings, np.nan))
+            return
         base = f"world/{label}"
         truck, trailer = outlines(poses, self.geometry)
-        index = self._index(trial, steps)
         corners = np.arange(0, 5 * n + 1, 5)
         self._send(f"{base}/truck", index, _rows(_STRIPS, _strips(truck.reshape(-1, 2), corners)))
         self._send(f"{base}/trailer", index, _rows(_STRIPS, _strips(trailer.reshape(-1, 2), corners)))
@@ -369,8 +386,12 @@ class Writer:
         points = np.concatenate([path[: r + 1] for r in rows])
         self._send(f"{base}/trailer_path", self._index(trial, steps[rows]),
                    _rows(_STRIPS, _strips(points, np.r_[0, np.cumsum(rows + 1)])))
+        self._log_angles(label, index, readings, truth)
+
+    def _log_angles(self, label: str, index: list[rr.TimeColumn], readings: np.ndarray, truth: np.ndarray) -> None:
+        """The hitch and goal angle series of one trial: [reading, truth] per step, degrees."""
         readings, truth = np.degrees(readings), np.degrees(truth)
-        pairs = np.arange(0, 2 * n + 1, 2)  # [reading, truth] per row
+        pairs = np.arange(0, 2 * readings.shape[0] + 1, 2)
         for i, name in enumerate(("hitch", "goal")):
             values = pa.array(np.stack([readings[:, i], truth[:, i]], axis=1).ravel())
             self._send(f"angles/{label}/{name}", index, _Column(_SCALARS, values, pairs))

@@ -148,7 +148,7 @@ def validate(args: TrainArgs) -> None:
     if args.record is None and args.record_every is not None:
         raise UserError("--record-every needs --record PATH.rrd (it chooses which trials the recording keeps)")
     if args.record is not None:
-        check_record_path(args.record, recording_id_for(args.system, args.size, args.case, args.seed, args.rig))
+        check_record_path(args.record)  # whose recording it holds is checked once the config is read
 
 
 def train(args: TrainArgs) -> dict:
@@ -157,6 +157,8 @@ def train(args: TrainArgs) -> dict:
     config = Config.load(args.config, args.system)
     check_model(args.rig, config)  # before anything is created
     identity = run_identity(args, config)
+    if args.record is not None:
+        check_record_path(args.record, recording_id_for("train", identity))
     out = args.run_dir()
     read_finished_run(out, identity)  # the same run again is recomputed, identically
     try:
@@ -203,7 +205,7 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
                             # the world view is ground truth, which a serial robot (protocol v1) does not report
                             world=not args.rig.startswith("serial:"),
                             geometry=BodyGeometry(wheelbase=config.kinematic.wheelbase),
-                            recording_id=recording_id_for(args.system, args.size, args.case, args.seed, args.rig),
+                            recording_id=recording_id_for("train", identity),
                             resume=resume)
     started = time.perf_counter() - progress.elapsed_s
     bar = tqdm(total=args.trials, initial=len(outcomes), unit="trial", disable=not args.progress, dynamic_ncols=True,

@@ -91,6 +91,7 @@ def test_closed_loop_success_rates_agree_within_10_points(report):
     (["--trials", "-1"], "--trials must be non-negative, got -1"),
     (["--train-trials", "0"], "--train-trials must be at least 1, got 0"),
     (["--seed", "-2"], "--seed must be non-negative, got -2"),
+    (["--trials", "0", "--record", "x.rrd"], "--record needs --trials of at least 1: it records the closed-loop"),
 ])
 def test_bad_flags_exit_2(tmp_path, capsys, flags, message):
     assert main(["fidelity", "--out", str(tmp_path), *flags]) == 2
@@ -129,6 +130,12 @@ def test_record_overlays_both_rigs_per_closed_loop_trial(tmp_path):
     run_trial(rig, learner, task, InitialConditions(*last), on_step=lambda obs: states.append(rig.pose()))
     recorded = read_entity(rrd, "/world/kinematic/trailer_path")[-1]["LineStrips2D:strips"][0]
     np.testing.assert_allclose(recorded, np.array(states)[:, 4:6], rtol=1e-6)
+
+    # a comparison of other settings does not take the file over (refused before its maneuvers)
+    assert main(["fidelity", "--out", str(tmp_path / "out2"), "--duration", "0.5", "--trials", "2",
+                 "--train-trials", "31", "--no-figure", "--record", str(rrd)]) == 2
+    assert sorted({row["trial"] for row in read_entity(rrd, "/world/kinematic/trailer_path")}) == [0, 1]
+    assert not (tmp_path / "out2" / "fidelity.json").exists()
 
 
 def test_unwritable_record_path(tmp_path):

@@ -31,6 +31,7 @@ from icarl.recording import (
     RESPONSE_PIXELS,
     Recorder,
     Track,
+    check_record_path,
     entity_paths,
     read_entity,
     recording_ids,
@@ -101,7 +102,8 @@ def test_train_record_matches_summary_and_saved_learner(tmp_path: Path) -> None:
     reader = RrdReader(rrd)
     [recording] = reader.recordings()
     assert recording.application_id == APPLICATION_ID
-    assert recording.recording_id == "train-indexed-size8-case1-seed1-kinematic"
+    assert recording.recording_id == train_recording_id(trials=12, seed=1)
+    assert recording.recording_id.startswith("train-indexed-size8-case1-seed1-kinematic-")
     assert len(reader.blueprints()) == 1  # the stored default layout
 
     paths = entity_paths(rrd)
@@ -469,6 +471,37 @@ def test_recording_figure_names_a_trial_the_recording_lacks(tmp_path: Path) -> N
     assert r.returncode == 0 and png.read_bytes()[:4] == b"\x89PNG", r.stderr
 
 
+def train_recording_id(**args) -> str:
+    """The recording id ``icarl train`` gives the run of these TrainArgs."""
+    from icarl.config import Config
+    from icarl.recording import recording_id_for
+    from icarl.train import run_identity
+
+    run = TrainArgs(**args)
+    return recording_id_for("train", run_identity(run, Config.load(run.config, run.system)))
+
+
+def test_the_recording_id_follows_the_run_identity_not_the_serial_port(tmp_path: Path) -> None:
+    """Runs a resume would not mix get different ids (trials, config); the
+    same run on a robot that came back on another device keeps its id."""
+    config = tmp_path / "wide.toml"
+    config.write_text("[task]\ngoal_radius = 6.0\n")
+    ids = {train_recording_id(trials=40), train_recording_id(trials=20), train_recording_id(trials=40, config=config)}
+    assert len(ids) == 3
+    assert train_recording_id(rig="serial:/dev/ttyUSB0") == train_recording_id(rig="serial:/dev/pts/7")
+    assert train_recording_id(rig="serial:/dev/ttyUSB0").startswith("train-indexed-size8-case1-seed0-serial-")
+
+
+def test_a_run_of_other_trials_or_config_does_not_take_over_a_recording(tmp_path: Path, capsys) -> None:
+    rrd = tmp_path / "run.rrd"
+    base = ["train", "--no-progress", "--record", str(rrd)]
+    assert main(base + ["--trials", "4", "--out", str(tmp_path / "one")]) == 0
+    before = rrd.read_bytes()
+    err = one_line_error(capsys, base + ["--trials", "3", "--out", str(tmp_path / "two")])
+    assert f"holds another recording ({train_recording_id(trials=4)})" in err
+    assert rrd.read_bytes() == before
+
+
 def test_a_recording_of_another_run_is_not_overwritten(tmp_path: Path, capsys) -> None:
     """A fresh run refuses a --record file that holds another run's
     recording; one of the same run is replaced; an unreadable one is kept
@@ -478,11 +511,11 @@ def test_a_recording_of_another_run_is_not_overwritten(tmp_path: Path, capsys) -
     assert main(base + ["--seed", "1", "--out", str(tmp_path / "one")]) == 0
     before = rrd.read_bytes()
     err = one_line_error(capsys, base + ["--seed", "2", "--out", str(tmp_path / "two")])
-    assert "holds another recording (train-indexed-size8-case1-seed1-kinematic)" in err
+    assert f"holds another recording ({train_recording_id(trials=3, seed=1)})" in err
     assert rrd.read_bytes() == before and not (tmp_path / "two").exists()
 
     assert main(base + ["--seed", "1", "--out", str(tmp_path / "again")]) == 0
-    assert RrdReader(rrd).recordings()[0].recording_id == "train-indexed-size8-case1-seed1-kinematic"
+    assert RrdReader(rrd).recordings()[0].recording_id == train_recording_id(trials=3, seed=1)
 
     cut = rrd.read_bytes()[:-100]
     rrd.write_bytes(cut)
@@ -490,7 +523,7 @@ def test_a_recording_of_another_run_is_not_overwritten(tmp_path: Path, capsys) -
     assert main(base + ["--seed", "2", "--out", str(tmp_path / "three")]) == 0
     assert "cannot be read back as a recording; kept as" in capsys.readouterr().err
     assert (tmp_path / "run.rrd.unreadable").read_bytes() == cut
-    assert RrdReader(rrd).recordings()[0].recording_id == "train-indexed-size8-case1-seed2-kinematic"
+    assert RrdReader(rrd).recordings()[0].recording_id == train_recording_id(trials=3, seed=2)
 
 
 def test_ctrl_c_again_while_waiting_for_the_recording_still_saves_the_run(tmp_path: Path, monkeypatch) -> None:
@@ -635,12 +668,13 @@ def test_a_writer_that_fails_at_the_end_keeps_every_trial(tmp_path: Path, monkey
     assert not (tmp_path / "run" / "summary.json").exists()
 
 
-def _resume_default_run(rrd: Path, resume: Resume) -> None:
-    """Open and close a writer of the default run's recording at ``rrd``
-    that resumes as ``resume`` says, with nothing logged."""
+def _resume_default_run(rrd: Path, resume: Resume, trials: int = 10) -> None:
+    """Open and close a writer of the recording of the default run of
+    ``trials`` trials at ``rrd`` that resumes as ``resume`` says, with
+    nothing logged."""
     config = Task.for_case(1).config
     Writer(WriterSetup(
-        path=str(rrd), application_id=APPLICATION_ID, recording_id="train-indexed-size8-case1-seed0-kinematic",
+        path=str(rrd), application_id=APPLICATION_ID, recording_id=train_recording_id(trials=trials),
         labels=("rig",), geometry=BodyGeometry(), goal_radius=config.goal_radius,
         control_period=config.control_period, start_distance=config.start_distance, learner=None,
         response_pixels=RESPONSE_PIXELS, resume=resume)).close()
@@ -654,7 +688,7 @@ def test_a_resume_names_the_trials_the_earlier_recording_lacks(tmp_path: Path, c
     previous = Resume.aside(rrd)
     rrd.replace(previous)
     capsys.readouterr()
-    _resume_default_run(rrd, Resume(str(previous), (0,) * 15, (1,) * 15))
+    _resume_default_run(rrd, Resume(str(previous), (2,) * 15, (1,) * 15))
     assert "lacks 5 of the 15 trials resumed (trials 10-14)" in capsys.readouterr().err
     assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(10))
     assert not previous.exists()
@@ -753,7 +787,7 @@ def test_an_earlier_recording_damaged_inside_is_carried_up_to_the_damage(tmp_pat
     previous.write_bytes(bytes(data))
     rrd.unlink()
     capsys.readouterr()
-    _resume_default_run(rrd, Resume(str(previous), (0,) * 10, (1,) * 10))
+    _resume_default_run(rrd, Resume(str(previous), (2,) * 10, (1,) * 10))
     err = capsys.readouterr().err
     assert "cannot carry all of the earlier recording over" in err and "every trial from 10" in err
     held = sorted({row["trial"] for row in read_entity(rrd, "/scalars/success")})
@@ -791,3 +825,116 @@ def test_a_run_waits_for_a_writer_too_many_checkpoints_behind(tmp_path: Path, mo
     # the checkpoint of trial 50 is saved when the one of trial 250 is due, and so
     # on; the last ones only with the finished run, which waits for the writer
     assert saves == [(250, 50), (300, 100), (350, 150), (400, 200), (450, 250), (500, 500)]
+
+
+def test_a_rig_without_ground_truth_records_its_readings_and_aborts_are_no_failures(tmp_path: Path) -> None:
+    """A serial robot's recording (world=False) holds every step's readings,
+    with NaN for the truth it cannot report; an aborted trial's success is
+    NaN, the rate is over completed trials (as the run's own), and its input
+    trajectory leaves out the reading the robot never sent."""
+    from icarl.metrics import ultimate_success_rate
+    from icarl.robot import Observation
+
+    config = Config.load(None, "indexed")
+    task, learner, _ = setup("indexed", 4, 1, config, 0)
+    rrd = tmp_path / "serial.rrd"
+    rng = np.random.default_rng(0)
+    outcomes = [Outcome.SUCCESS, Outcome.ABORTED, Outcome.FAILURE, Outcome.ABORTED, Outcome.SUCCESS]
+    sent = []
+    with Recorder(rrd, task, learner=learner, recording_id="serial-test", world=False) as recorder:
+        for outcome in outcomes:
+            hook = recorder.trial_hook(None)
+            readings = rng.uniform(-0.5, 0.5, (int(rng.integers(3, 7)), 2))
+            steps = len(readings) - 1
+            if outcome is Outcome.ABORTED:
+                readings[-1] = np.nan  # the reply that never came
+            for k, (h, g) in enumerate(readings):
+                hook(Observation(h, g, k, outcome if k == steps else Outcome.RUNNING))
+            sent.append(readings)
+            recorder.end_trial(TrialResult(outcome, steps))
+    rows = read_entity(rrd, "/angles/rig/hitch")
+    assert len(rows) == sum(len(r) for r in sent)
+    values = np.array([row["Scalars:scalars"] for row in rows])
+    np.testing.assert_array_equal(values[:, 0], np.degrees(np.concatenate(sent)[:, 0]))
+    assert np.all(np.isnan(values[:, 1]))
+    success = scalar_series(rrd, "success")
+    assert [math.isnan(s) for s in success] == [o is Outcome.ABORTED for o in outcomes]
+    assert [s for s in success if not math.isnan(s)] == [1.0, 0.0, 1.0]
+    completed = [int(o is Outcome.SUCCESS) for o in outcomes if o is not Outcome.ABORTED]
+    counts = np.cumsum([o is not Outcome.ABORTED for o in outcomes])
+    assert scalar_series(rrd, "success_rate") == [ultimate_success_rate(np.array(completed[:n])) for n in counts]
+    trajectories = read_entity(rrd, "/input/trajectory")
+    assert len(trajectories) == len(outcomes)
+    for row, readings in zip(trajectories, sent):
+        points = np.concatenate([np.asarray(s, dtype=float) for s in row["LineStrips2D:strips"]])
+        assert np.all(np.isfinite(points)) and len(points) >= np.isfinite(readings).all(axis=1).sum()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP])
+def test_the_writer_outlives_a_terminate_or_hangup_sent_to_the_process_group(tmp_path: Path, signum) -> None:
+    """`timeout`, a batch scheduler or a closed terminal signals the whole
+    group: the writer leaves it to the run and goes on writing."""
+    config = Config.load(None, "indexed")
+    task, learner, rng = setup("indexed", 4, 1, config, 0)
+    rig = KinematicRig(task, config.kinematic)
+    rrd = tmp_path / "run.rrd"
+    with Recorder(rrd, task, learner=learner, recording_id="signal-test") as recorder:
+        for k in range(6):
+            result = run_trial(rig, learner, task, task.sample_initial(rng), on_step=recorder.trial_hook(rig))
+            recorder.end_trial(result)
+            if k == 1:
+                recorder.sync()  # the writer is at work, its handlers set
+                os.kill(recorder._writer.pid, signum)
+        recorder.sync()
+        assert recorder._writer.poll() is None
+    assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(6))
+
+
+def test_a_recording_that_cannot_be_moved_aside_is_a_one_line_error(tmp_path: Path, monkeypatch) -> None:
+    """A folder that takes no renames (chattr +i): resuming, and replacing an
+    unreadable file, each say so naming --record instead of a raw errno."""
+    import errno
+
+    rrd = tmp_path / "run.rrd"
+    rrd.write_bytes(b"not a recording")
+
+    def refuse(self: Path, target: Path) -> None:
+        raise PermissionError(errno.EPERM, "Operation not permitted", str(self), str(target))
+
+    monkeypatch.setattr(Path, "replace", refuse)
+    with pytest.raises(UserError, match=r"--record .*run.rrd: cannot set the earlier recording aside as "
+                                        r"run.rrd.before-resume to resume it: Operation not permitted"):
+        Resume.set_aside(rrd, [Outcome.SUCCESS], [5])
+    with pytest.raises(UserError, match=r"cannot be read back as a recording, and cannot be kept aside as "
+                                        r"run.rrd.unreadable: Operation not permitted"):
+        check_record_path(rrd, "some-run", keep_unreadable=True)
+    assert rrd.read_bytes() == b"not a recording"
+
+
+def test_readings_and_truth_are_logged_apart_on_a_noisy_rig(tmp_path: Path) -> None:
+    """On the MuJoCo rig with sensor noise the reading column is what the
+    learner saw and the truth column the rig's pose, and they differ."""
+    from icarl.rigs import make_rig
+
+    config = Config.load(None, "indexed")
+    assert config.mujoco.noise.enabled
+    task, learner, rng = setup("indexed", 4, 1, config, 0)
+    rrd = tmp_path / "noisy.rrd"
+    seen, truth = [], []
+    with make_rig("mujoco", task, config) as rig, \
+            Recorder(rrd, task, learner=learner, recording_id="noisy-test") as recorder:
+        for _ in range(2):
+            hook = recorder.trial_hook(rig)
+
+            def on_step(obs, hook=hook):
+                hook(obs)
+                seen.append((obs.hitch_angle, obs.goal_angle))
+                pose = rig.pose()
+                truth.append((pose.hitch_angle, pose.goal_angle))
+
+            recorder.end_trial(run_trial(rig, learner, task, task.sample_initial(rng), on_step=on_step))
+    for i, name in enumerate(("hitch", "goal")):
+        values = np.array([row["Scalars:scalars"] for row in read_entity(rrd, f"/angles/rig/{name}")])
+        np.testing.assert_array_equal(values[:, 0], np.degrees(np.array(seen)[:, i]))
+        np.testing.assert_array_equal(values[:, 1], np.degrees(np.array(truth)[:, i]))
+        assert np.abs(values[:, 0] - values[:, 1]).max() > 0.1  # noise of 0.5 and 1 deg
