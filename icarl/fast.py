@@ -91,6 +91,7 @@ def run_fast(
         tc.goal_radius, task.hitch_limit, task.goal_limit, tc.start_distance, tc.speed,
         tc.control_period, task.steering_angle, kc.wheelbase, kc.trailer_length,
     ])
+    learner.check_cache()
     n = initials.shape[0]
     outcomes = np.zeros(n, dtype=np.int64)
     lengths = np.zeros(n, dtype=np.int64)

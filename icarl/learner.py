@@ -186,15 +186,17 @@ _ARRAYS = ("w_hitch", "w_goal", "w_grid", "v", "e", "e_time", "log")
 """The learner's state: what is saved, copied and compared."""
 
 
-def _winner_cache(system: str, size: int) -> tuple[np.ndarray, np.ndarray]:
-    """An empty winner cache (``network.select_2d_cached``): derived from
-    the weights, so it is not saved, and it must be cleared whenever they
-    change outside :func:`learn`. Only direct ICARL of at least
-    ``network.CACHE_MIN_NEURONS`` neurons has one (others get empty arrays)."""
+def _winner_cache(system: str, size: int, w_grid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An empty winner cache (``network.select_2d_cached``) for the direct
+    map ``w_grid``, and a copy of the weights it stands for (see
+    :meth:`Learner.check_cache`). It is derived from the weights, so it is
+    not saved. Only direct ICARL of at least ``network.CACHE_MIN_NEURONS``
+    neurons has one (others get empty arrays)."""
     neurons = size * size if system == "direct" else 0
     squares = network.CELLS * network.CELLS if neurons >= network.CACHE_MIN_NEURONS else 0
     return (np.zeros((squares, network.CELL_CAPACITY), dtype=np.int32),
-            np.full(squares, network.UNBUILT, dtype=np.int32))
+            np.full(squares, network.UNBUILT, dtype=np.int32),
+            w_grid.copy() if squares else np.zeros((0, 2)))
 
 
 class Learner:
@@ -251,13 +253,15 @@ class Learner:
         self.e_time = np.zeros(n, dtype=np.int64)
         log_rows = 0 if code == BASELINE else lc.log_length
         self.log = np.zeros((log_rows, 2))
-        self.cells, self.counts = _winner_cache(system, size)
+        self.cells, self.counts, self._cache_weights = _winner_cache(system, size, self.w_grid)
         self.params = make_params(system, size, self.input_bounds, config)
 
     # -- the step-by-step interface -------------------------------------
 
     def act(self, hitch_angle: float, goal_angle: float) -> float:
         """Select and fire for one step; return the output value."""
+        if self.t == 0:
+            self.check_cache()
         output, _ = act(self.params, *self.kernel_arrays(), self.t, hitch_angle, goal_angle)
         self.t += 1
         return float(output)
@@ -296,6 +300,17 @@ class Learner:
     def arrays(self) -> tuple[np.ndarray, ...]:
         """The state arrays, in the order of ``_ARRAYS``."""
         return tuple(getattr(self, name) for name in _ARRAYS)
+
+    def check_cache(self) -> None:
+        """Clear the winner cache if the direct map's weights are not those
+        it was last checked against. :func:`learn` clears it when it moves
+        them; this catches anything else that changes them between trials (a
+        script rounding them to a compact format, a test setting them).
+        Called at the start of every trial (:meth:`act` at step 0,
+        ``icarl.fast.run_fast``): change the weights between trials only."""
+        if self.counts.shape[0] and not np.array_equal(self.w_grid, self._cache_weights):
+            network.clear_cache(self.counts)
+            self._cache_weights[...] = self.w_grid
 
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
         """The arrays :func:`act` and :func:`learn` take: the state (in the
@@ -359,7 +374,8 @@ class Learner:
             raise ValueError(f"{path} is not a learner state: {err}") from None
         for name, value in arrays.items():
             setattr(learner, name, value)
-        learner.cells, learner.counts = _winner_cache(learner.system, learner.size)
+        learner.cells, learner.counts, learner._cache_weights = _winner_cache(learner.system, learner.size,
+                                                                              learner.w_grid)
         return learner
 
 

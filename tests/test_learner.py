@@ -252,3 +252,30 @@ def test_kernel_arrays_are_the_state_arrays_then_the_cache():
     learner = make("direct", size=5)
     assert [id(a) for a in learner.kernel_arrays()] == [id(a) for a in (*learner.arrays(), learner.cells,
                                                                           learner.counts)]
+
+
+def test_weights_changed_between_trials_outside_learn_clear_the_cache(tmp_path):
+    """A script that rounds or moves the direct map's weights between trials
+    (scripts/embedded_cost.py does) gets a cache of the new weights, on the
+    fast path and on the step-by-step path: it runs as a learner loaded
+    with those weights (an empty cache) does."""
+    from icarl.fast import run_fast
+
+    task, learner, rng = setup("direct", 8, 1, Config.defaults("direct"), 4)
+    run_fast(learner, task, task.sample_initials(rng, 3))
+    for _ in range(3):
+        drive(learner, steps=40)
+        learner.abort_trial()  # squares built, weights as they were
+        assert np.any(learner.counts >= 0)
+        learner.w_grid[...] = np.clip(learner.w_grid[::-1] + 0.3, -1, 1)  # moved outside learn()
+        learner.save(tmp_path / "moved.npz")
+        fresh = Learner.load(tmp_path / "moved.npz")
+        initial = task.sample_initials(rng, 1)
+        assert [list(x) for x in run_fast(learner, task, initial)] == [list(x) for x in run_fast(fresh, task, initial)]
+        for x, y in zip(learner.arrays(), fresh.arrays()):
+            np.testing.assert_array_equal(x, y)
+    drive(learner, steps=40)
+    learner.abort_trial()
+    learner.w_grid[...] = -learner.w_grid
+    drive(learner, steps=30)
+    assert _assert_cache_matches_weights(learner) > 0
