@@ -83,9 +83,17 @@ class Budget:
 def widest(schedule: Schedule) -> int:
     """The widest neighborhood a width schedule reaches: it is monotone from
     its start toward its end, so its start, or its end rounded when it grows
-    (an upper bound: an end of exactly k + 0.5 is approached, never reached)."""
-    return max(network.width_schedule(schedule.start, schedule.end, schedule.tau, 0),
-               int(math.floor(schedule.end + 0.5)))
+    (an upper bound: an end of exactly k + 0.5 is approached, never reached);
+    a schedule with ``tau = inf`` holds its start."""
+    start = network.width_schedule(schedule.start, schedule.end, schedule.tau, 0)
+    if math.isinf(schedule.tau):
+        return start
+    return max(start, int(math.floor(schedule.end + 0.5)))
+
+
+def ever_positive(schedule: Schedule) -> bool:
+    """Whether the schedule is above 0 at some trial."""
+    return schedule.start > 0.0 or (not math.isinf(schedule.tau) and schedule.end > 0.0)
 
 
 def budget(system: str, size: int, config: Config, number: str = "float64") -> Budget:
@@ -118,7 +126,7 @@ def budget(system: str, size: int, config: Config, number: str = "float64") -> B
             partition = entries * (learner.w_hitch.size + learner.w_goal.size + 2 * hood)
 
     cooperation = 0
-    if system != "baseline" and max(lc.beta.start, lc.beta.end) > 0.0:
+    if system != "baseline" and ever_positive(lc.beta):
         w_out = widest(lc.output_neighborhood)
         if w_out > 0:
             cooperation = sum(network.neighborhood_2d(k, size, w_out).shape[0] for k in range(output_values))

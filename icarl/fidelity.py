@@ -297,7 +297,8 @@ def fidelity(args: FidelityArgs) -> dict:
     config = Config.load(args.config, args.system)
     check_model("mujoco", config)
     if args.record is not None:  # before the open-loop maneuvers: refused now, not minutes later
-        check_record_path(args.record, recording_id(args, config))
+        earlier = f"fidelity-{args.system}-size{args.size}-case{args.case}-seed{args.seed}"  # before the digest
+        check_record_path(args.record, recording_id(args, config), earlier_id=earlier)
     try:
         ensure_writable_dir(args.out)
     except OSError as err:

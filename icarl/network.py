@@ -136,7 +136,9 @@ def cell_candidates(weights: np.ndarray, row: int, col: int, out: np.ndarray) ->
     No point of the square is farther from neuron k than the square's
     farthest corner, so the nearest neuron of any point there is within
     B = min_k (farthest corner of k)^2; a neuron whose nearest point of the
-    square is beyond B can never win there, and every other is listed."""
+    square is beyond B can never win there, and every other is listed. A
+    map with a weight that is not finite is CROWDED: NaN compares false,
+    and the full search's answer is its own."""
     lo0 = -1.0 + row * _CELL_WIDTH - _CELL_SLACK
     hi0 = lo0 + _CELL_WIDTH + 2.0 * _CELL_SLACK
     lo1 = -1.0 + col * _CELL_WIDTH - _CELL_SLACK
@@ -144,6 +146,8 @@ def cell_candidates(weights: np.ndarray, row: int, col: int, out: np.ndarray) ->
     bound = math.inf
     for k in range(weights.shape[0]):
         w0, w1 = weights[k, 0], weights[k, 1]
+        if not (math.isfinite(w0) and math.isfinite(w1)):
+            return CROWDED
         far0, far1 = max(w0 - lo0, hi0 - w0), max(w1 - lo1, hi1 - w1)
         bound = min(bound, far0 * far0 + far1 * far1)
     bound *= 1.0 + _BOUND_SLACK

@@ -113,7 +113,8 @@ def recording_id_for(kind: str, identity: dict) -> str:
     return f"{kind}-{parts[0]}-size{parts[1]}-case{parts[2]}-seed{parts[3]}-{identity.get('rig', 'both')}-{digest}"
 
 
-def check_record_path(path: str | Path, recording_id: str | None = None, keep_unreadable: bool = False) -> Path:
+def check_record_path(path: str | Path, recording_id: str | None = None, keep_unreadable: bool = False,
+                      earlier_id: str | None = None) -> Path:
     """Fail early, with a one-line :class:`UserError`, when ``path`` cannot
     take a recording. The recording is streamed in place (not written
     atomically), because a crash must leave what was flushed readable. With
@@ -122,7 +123,11 @@ def check_record_path(path: str | Path, recording_id: str | None = None, keep_un
     the run is recomputed, identically). With ``keep_unreadable`` (a fresh
     recording is about to overwrite it), a file there that cannot be read
     back (cut inside a message when a run and its writer were killed) is
-    kept as ``PATH.unreadable``, with a one-line warning."""
+    kept as ``PATH.unreadable``, with a one-line warning. ``earlier_id`` is
+    the id an earlier version of icarl gave this run (without the identity
+    digest, so it cannot tell this run from others of other trials or
+    config): such a file is neither refused nor carried over, but kept as
+    ``PATH.earlier-version``, with a one-line warning."""
     path = Path(path)
     check_output_file(path, "--record", "run.rrd")
     existed = path.exists()
@@ -138,6 +143,16 @@ def check_record_path(path: str | Path, recording_id: str | None = None, keep_un
     if recording_id is None and not keep_unreadable:
         return path
     held = recording_ids(path)
+    if earlier_id is not None and held == [earlier_id]:
+        kept = path.with_name(path.name + ".earlier-version")
+        try:
+            path.replace(kept)
+        except OSError as err:
+            raise UserError(f"--record {path} holds a recording by an earlier version of icarl, and cannot be "
+                            f"kept aside as {kept.name}: {err.strerror or err}; move it, or give another path") from None
+        print(f"icarl: warning: {path} holds a recording by an earlier version of icarl ({earlier_id}), whose "
+              f"id cannot tell its run from others; kept as {kept}; a new recording starts", file=sys.stderr)
+        return path
     if recording_id is not None and held is not None and held != [recording_id]:
         raise UserError(f"--record {path} holds another recording ({', '.join(held) or 'none'}): "
                         "give another path, or delete it")

@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from icarl import checkpoint
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.io import atomic_path, ensure_writable_dir, write_json
@@ -76,7 +77,7 @@ def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
                                    seed=args.seed + k, rig=args.rig, config=args.config,
                                    out=Path(args.out) / system / f"run-{k}", progress=args.progress)
             for system in SYSTEMS for k in range(args.runs)}
-    finished = {key: finished_run(run, args.trials) for key, run in runs.items()}
+    finished = {key: finished_run(run, args.trials) or unfinished_run(run) for key, run in runs.items()}
     out = {system: np.empty((args.runs, args.trials)) for system in SYSTEMS}
     for (system, k), run in runs.items():
         summary = finished[system, k] or train(run)
@@ -104,6 +105,16 @@ def finished_run(run: TrainArgs, trials: int) -> dict | None:
         raise UserError(f"{run.run_dir() / 'summary.json'} is not a run summary ({problem}): "
                         "delete it, or give another --out")
     return summary
+
+
+def unfinished_run(run: TrainArgs) -> None:
+    """Check that a run not yet finished can be resumed (its checkpoint, if
+    any, is of this run and readable), without loading it for training."""
+    try:
+        checkpoint.load(run.run_dir(), run_identity(run, Config.load(run.config, run.system)))
+    except ValueError as err:
+        raise UserError(str(err)) from None
+    return None
 
 
 def _mean(values: np.ndarray) -> float | None:

@@ -158,7 +158,8 @@ def train(args: TrainArgs) -> dict:
     check_model(args.rig, config)  # before anything is created
     identity = run_identity(args, config)
     if args.record is not None:
-        check_record_path(args.record, recording_id_for("train", identity))
+        earlier = f"train-{args.system}-size{args.size}-case{args.case}-seed{args.seed}-{args.rig}"  # before the digest
+        check_record_path(args.record, recording_id_for("train", identity), earlier_id=earlier)
     out = args.run_dir()
     read_finished_run(out, identity)  # the same run again is recomputed, identically
     try:

@@ -135,3 +135,13 @@ def test_the_embedded_cost_script_refuses_bad_flags_in_one_line(flags, message):
     done = subprocess.run([sys.executable, str(script), *flags], capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert message in done.stderr.strip().splitlines()[-1]  # argparse's usage, then the one error line
+
+
+def test_a_schedule_held_for_ever_is_counted_at_its_start():
+    """tau = inf holds the start (Schedule's docstring): its end is never reached."""
+    config = Config.defaults("indexed")
+    config.learner.input_neighborhood = Schedule(0.0, 3.0, float("inf"))
+    config.learner.beta = Schedule(0.0, 0.5, float("inf"))
+    b = budget("indexed", 8, config)
+    assert b.partition_ops_per_trial == 1000 * (2 * 8 + 2 * 1)
+    assert b.cooperation_ops_per_trial == 0

@@ -121,6 +121,20 @@ def test_a_cache_square_lists_every_neuron_that_wins_in_it():
     assert network.cell_candidates(w, 7, 8, np.zeros(1, dtype=np.int32)) == network.CROWDED
 
 
+def test_a_map_with_a_weight_that_is_not_finite_is_searched_in_full():
+    """NaN compares false, so no square could list a NaN neuron that the
+    full search (which keeps neuron 0 when its distance is NaN) picks."""
+    rng = np.random.default_rng(2)
+    for bad in (np.nan, np.inf, -np.inf):
+        w = rng.uniform(-1, 1, (64, 2))
+        w[0, 0] = bad
+        cells, counts = _empty_cache()
+        for x0, x1 in rng.uniform(-1, 1, (300, 2)):
+            assert network.select_2d_cached(w, cells, counts, x0, x1) == network.select_2d(w, x0, x1)
+        built = counts[counts != network.UNBUILT]
+        assert len(built) > 0 and np.all(built == network.CROWDED)
+
+
 def test_a_cleared_cache_forgets_old_weights():
     """A square built from old weights answers for them until cleared: this
     is why learn() clears the cache when the partition moves."""

@@ -938,3 +938,22 @@ def test_readings_and_truth_are_logged_apart_on_a_noisy_rig(tmp_path: Path) -> N
         np.testing.assert_array_equal(values[:, 0], np.degrees(np.array(seen)[:, i]))
         np.testing.assert_array_equal(values[:, 1], np.degrees(np.array(truth)[:, i]))
         assert np.abs(values[:, 0] - values[:, 1]).max() > 0.1  # noise of 0.5 and 1 deg
+
+
+def test_a_recording_by_an_earlier_version_is_kept_aside_not_refused(tmp_path: Path, capsys) -> None:
+    """A file whose id is the one this run had before ids carried the run
+    identity's digest: it cannot be told from another run's, so it is
+    neither refused (it is most likely this run's) nor carried over, but
+    kept; the run records afresh."""
+    rrd, out = tmp_path / "run.rrd", tmp_path / "run"
+    earlier = "train-indexed-size8-case1-seed0-kinematic"
+    config = Task.for_case(1).config
+    Writer(WriterSetup(path=str(rrd), application_id=APPLICATION_ID, recording_id=earlier, labels=("rig",),
+                       geometry=BodyGeometry(), goal_radius=config.goal_radius,
+                       control_period=config.control_period, start_distance=config.start_distance, learner=None,
+                       response_pixels=RESPONSE_PIXELS, resume=None)).close()
+    before = rrd.read_bytes()
+    assert main(["train", "--trials", "3", "--no-progress", "--out", str(out), "--record", str(rrd)]) == 0
+    assert "holds a recording by an earlier version of icarl" in capsys.readouterr().err
+    assert (tmp_path / "run.rrd.earlier-version").read_bytes() == before
+    assert recording_ids(rrd) == [train_recording_id(trials=3)]

@@ -73,6 +73,35 @@ def test_every_earlier_run_is_checked_before_any_is_trained(kinematic_out, tmp_p
     assert not (out / "baseline").exists() or not any((out / "baseline").rglob("summary.json"))
 
 
+def test_an_unfinished_run_of_another_experiment_is_found_before_any_training(kinematic_out, tmp_path, capsys,
+                                                                             monkeypatch):
+    """A checkpoint left in --out by another experiment (other trials) is
+    reported before the runs ahead of it in the order are trained."""
+    import icarl.train
+    from icarl.train import TrainArgs, train
+
+    out = Path(shutil.copytree(kinematic_out, tmp_path / "out"))
+    shutil.rmtree(out / "baseline")
+    run = out / "indexed" / "run-1"
+    shutil.rmtree(run)
+    real, calls = icarl.train.run_trial, []
+
+    def run_trial(*args, **kwargs):
+        calls.append(None)
+        if len(calls) == 60:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(icarl.train, "run_trial", run_trial)
+    with pytest.raises(KeyboardInterrupt):  # stopped after its checkpoint of 50 trials
+        train(TrainArgs(system="indexed", trials=100, seed=1, rig="kinematic", out=run, progress=False))
+    monkeypatch.undo()
+    assert (run / "checkpoint.json").exists()
+    err = one_line_error(capsys, [*KINEMATIC, "--out", str(out)])
+    assert "checkpoint.json belongs to another run (differs in trials)" in err
+    assert not (out / "baseline").exists() or not any((out / "baseline").rglob("summary.json"))
+
+
 def test_nearly_constant_blocks_give_scipys_t_without_its_warning(recwarn):
     base = np.zeros((3, 10))
     base[:, :1] = 1.0  # every run's block mean is 0.1: constant, but not exactly representable
