@@ -193,7 +193,10 @@ def apply_overrides(obj: Any, data: dict[str, Any], prefix: str = "") -> None:
 
 def _checked(value: Any, kind: Any, where: str) -> Any:
     if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:  # an integer of hundreds of digits
+            raise ConfigError(f"'{where}' is out of range, got an integer of {len(str(value))} digits") from None
     if kind is int and isinstance(value, int) and not isinstance(value, bool):
         return value
     if kind is bool and isinstance(value, bool):
@@ -238,7 +241,7 @@ def validate(config: Config) -> None:
         (0.0 <= lc.eligibility_decay <= 1.0, "learner.eligibility_decay must be in [0, 1]"),
         *((_positive(getattr(lc, name), MAX_SCALE), f"learner.{name} must be positive and at most {MAX_SCALE:.0f}")
           for name in ("eligibility_increment", "initial_output_weight", "initial_input_weight", "gamma")),
-        (lc.log_every >= 1, "learner.log_every must be at least 1"),
+        (1 <= lc.log_every <= MAX_STEPS, f"learner.log_every must be in [1, {MAX_STEPS}]"),
         (1 <= lc.log_length <= MAX_LOG_LENGTH, f"learner.log_length must be in [1, {MAX_LOG_LENGTH}]"),
         (_positive(tc.goal_radius), "task.goal_radius must be positive and finite"),
         (tc.goal_radius < tc.start_distance <= MAX_DISTANCE,

@@ -7,8 +7,6 @@ import fcntl
 import json
 import os
 import tempfile
-import zipfile
-import zlib
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
@@ -94,11 +92,14 @@ def read_npz(path: str | Path, names: Iterable[str], optional: Iterable[str] = (
         if "allow_pickle" in str(err):  # numpy's word for "not a zip file", or an object array
             raise ValueError("not a valid .npz file") from None
         raise
-    # A file cut short fails in the zip directory, one damaged inside in zlib or a CRC check.
-    except (zipfile.BadZipFile, zlib.error, EOFError):
-        raise ValueError("not a valid .npz file") from None
     except OSError as err:
         raise ValueError(f"cannot read it: {err.strerror or err}") from None
+    # A file cut short fails in the zip directory, one damaged inside in zlib or
+    # a CRC check; a flipped bit elsewhere in zipfile's flags ("encrypted",
+    # "compression method not supported") or in an array's header (numpy
+    # parses it as a Python literal) in as many other ways.
+    except Exception:
+        raise ValueError("not a valid .npz file") from None
 
 
 def read_json_object(path: Path) -> dict[str, Any]:

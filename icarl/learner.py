@@ -26,6 +26,7 @@ they change.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import NamedTuple
 
@@ -33,7 +34,7 @@ import numpy as np
 from sim.jit import inline_step_kernel, kernel, step_kernel
 
 from icarl import network
-from icarl.config import SYSTEMS, Config, ConfigError
+from icarl.config import SYSTEMS, Config, ConfigError, validate
 from icarl.io import atomic_path, read_npz
 
 BASELINE, DIRECT, INDEXED = 0, 1, 2
@@ -353,21 +354,39 @@ class Learner:
     @classmethod
     def load(cls, path: str | Path) -> "Learner":
         """Read a state written by :meth:`save`; raises ``ValueError`` if the
-        file is missing pieces or not a learner state."""
+        file is missing pieces or is not a learner state: every value is
+        checked, as a damaged one would otherwise be read past its array's
+        end by the compiled kernels, or run on silently."""
         learner = cls.__new__(cls)
         try:
             # read_npz words a cut-short, empty or non-zip file for a user (numpy's advice is allow_pickle=)
             arrays = read_npz(path, ("meta", *_ARRAYS))
             meta = json.loads(str(arrays.pop("meta")))
+            if not isinstance(meta, dict):
+                raise ValueError(f"its meta is {type(meta).__name__}, not a table")
+            if not isinstance(meta["config"], dict):
+                raise ValueError(f"its config is {type(meta['config']).__name__}, not a table")
             config = Config.from_dict(meta["config"])
-            learner.system = meta["system"]
-            learner.size = int(meta["size"])
-            learner.input_bounds = tuple(meta["input_bounds"])
+            validate(config)
+            learner.system, learner.size = meta["system"], meta["size"]
+            learner.input_bounds = _bounds(meta["input_bounds"])
+            learner.trial, learner.t, learner.learning = meta["trial"], meta["t"], meta["learning"]
+            for name in ("size", "trial", "t"):
+                if type(getattr(learner, name)) is not int or getattr(learner, name) < 0:
+                    raise ValueError(f"its {name} is {getattr(learner, name)!r}, not a count")
+            if type(learner.learning) is not bool:
+                raise ValueError(f"its learning is {learner.learning!r}, not true or false")
+            from icarl.run import MAX_SIZE, MIN_SIZE  # (icarl.run imports this module)
+
+            if not MIN_SIZE <= learner.size <= MAX_SIZE:
+                raise ValueError(f"its size is {learner.size}, not in {MIN_SIZE}..{MAX_SIZE}")
             learner.config = config
-            learner.trial = int(meta["trial"])
-            learner.t = int(meta["t"])
-            learner.learning = bool(meta["learning"])
-            learner.params = make_params(learner.system, learner.size, learner.input_bounds, config)
+            # a learner as this file says: every array must have its shape and type
+            template = Learner(learner.system, learner.size, learner.input_bounds, config, np.random.default_rng(0))
+            problem = _array_problem(template, arrays)
+            if problem:
+                raise ValueError(problem)
+            learner.params = template.params
         except FileNotFoundError:
             raise
         except (KeyError, TypeError, ValueError) as err:  # json's and Config's errors are ValueErrors
@@ -377,6 +396,34 @@ class Learner:
         learner.cells, learner.counts, learner._cache_weights = _winner_cache(learner.system, learner.size,
                                                                               learner.w_grid)
         return learner
+
+
+def _bounds(value: object) -> tuple[float, float]:
+    """Input bounds read from a file: two positive finite numbers."""
+    if (not isinstance(value, list) or len(value) != 2
+            or not all(isinstance(b, (int, float)) and not isinstance(b, bool) and 0 < b < math.inf for b in value)):
+        raise ValueError(f"its input_bounds are {value!r}, not two positive numbers")
+    return float(value[0]), float(value[1])
+
+
+def _array_problem(template: Learner, arrays: dict[str, np.ndarray]) -> str | None:
+    """What is wrong with the state ``arrays`` of a learner shaped like
+    ``template``, or ``None``."""
+    for name in _ARRAYS:
+        mine, theirs = getattr(template, name), arrays[name]
+        if theirs.shape != mine.shape or theirs.dtype != mine.dtype:
+            return f"array {name!r} is {theirs.dtype} {theirs.shape}, not {mine.dtype} {mine.shape}"
+    for name in ("w_hitch", "w_goal", "w_grid", "v", "e"):
+        if not np.isfinite(arrays[name]).all():
+            return f"array {name!r} holds values that are not finite"
+    if np.any(arrays["v"] == 0.0):
+        return "array 'v' holds 0, which the learner never lets an output weight be"
+    if np.any(arrays["e"] < 0.0) or np.any(arrays["e_time"] < 0):
+        return "the eligibilities or their steps are negative"
+    if template.system == "baseline" and not (np.array_equal(arrays["w_hitch"], template.w_hitch)
+                                              and np.array_equal(arrays["w_goal"], template.w_goal)):
+        return "its baseline partition is not the fixed equal-width boxes"
+    return None
 
 
 def make_params(system: str, size: int, input_bounds: tuple[float, float], config: Config) -> Params:

@@ -47,6 +47,8 @@ def test_round_trip_through_dict():
     ("[learner.sigma]\nstart = 1\nmid = 2\n", "unknown key 'learner.sigma.mid'"),
     ("[learner]\neligibility_decay = 'high'\n", "'learner.eligibility_decay' must be float"),
     ("[learner]\nlog_every = 2.5\n", "'learner.log_every' must be int"),
+    ("[learner]\nlog_every = 99999999999999999999\n", "learner.log_every must be in [1, 32767]"),
+    ("[task]\nspeed = -1" + "0" * 400 + "\n", "'task.speed' is out of range, got an integer of 402 digits"),
     ("[learner]\nlog_every = true\n", "'learner.log_every' must be int"),
     ("[learner]\nsigma = 3\n", "'learner.sigma' must be a table"),
     ("[learner]\neligibility_decay = 1.5\n", "eligibility_decay must be in"),

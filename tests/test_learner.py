@@ -279,3 +279,74 @@ def test_weights_changed_between_trials_outside_learn_clear_the_cache(tmp_path):
     learner.w_grid[...] = -learner.w_grid
     drive(learner, steps=30)
     assert _assert_cache_matches_weights(learner) > 0
+
+
+def _edited_state(tmp_path, edit_meta=None, edit_arrays=None, system="direct"):
+    import json
+
+    a = make(system, size=4)
+    a.save(tmp_path / "good.npz")
+    data = dict(np.load(tmp_path / "good.npz"))
+    meta = json.loads(str(data.pop("meta")))
+    if edit_meta:
+        edit_meta(meta)
+    if edit_arrays:
+        edit_arrays(data)
+    path = tmp_path / "bad.npz"
+    np.savez(path, meta=np.array(json.dumps(meta)), **data)
+    return path
+
+
+@pytest.mark.parametrize("edit_meta,edit_arrays,problem", [
+    (lambda m: m.update(size=8), None, "array 'w_grid' is float64 (16, 2), not float64 (64, 2)"),
+    (lambda m: m.update(size=10**6), None, "its size is 1000000, not in 2..100"),
+    (lambda m: m.update(size=4.0), None, "its size is 4.0, not a count"),
+    (lambda m: m.update(input_bounds=[1.0]), None, "its input_bounds are [1.0], not two positive numbers"),
+    (lambda m: m.update(input_bounds=[0, 0]), None, "not two positive numbers"),
+    (lambda m: m.update(config=5), None, "its config is int, not a table"),
+    (lambda m: m["config"]["task"].update(goal_radius=float("nan")), None, "task.goal_radius must be positive"),
+    (lambda m: m["config"]["task"].update(control_period=0), None, "task.control_period must be positive"),
+    (lambda m: m.update(system="baseline"), None, "array 'w_hitch' is float64 (0,), not float64 (4,)"),
+    (lambda m: m.update(system="nope"), None, "unknown system 'nope'"),
+    (lambda m: m.update(learning="yes"), None, "its learning is 'yes', not true or false"),
+    (lambda m: m.update(trial=-1), None, "its trial is -1, not a count"),
+    (None, lambda d: d.update(v=d["v"][:3]), "array 'v' is float64 (3,), not float64 (16,)"),
+    (None, lambda d: d.update(v=d["v"].reshape(4, 4)), "array 'v' is float64 (4, 4), not float64 (16,)"),
+    (None, lambda d: d.update(e_time=d["e_time"].astype(np.int32)), "array 'e_time' is int32"),
+    (None, lambda d: d["w_grid"].__setitem__((0, 0), np.nan), "array 'w_grid' holds values that are not finite"),
+    (None, lambda d: d["v"].__setitem__(0, 0.0), "array 'v' holds 0"),
+    (None, lambda d: d["e"].__setitem__(0, -1.0), "the eligibilities or their steps are negative"),
+])
+def test_load_checks_every_value_of_the_state(tmp_path, edit_meta, edit_arrays, problem):
+    path = _edited_state(tmp_path, edit_meta, edit_arrays)
+    with pytest.raises(ValueError) as err:
+        Learner.load(path)
+    assert str(err.value).startswith(f"{path} is not a learner state: ") and problem in str(err.value)
+
+
+def test_a_baseline_whose_partition_moved_is_not_a_baseline(tmp_path):
+    path = _edited_state(tmp_path, edit_arrays=lambda d: d["w_hitch"].__setitem__(0, 0.5), system="baseline")
+    with pytest.raises(ValueError, match="its baseline partition is not the fixed equal-width boxes"):
+        Learner.load(path)
+
+
+def test_a_flipped_bit_anywhere_in_a_state_file_is_a_value_error_or_harmless(tmp_path):
+    """Every byte of a saved state, one bit flipped: loading either fails
+    with ValueError (the one line the commands print) or gives a state that
+    passes every check (a flip inside a weight's mantissa)."""
+    a = make("direct", size=2, config=Config.defaults("direct"))
+    a.config.learner.log_length = 4  # a small file: every byte is tried
+    a.log = np.zeros((4, 2))
+    a.save(tmp_path / "good.npz")
+    good = (tmp_path / "good.npz").read_bytes()
+    bad = tmp_path / "bad.npz"
+    failures = 0
+    for i in range(len(good)):
+        data = bytearray(good)
+        data[i] ^= 0x04
+        bad.write_bytes(bytes(data))
+        try:
+            Learner.load(bad)
+        except ValueError:
+            failures += 1
+    assert failures > len(good) // 2  # most flips are caught (zip CRCs cover the arrays)
