@@ -42,6 +42,7 @@ import numpy as np
 from icarl import network
 from icarl.config import SYSTEMS, Config, Schedule
 from icarl.errors import UserError
+from icarl.io import path_arg
 from icarl.learner import Learner
 from icarl.reproduce import parse_sizes, parse_systems
 from icarl.task import Task
@@ -171,7 +172,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="the robot's configuration: log every 5th state, 200 entries, float32 numbers")
     p.add_argument("--number", choices=tuple(NUMBERS), help="bytes per stored number (default float64; "
                    "float32 with --embedded)")
-    p.add_argument("--config", help="TOML config (its learner table is used)")
+    p.add_argument("--config", type=path_arg, help="TOML config (its learner table is used)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a Markdown table")
     p.set_defaults(handler=run_command)
 

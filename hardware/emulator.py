@@ -33,6 +33,7 @@ import numpy as np
 from hardware import protocol as P
 from icarl.config import Config
 from icarl.errors import UserError
+from icarl.io import path_arg
 from icarl.robot import InitialConditions, Observation, Outcome, Rig
 from icarl.run import check_seed
 from icarl.task import Task
@@ -339,9 +340,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rig", default="kinematic", help="simulated rig to serve (default kinematic)")
     p.add_argument("--case", type=int, default=1, help="simulation case the robot judges, 1 or 2 (default 1)")
-    p.add_argument("--config", type=Path, help="TOML config (its task and rig tables are used)")
+    p.add_argument("--config", type=path_arg, help="TOML config (its task and rig tables are used)")
     p.add_argument("--seed", type=int, default=0, help="seed of self-positioning draws (default 0)")
-    p.add_argument("--link", type=Path, help="also make this path a symlink to the device (stable name across restarts)")
+    p.add_argument("--link", type=path_arg, help="also make this path a symlink to the device (stable name across restarts)")
     p.add_argument("--realtime", action="store_true", help="take one control period per STEER, as a real robot")
     p.add_argument("--protocol-version", type=int, default=P.VERSION, help=argparse.SUPPRESS)
     g = p.add_argument_group("fault injection (seeded)")

@@ -38,7 +38,7 @@ import numpy as np
 
 from icarl.config import SYSTEMS, Config, apply_overrides, validate
 from icarl.errors import UserError
-from icarl.io import atomic_path, ensure_writable_dir
+from icarl.io import atomic_path, ensure_writable_dir, path_arg
 from icarl.report import PAPER_CASE1
 from icarl.reproduce import parse_sizes, parse_systems
 from icarl.run import check_seed
@@ -279,7 +279,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--trials", type=int, default=d.trials, help=f"trials per run (default {d.trials})")
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the search and its runs (default {d.seed})")
     p.add_argument("--workers", type=int, default=d.workers, help=f"worker processes (default {d.workers})")
-    p.add_argument("--out", type=Path, default=d.out, help=f"output directory (default {d.out})")
+    p.add_argument("--out", type=path_arg, default=d.out, help=f"output directory (default {d.out})")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
     p.set_defaults(handler=_handle)
 

@@ -44,7 +44,7 @@ from tqdm import tqdm
 
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import atomic_path, ensure_writable_dir, write_json
+from icarl.io import atomic_path, ensure_writable_dir, path_arg, write_json
 from icarl.outline import BodyGeometry
 from icarl import NUMERICS
 from icarl.recording import Recorder, Track, check_record_path, recording_id_for
@@ -323,7 +323,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     d = FidelityArgs()
     p = subparsers.add_parser("fidelity", help="compare the MuJoCo rig with the kinematic rig",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", type=Path, default=d.out, help=f"output directory (default {d.out})")
+    p.add_argument("--out", type=path_arg, default=d.out, help=f"output directory (default {d.out})")
     p.add_argument("--duration", type=float, default=d.duration, help=f"open-loop seconds (default {d.duration})")
     p.add_argument("--trials", type=int, default=d.trials, help=f"closed-loop trials per rig, 0: none (default {d.trials})")
     p.add_argument("--train-trials", type=int, default=d.train_trials,
@@ -334,10 +334,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed (default {d.seed})")
     p.add_argument("--hitch-tol", type=float, default=d.hitch_tol, help=f"degrees (default {d.hitch_tol})")
     p.add_argument("--position-tol", type=float, default=d.position_tol, help=f"inches (default {d.position_tol})")
-    p.add_argument("--config", type=Path, help="TOML file overriding the default config")
+    p.add_argument("--config", type=path_arg, help="TOML file overriding the default config")
     p.add_argument("--no-figure", dest="figure", action="store_false", help="skip fidelity.png")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
-    p.add_argument("--record", type=Path, metavar="PATH.rrd",
+    p.add_argument("--record", type=path_arg, metavar="PATH.rrd",
                    help="write a Rerun recording of the closed-loop trials, both rigs overlaid (file sink only)")
     p.set_defaults(handler=lambda ns: run_command(
         FidelityArgs(**{k: getattr(ns, k) for k in FidelityArgs.__dataclass_fields__})))

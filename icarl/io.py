@@ -67,6 +67,28 @@ def write_json(path: str | Path, data: Any) -> None:
         tmp.write_text(json.dumps(data, indent=2) + "\n")
 
 
+def path_arg(text: str) -> Path:
+    """argparse's type for a path flag: ``Path("")`` is the current
+    directory, which no one means by an empty argument (an unset shell
+    variable, most likely)."""
+    if not text.strip():
+        import argparse
+
+        raise argparse.ArgumentTypeError(f"an empty path ({text!r})")
+    return Path(text)
+
+
+def unused_name(path: Path) -> Path:
+    """``path``, or if something is there, ``PATH.1``, ``PATH.2``, ...: the
+    first free name, for a file kept aside that must not replace one kept
+    before it."""
+    candidate, n = path, 0
+    while candidate.exists() or candidate.is_symlink():
+        n += 1
+        candidate = path.with_name(f"{path.name}.{n}")
+    return candidate
+
+
 def read_npz(path: str | Path, names: Iterable[str], optional: Iterable[str] = ()) -> dict[str, np.ndarray]:
     """The arrays ``names`` of the ``.npz`` file at ``path``, and those of
     ``optional`` that it has. Raises

@@ -84,7 +84,7 @@ import numpy as np
 import pyarrow as pa
 
 from icarl.errors import UserError
-from icarl.io import check_output_file
+from icarl.io import check_output_file, unused_name
 from icarl.learner import Learner
 from icarl.outline import BodyGeometry
 from icarl.recording_writer import Resume, WriterSetup
@@ -144,7 +144,7 @@ def check_record_path(path: str | Path, recording_id: str | None = None, keep_un
         return path
     held = recording_ids(path)
     if earlier_id is not None and held == [earlier_id]:
-        kept = path.with_name(path.name + ".earlier-version")
+        kept = unused_name(path.with_name(path.name + ".earlier-version"))
         try:
             path.replace(kept)
         except OSError as err:
@@ -157,7 +157,7 @@ def check_record_path(path: str | Path, recording_id: str | None = None, keep_un
         raise UserError(f"--record {path} holds another recording ({', '.join(held) or 'none'}): "
                         "give another path, or delete it")
     if keep_unreadable and held is None and path.stat().st_size > 0:
-        kept = path.with_name(path.name + ".unreadable")
+        kept = unused_name(path.with_name(path.name + ".unreadable"))
         try:
             path.replace(kept)
         except OSError as err:

@@ -32,6 +32,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from icarl.errors import UserError
+from icarl.io import unused_name
 from icarl.metrics import ULTIMATE_WINDOW, ultimate_success_rate
 from icarl.outline import BodyGeometry, circle, outlines
 from icarl.robot import Outcome
@@ -245,7 +246,7 @@ class Writer:
                 raise ValueError(f"it holds recording {', '.join(ids) or '(none)'}, not {self.setup.recording_id}")
             self.stream.send_chunks(kept_chunks())
         except Exception as err:  # rerun reports a bad file in several exception types
-            kept = previous.with_name(previous.name.replace(".before-resume", ".unreadable"))
+            kept = unused_name(previous.with_name(previous.name.replace(".before-resume", ".unreadable")))
             try:
                 previous.replace(kept)
             except OSError:  # (a folder that takes no renames) it stays where it is, under its aside name

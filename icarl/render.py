@@ -39,7 +39,7 @@ from tqdm import tqdm
 
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import atomic_path, check_output_file, ensure_writable_dir, read_json_object
+from icarl.io import atomic_path, check_output_file, ensure_writable_dir, path_arg, read_json_object
 from icarl.learner import Learner
 from icarl.outline import BodyGeometry, outlines
 from icarl.rigs import make_rig
@@ -97,8 +97,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     d = RenderArgs(run=Path("."))
     p = subparsers.add_parser("render", help="write an MP4 of episodes of a trained learner", description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run", type=Path, help="run directory written by icarl train (learner.npz, summary.json)")
-    p.add_argument("--out", type=Path, help="video file (default RUN/episodes.mp4)")
+    p.add_argument("run", type=path_arg, help="run directory written by icarl train (learner.npz, summary.json)")
+    p.add_argument("--out", type=path_arg, help="video file (default RUN/episodes.mp4)")
     p.add_argument("--episodes", type=int, default=d.episodes, help=f"episodes to film (default {d.episodes})")
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the initial conditions (default {d.seed})")
     p.add_argument("--fps", type=float, default=d.fps, help=f"frames per second (default {d.fps:g}: real time)")

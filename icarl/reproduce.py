@@ -19,6 +19,7 @@ from pathlib import Path
 
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
+from icarl.io import path_arg
 from icarl.run import MAX_SIZE, MIN_SIZE, check_seed
 from icarl.sweep import Cell, Settings, SweepStore, default_workers, sweep
 
@@ -100,9 +101,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--trials", type=int, default=none, help=f"trials per run (default {d.trials})")
     p.add_argument("--seed", type=int, default=none, help=f"root seed (default {d.seed})")
     p.add_argument("--workers", type=int, default=none, help=f"worker processes (default: all cores, {d.workers})")
-    p.add_argument("--config", type=Path, default=none, help="TOML overrides applied to every system's defaults")
-    p.add_argument("--out", type=Path, default=none, help=f"sweep directory (default {d.out})")
-    p.add_argument("--from", dest="source", type=Path, help="remake the report from this sweep directory; run nothing")
+    p.add_argument("--config", type=path_arg, default=none, help="TOML overrides applied to every system's defaults")
+    p.add_argument("--out", type=path_arg, default=none, help=f"sweep directory (default {d.out})")
+    p.add_argument("--from", dest="source", type=path_arg, help="remake the report from this sweep directory; run nothing")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.set_defaults(handler=_handle)
 

@@ -42,7 +42,7 @@ import numpy as np
 from icarl import checkpoint
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import atomic_path, ensure_writable_dir, write_json
+from icarl.io import atomic_path, ensure_writable_dir, path_arg, write_json
 from icarl.rigs import check_rig
 from icarl.run import check_seed, check_size
 from icarl.train import TrainArgs, check_model, read_finished_run, run_identity, train
@@ -222,14 +222,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     d = AnalogArgs()
     p = subparsers.add_parser("robot-analog", help="the spec's physical-robot analog on the MuJoCo rig",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", type=Path, default=d.out, help=f"output directory (default {d.out})")
+    p.add_argument("--out", type=path_arg, default=d.out, help=f"output directory (default {d.out})")
     p.add_argument("--runs", type=int, default=d.runs, help=f"runs per system (default {d.runs})")
     p.add_argument("--trials", type=int, default=d.trials, help=f"trials per run (default {d.trials})")
     p.add_argument("--block", type=int, default=d.block, help=f"trials per block (default {d.block})")
     p.add_argument("--size", type=int, default=d.size, help=f"learner size (default {d.size})")
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of run 0 (default {d.seed})")
     p.add_argument("--rig", default=d.rig, help=f"rig (default {d.rig}; kinematic: the noise-free control)")
-    p.add_argument("--config", type=Path, help="TOML file overriding the default config")
+    p.add_argument("--config", type=path_arg, help="TOML file overriding the default config")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
     p.set_defaults(handler=lambda ns: run_command(
         AnalogArgs(**{k: getattr(ns, k) for k in AnalogArgs.__dataclass_fields__ if hasattr(ns, k)})))

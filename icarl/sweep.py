@@ -199,9 +199,11 @@ class SweepStore:
     def check(self, settings: Settings) -> Settings:
         """Refuse to mix sweeps: the directory must hold no sweep, or one with
         the same settings. Returns them merged with the configs of other
-        systems it holds."""
+        systems it holds. A ``sweep.json`` with no cell file beside it (a
+        first attempt stopped, or refused, before any cell was saved) holds
+        nothing to protect: it is replaced."""
         stored = self.load_settings()
-        if stored is None:
+        if stored is None or not any(self.cells_dir.glob("*.npz")):
             return settings
         if stored.numerics != settings.numerics:
             raise UserError(f"{self.root} holds a sweep made by numerics version {stored.numerics}, not "

@@ -45,7 +45,7 @@ from tqdm import tqdm
 from icarl import NUMERICS, __version__, checkpoint
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
-from icarl.io import directory_lock, ensure_writable_dir, read_json_object, write_json
+from icarl.io import directory_lock, ensure_writable_dir, path_arg, read_json_object, write_json
 from icarl.learner import Learner
 from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success_rate
 from icarl.outline import BodyGeometry
@@ -110,10 +110,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--trials", type=int, default=d.trials, help=f"trials in the run (default {d.trials})")
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the run (default {d.seed})")
     p.add_argument("--rig", default=d.rig, help=f"rig to train on (default {d.rig})")
-    p.add_argument("--config", type=Path, help="TOML file overriding the default config")
-    p.add_argument("--out", type=Path, help="run directory (default runs/SYSTEM-sizeN-caseN-seedN)")
+    p.add_argument("--config", type=path_arg, help="TOML file overriding the default config")
+    p.add_argument("--out", type=path_arg, help="run directory (default runs/SYSTEM-sizeN-caseN-seedN)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
-    p.add_argument("--record", type=Path, metavar="PATH.rrd",
+    p.add_argument("--record", type=path_arg, metavar="PATH.rrd",
                    help="also write a Rerun recording of the run to this file (file sink only)")
     p.add_argument("--record-every", type=int, default=None, metavar="N",
                    help="with --record, keep the world view of every Nth trial only (default 1: every trial)")

@@ -256,3 +256,19 @@ def test_a_first_run_says_it_compiles_before_its_progress_bar(tmp_path):
     # any kernel compiles afresh, not only an edit to a cached caller's own file
     (named,) = (tmp_path / "cache" / "icarl-testbed").iterdir()
     assert len(named.name) == 16 and any(named.rglob("*.nbi"))
+
+
+@pytest.mark.parametrize("argv", [
+    ["train", "--out", ""], ["train", "--record", " "], ["train", "--config", ""],
+    ["reproduce", "--out", ""], ["reproduce", "--from", ""], ["calibrate", "--out", ""],
+    ["fidelity", "--record", ""], ["robot-analog", "--out", ""], ["render", ""], ["budget", "--config", ""],
+    ["emulate", "--link", ""],
+])
+def test_an_empty_path_is_refused_not_taken_for_the_current_directory(tmp_path, capsys, argv, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as done:  # argparse's usage error
+        main(argv)
+    assert done.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "an empty path" in err
+    assert not any(tmp_path.iterdir())  # nothing written here

@@ -957,3 +957,14 @@ def test_a_recording_by_an_earlier_version_is_kept_aside_not_refused(tmp_path: P
     assert "holds a recording by an earlier version of icarl" in capsys.readouterr().err
     assert (tmp_path / "run.rrd.earlier-version").read_bytes() == before
     assert recording_ids(rrd) == [train_recording_id(trials=3)]
+
+
+def test_a_file_kept_aside_never_replaces_one_kept_before(tmp_path: Path, capsys) -> None:
+    rrd = tmp_path / "p.rrd"
+    for k, text in enumerate((b"precious1", b"precious2")):
+        rrd.write_bytes(text)
+        assert main(["train", "--trials", "3", "--no-progress", "--out", str(tmp_path / f"run{k}"),
+                     "--seed", str(k), "--record", str(rrd)]) == 0
+    assert (tmp_path / "p.rrd.unreadable").read_bytes() == b"precious1"
+    assert (tmp_path / "p.rrd.unreadable.1").read_bytes() == b"precious2"
+    assert "kept as " + str(tmp_path / "p.rrd.unreadable.1") in capsys.readouterr().err

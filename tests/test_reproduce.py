@@ -148,6 +148,19 @@ def test_refuses_to_mix_sweeps(tmp_path):
     assert r.returncode == 2 and "numerics version 1" in r.stderr and "use another --out" in r.stderr
 
 
+def test_a_sweep_json_without_cells_does_not_block_other_settings(tmp_path):
+    """A first attempt stopped before any cell was saved leaves only its
+    sweep.json: nothing to protect, so a corrected command goes ahead."""
+    out = tmp_path / "sweep"
+    assert icarl("reproduce", *SMALL, "--out", str(out), "--no-progress").returncode == 0
+    for cell in (out / "cells").glob("*.npz"):
+        cell.unlink()
+    longer = [*SMALL[:-1], "31"]  # --trials 31
+    r = icarl("reproduce", *longer, "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "sweep.json").read_text())["trials"] == 31
+
+
 def test_corrupt_cell_file_is_named(tmp_path):
     out = tmp_path / "sweep"
     assert icarl("reproduce", *SMALL, "--out", str(out), "--no-progress").returncode == 0
