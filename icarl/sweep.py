@@ -300,6 +300,11 @@ class SweepStore:
         if cell.system not in settings.configs:
             raise UserError(f"{self.root / 'sweep.json'} holds no {cell.system} config to check cell file {path} "
                             f"against: rerun the sweep with {cell.system} among --systems, or delete the cell")
+        max_steps = settings.configs[cell.system].task.max_steps
+        if lengths.max(initial=0) > max_steps or np.any((successes == 1) & (lengths == 0)):
+            # (a success takes a step at least: the start is farther than the goal radius)
+            raise UserError(f"corrupt cell file {path} (lengths past the sweep's task.max_steps ({max_steps}), "
+                            "or a success in 0 steps); delete it and rerun the sweep to recompute that cell")
         other = None
         if successes.shape != (settings.runs, settings.trials):
             other = (f"{successes.shape[0]} runs of {successes.shape[1]} trials, not "

@@ -213,6 +213,13 @@ def copy_of(sweep_dir, tmp_path):
                         cell_key="k"), "successes are not all 0 or 1"),
     (lambda p: np.savez(p.with_suffix(""), successes=np.ones((2, 5), np.uint8), lengths=np.full((2, 5), -3),
                         cell_key="k"), "lengths are not all whole numbers of steps in [0, 32767]"),
+    (lambda p: np.savez(p.with_suffix(""), successes=np.ones((2, 5), np.uint8), lengths=np.full((2, 5), 5000),
+                        cell_key="k"), "lengths past the sweep's task.max_steps (1000), or a success in 0 steps"),
+    (lambda p: np.savez(p.with_suffix(""), successes=np.ones((2, 5), np.uint8), lengths=np.zeros((2, 5)),
+                        cell_key="k"), "lengths are not all whole numbers of steps in [0, 32767]"),  # floats
+    (lambda p: np.savez(p.with_suffix(""), successes=np.ones((2, 5), np.uint8),
+                        lengths=np.zeros((2, 5), np.int16), cell_key="k"),
+     "lengths past the sweep's task.max_steps (1000), or a success in 0 steps"),
 ])
 def test_damaged_cell_file_is_a_one_line_error_when_resuming_and_from(tiny_sweep, tmp_path, damage, problem):
     out = copy_of(tiny_sweep, tmp_path)
