@@ -247,7 +247,12 @@ def render(args: RenderArgs) -> list[TrialResult]:
     learner.learning = False  # film what was learned; change nothing
     config: Config = learner.config
     task = Task.for_case(run["case"], config.task)
-    rig = make_rig(args.rig or run["rig"], task, config)
+    name = args.rig or run["rig"]
+    if name.startswith("serial:"):  # refused before the port is opened and the robot reset
+        what = f"--rig {name}" if args.rig else f"{args.run} was trained on {name}, which"
+        raise UserError(f"{what} cannot be filmed: a serial robot reports no pose (protocol v1); "
+                        "give --rig kinematic or --rig mujoco")
+    rig = make_rig(name, task, config)
     view = TopDownView(args.width, args.height, BodyGeometry(wheelbase=config.kinematic.wheelbase),
                        task.config.goal_radius)
     rng = np.random.default_rng(args.seed)

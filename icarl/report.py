@@ -24,6 +24,7 @@ import numpy as np
 from scipy import stats
 
 from icarl.config import SYSTEMS
+from icarl.errors import UserError
 from icarl.io import atomic_path
 from icarl.metrics import rolling_rate
 from icarl.sweep import CellResult
@@ -154,6 +155,19 @@ def learning_curves(path: Path, results: list[CellResult], case: int) -> bool:
         fig.savefig(tmp, format="png", dpi=100)
     plt.close(fig)
     return True
+
+
+REPORT_FILES = ("results.csv", "results.md", "learning_curves_case1.png", "learning_curves_case2.png")
+"""What :func:`write_report` may write into the sweep directory."""
+
+
+def check_report_paths(out: Path) -> None:
+    """Refuse, before a sweep computes anything, a report file name that a
+    directory already holds (the report would fail only at the end)."""
+    for name in REPORT_FILES:
+        if (out / name).is_dir():
+            raise UserError(f"{out / name} is a directory, where the report writes a file: move it, "
+                            "or give another --out")
 
 
 def write_report(out: Path, results: list[CellResult]) -> list[Path]:

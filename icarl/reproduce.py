@@ -134,9 +134,11 @@ def settings_for(args: ReproduceArgs) -> Settings:
 
 
 def reproduce(args: ReproduceArgs) -> list[Path]:
-    from icarl.report import write_report  # scipy.stats: 0.6 s that budget, which imports the parsers, need not pay
+    # scipy.stats: 0.6 s that budget, which imports the parsers, need not pay
+    from icarl.report import check_report_paths, write_report
 
     settings = settings_for(args)
+    check_report_paths(args.out)
     store = SweepStore(args.out)
     # Counted before the sweep, which computes exactly the cells without a file
     loaded = sum(store.has(c) for c in args.cells())
@@ -167,12 +169,13 @@ def cells_done(computed: int, loaded: int, out: Path) -> str:
 
 
 def report_only(source: Path) -> int:
-    from icarl.report import write_report
+    from icarl.report import check_report_paths, write_report
 
     store = SweepStore(source)
     settings = store.load_settings()
     if settings is None or not store.stored_cells():
         raise UserError(f"{source} holds no sweep (no sweep.json or no cells)")
+    check_report_paths(source)
     written = write_report(source, [store.load(c, settings) for c in store.stored_cells()])
     print(wrote(written))
     return 0

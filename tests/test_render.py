@@ -184,3 +184,19 @@ def test_a_summary_that_is_not_a_run_summary_is_named(run_dir: Path, tmp_path: P
     (run / "summary.json").write_text(json.dumps(summary))
     err = one_line_error(capsys, ["render", str(run)])
     assert err == f"icarl render: error: {run / 'summary.json'} is not a run summary: {problem}\n"
+
+
+def test_a_serial_run_is_refused_before_its_port_is_opened(run_dir: Path, tmp_path: Path, capsys) -> None:
+    """A serial robot reports no pose to draw: said before any robot is
+    contacted (the port here does not even exist), unless --rig gives a rig
+    that can be filmed."""
+    run = tmp_path / "run"
+    shutil.copytree(run_dir, run, ignore=shutil.ignore_patterns("*.mp4"))
+    summary = json.loads((run / "summary.json").read_text())
+    summary["rig"] = "serial:/nonexistent/robot"
+    (run / "summary.json").write_text(json.dumps(summary))
+    err = one_line_error(capsys, ["render", str(run), "--no-progress"])
+    assert f"{run} was trained on serial:/nonexistent/robot, which cannot be filmed" in err
+    err = one_line_error(capsys, ["render", str(run), "--rig", "serial:/dev/null", "--no-progress"])
+    assert "--rig serial:/dev/null cannot be filmed" in err
+    assert main(["render", str(run), "--rig", "kinematic", "--no-progress", "--width", "64", "--height", "48"]) == 0

@@ -161,6 +161,19 @@ def test_a_sweep_json_without_cells_does_not_block_other_settings(tmp_path):
     assert json.loads((out / "sweep.json").read_text())["trials"] == 31
 
 
+def test_a_directory_in_a_report_files_place_is_refused_before_the_sweep(tiny_sweep, tmp_path):
+    out = copy_of(tiny_sweep, tmp_path)
+    (out / "results.csv").unlink()
+    (out / "results.csv").mkdir()
+    for argv in (["reproduce", "--from", str(out)], ["reproduce", *TINY, "--out", str(out), "--no-progress"]):
+        err = one_line_error(icarl(*argv))
+        assert f"{out / 'results.csv'} is a directory, where the report writes a file" in err
+    fresh = tmp_path / "fresh"
+    (fresh / "results.md").mkdir(parents=True)
+    err = one_line_error(icarl("reproduce", *TINY, "--out", str(fresh), "--no-progress"))
+    assert "results.md is a directory" in err and not (fresh / "cells").exists()  # nothing computed
+
+
 def test_corrupt_cell_file_is_named(tmp_path):
     out = tmp_path / "sweep"
     assert icarl("reproduce", *SMALL, "--out", str(out), "--no-progress").returncode == 0
