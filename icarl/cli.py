@@ -102,11 +102,14 @@ def _flushed(status: int) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    parser = build_parser(_command(argv))
     try:
+        parser = build_parser(_command(argv))  # imports the command's module: numba, rerun, MuJoCo (a second)
         ns = _parse(parser, argv)
     except SystemExit as done:  # --help, --version, a usage error
         raise SystemExit(_flushed(done.code if isinstance(done.code, int) else 2 if done.code else 0)) from None
+    except KeyboardInterrupt:  # before anything was done
+        print(f"icarl{' ' + _command(argv) if _command(argv) else ''}: interrupted", file=sys.stderr)
+        return 130
     try:
         return _flushed(int(ns.handler(ns) or 0))
     except (UserError, ConfigError) as err:
@@ -119,6 +122,10 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except OSError as err:  # the machine's, not the input's: a full disk, a file system gone read-only
         print(f"icarl {ns.command}: error: {err}", file=sys.stderr)
+        return 1
+    except MemoryError:  # the machine's too: what was asked for does not fit
+        print(f"icarl {ns.command}: error: out of memory: ask for fewer runs or trials, or a smaller size",
+              file=sys.stderr)
         return 1
     except KeyboardInterrupt as err:  # its message, if any, says what was kept
         print(f"icarl {ns.command}: interrupted" + (f": {err}" if err.args else ""), file=sys.stderr)

@@ -272,3 +272,16 @@ def test_an_empty_path_is_refused_not_taken_for_the_current_directory(tmp_path, 
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "an empty path" in err
     assert not any(tmp_path.iterdir())  # nothing written here
+
+
+def test_ctrl_c_while_the_command_is_imported_is_one_line(capsys, monkeypatch):
+    """The command's module brings in numba, rerun and MuJoCo (about a
+    second): a Ctrl-C then is 'interrupted', exit 130, not a traceback."""
+    import icarl.cli
+
+    def slow_import(command=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(icarl.cli, "build_parser", slow_import)
+    assert main(["train", "--trials", "5"]) == 130
+    assert capsys.readouterr().err == "icarl train: interrupted\n"

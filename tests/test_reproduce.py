@@ -437,3 +437,19 @@ def test_a_sweep_directory_in_use_is_refused(tmp_path, capsys):
     assert capsys.readouterr().err == (f"icarl reproduce: error: {out} is in use by another icarl process "
                                        f"(it holds {out / '.lock'}): wait for it to finish, or choose another --out\n")
     assert not (out / "cells" / "case1-baseline-size03.npz").exists()
+
+
+def test_a_sweep_too_big_for_memory_is_one_line(tmp_path):
+    """2e9 trials a run need 6 GB a cell: under a 6 GB address-space limit
+    the allocation fails, and that is said in one line, not a traceback."""
+    import resource
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (6 * 2**30, 6 * 2**30))
+
+    r = subprocess.run([sys.executable, "-m", "icarl.cli", "reproduce", "--runs", "1", "--trials", "2000000000",
+                        "--sizes", "2", "--systems", "baseline", "--cases", "1", "--workers", "1", "--no-progress",
+                        "--out", str(tmp_path / "big")], capture_output=True, text=True, preexec_fn=limit)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr == ("icarl reproduce: error: out of memory: ask for fewer runs or trials, "
+                        "or a smaller size\n")
