@@ -144,12 +144,7 @@ def check_record_path(path: str | Path, recording_id: str | None = None, keep_un
         return path
     held = recording_ids(path)
     if earlier_id is not None and held == [earlier_id]:
-        kept = unused_name(path.with_name(path.name + ".earlier-version"))
-        try:
-            path.replace(kept)
-        except OSError as err:
-            raise UserError(f"--record {path} holds a recording by an earlier version of icarl, and cannot be "
-                            f"kept aside as {kept.name}: {err.strerror or err}; move it, or give another path") from None
+        kept = _keep_aside(path, ".earlier-version", "holds a recording by an earlier version of icarl")
         print(f"icarl: warning: {path} holds a recording by an earlier version of icarl ({earlier_id}), whose "
               f"id cannot tell its run from others; kept as {kept}; a new recording starts", file=sys.stderr)
         return path
@@ -157,14 +152,22 @@ def check_record_path(path: str | Path, recording_id: str | None = None, keep_un
         raise UserError(f"--record {path} holds another recording ({', '.join(held) or 'none'}): "
                         "give another path, or delete it")
     if keep_unreadable and held is None and path.stat().st_size > 0:
-        kept = unused_name(path.with_name(path.name + ".unreadable"))
-        try:
-            path.replace(kept)
-        except OSError as err:
-            raise UserError(f"--record {path} cannot be read back as a recording, and cannot be kept aside as "
-                            f"{kept.name}: {err.strerror or err}; move it, or give another path") from None
+        kept = _keep_aside(path, ".unreadable", "cannot be read back as a recording")
         print(f"icarl: warning: {path} cannot be read back as a recording; kept as {kept}", file=sys.stderr)
     return path
+
+
+def _keep_aside(path: Path, suffix: str, what: str) -> Path:
+    """Move the ``--record`` file ``path``, which ``what``, to the first free
+    name ``PATH{suffix}`` (:func:`icarl.io.unused_name`) and return it; a
+    :class:`UserError` if its folder takes no renames."""
+    kept = unused_name(path.with_name(path.name + suffix))
+    try:
+        path.replace(kept)
+    except OSError as err:
+        raise UserError(f"--record {path} {what}, and cannot be kept aside as {kept.name}: "
+                        f"{err.strerror or err}; move it, or give another path") from None
+    return kept
 
 
 WRITER_WAIT_S = 30.0
