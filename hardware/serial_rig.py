@@ -97,6 +97,8 @@ def parse_rig_name(name: str) -> tuple[str, SerialOptions]:
     for key, values in fields.items():
         if key not in SerialOptions.__dataclass_fields__:
             raise UserError(f"unknown serial option {key!r}: choose from {', '.join(SerialOptions.__dataclass_fields__)}")
+        if len(values) > 1:
+            raise UserError(f"serial option {key} is given {len(values)} times ({', '.join(values)}): give it once")
         kind = type(getattr(options, key))
         try:
             value = float(values[-1]) if kind is float else int(values[-1])

@@ -37,15 +37,17 @@ class MujocoRig(Rig):
     def __init__(self, task: Task, config: MujocoConfig | None = None) -> None:
         self.task = task
         self.config = config or MujocoConfig()
-        self.physics = TruckPhysics.for_task(self.config, task.config.speed, task.steering_angle,
-                                             task.config.start_distance)
+        # Before the model is loaded and settled: at a timestep the period
+        # does not divide (1 s, say) the settled drive would be reported wrong instead.
         period = task.config.control_period
-        substeps = period / self.physics.timestep()
+        substeps = period / self.config.timestep
         self.substeps = round(substeps)
         if self.substeps < 1 or abs(substeps - self.substeps) > 1e-6:
             raise ConfigError(
                 f"the control period ({period} s) must be a whole number of mujoco.timestep "
-                f"({self.physics.timestep()} s)")
+                f"({self.config.timestep} s)")
+        self.physics = TruckPhysics.for_task(self.config, task.config.speed, task.steering_angle,
+                                             task.config.start_distance)
         self.noise = SensorNoise(self.config.noise)
         self._camera = None
         self._steps = 0

@@ -95,3 +95,9 @@ def test_a_constant_schedule_is_allowed(tmp_path):
     """tau = inf holds a schedule at its start for ever."""
     config = Config.load(write(tmp_path, "[learner.sigma]\ntau = inf\n"), "indexed")
     assert config.learner.sigma(10**6) == config.learner.sigma.start
+
+
+def test_a_config_file_with_a_byte_order_mark_reads(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_bytes("\ufeff[learner]\nlog_every = 5\n".encode("utf-8"))
+    assert Config.load(path, "indexed").learner.log_every == 5

@@ -196,3 +196,16 @@ def test_a_resumed_mujoco_run_is_the_uninterrupted_one(tmp_path, monkeypatch):
 
     monkeypatch.setattr(icarl.train, "run_trial", run_trial)
     interrupted_then_resumed(tmp_path, monkeypatch, dict(trials=8, rig="mujoco"), trials_done=4)
+
+
+@pytest.mark.parametrize("timestep", [1.0, 0.003])
+def test_a_timestep_the_control_period_does_not_divide_is_named_as_such(tmp_path, capsys, timestep):
+    """Said before the model is settled: at a 1 s timestep the settled drive
+    came out as -7704 in/s, and the speed was blamed."""
+    config = tmp_path / "step.toml"
+    config.write_text(f"[mujoco]\ntimestep = {timestep}\n")
+    assert main(["train", "--rig", "mujoco", "--trials", "1", "--no-progress", "--config", str(config),
+                 "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"icarl train: error: the control period (0.05 s) must be a whole number of mujoco.timestep "
+                   f"({timestep} s)\n")

@@ -301,6 +301,11 @@ def test_malformed_serial_options_are_a_one_line_error(tmp_path, capsys, query):
                    f"(e.g. timeout=0.5&retries=5), got {query!r}\n")
 
 
+def test_a_serial_option_given_twice_is_refused_not_silently_the_last():
+    with pytest.raises(UserError, match=r"serial option timeout is given 2 times \(1, 2\): give it once"):
+        parse_rig_name("serial:/dev/ttyUSB0?timeout=1&retries=2&timeout=2")
+
+
 @pytest.mark.parametrize("flag,value", [("--faults-after", "-1"), ("--disconnect-after", "-2"),
                                         ("--latency", "-0.5"), ("--latency", "nan")])
 def test_each_negative_emulator_count_names_its_flag(capsys, flag, value):
