@@ -26,7 +26,7 @@ from dm_control.rl import control
 from icarl.config import ConfigError
 from icarl.robot import InitialConditions, Observation, Outcome, Pose, Rig
 from icarl.task import Task
-from sim.mujoco_config import MujocoConfig
+from sim.mujoco_config import MujocoConfig, problems
 from sim.sensor_noise import SensorNoise
 from sim.truck_physics import TruckPhysics
 
@@ -39,6 +39,9 @@ class MujocoRig(Rig):
         self.config = config or MujocoConfig()
         # Before the model is loaded and settled: at a timestep the period
         # does not divide (1 s, say) the settled drive would be reported wrong instead.
+        errors = problems(self.config)  # (a timestep of 0 first: it divides nothing)
+        if errors:
+            raise ConfigError(errors[0])
         period = task.config.control_period
         substeps = period / self.config.timestep
         self.substeps = round(substeps)
