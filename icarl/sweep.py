@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
 import numpy as np
+from sim.jit import compiling
 from tqdm import tqdm
 
 from icarl import NUMERICS
@@ -112,9 +113,10 @@ def _job(args: tuple) -> tuple[Cell, int, np.ndarray, np.ndarray]:
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel before workers fork, so
     no worker pays for compilation."""
-    for system in SYSTEM_CODES:
-        for cell in (Cell(1, system, 2),):
-            run_one(cell, Config.defaults(system), 1, 0, 0)
+    with compiling():
+        for system in SYSTEM_CODES:
+            for cell in (Cell(1, system, 2),):
+                run_one(cell, Config.defaults(system), 1, 0, 0)
 
 
 def run_cells(

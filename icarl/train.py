@@ -130,12 +130,14 @@ def load_kernels(task: Task, learner: Learner, config: Config, say: bool) -> Non
     progress bar's first trial, its ETA and the run's elapsed time leave
     the compilation out. ``say``: tell a first run why it waits."""
     from icarl import trial  # not this module's name for run_trial, which counts the run's trials in tests
-    from sim.jit import cache_is_cold
+    from sim.jit import cache_is_cold, compiling
     from sim.kinematic import KinematicRig
 
     if say and cache_is_cold():
         print("icarl train: compiling the kernels (the first run only; they are cached)", file=sys.stderr)
-    trial.run_trial(KinematicRig(task, config.kinematic), copy.deepcopy(learner), task, InitialConditions(0.0, 0.0))
+    with compiling():
+        trial.run_trial(KinematicRig(task, config.kinematic), copy.deepcopy(learner), task,
+                        InitialConditions(0.0, 0.0))
 
 
 def validate(args: TrainArgs) -> None:

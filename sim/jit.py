@@ -10,8 +10,10 @@ that one (a bare NUMBA_CACHE_DIR would bring the stale callers back).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import numba
@@ -44,6 +46,20 @@ def cache_is_cold() -> bool:
     process started: the first run compiles them all (seconds), later ones
     load them."""
     return _COLD
+
+
+@contextlib.contextmanager
+def compiling() -> Iterator[None]:
+    """Around a first call of the kernels: numba writes its cache then, and
+    a write that fails (a full disk, a read-only home) names no file. Such
+    an ``OSError`` is raised again naming the cache folder."""
+    try:
+        yield
+    except OSError as err:
+        if err.filename is not None or err.errno is None:
+            raise
+        raise OSError(err.errno, f"{err.strerror} (writing numba's kernel cache in {numba.config.CACHE_DIR}; "
+                                 "set NUMBA_CACHE_DIR to put it elsewhere)") from None
 
 
 kernel = njit(cache=True)

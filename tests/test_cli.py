@@ -285,3 +285,19 @@ def test_ctrl_c_while_the_command_is_imported_is_one_line(capsys, monkeypatch):
     monkeypatch.setattr(icarl.cli, "build_parser", slow_import)
     assert main(["train", "--trials", "5"]) == 130
     assert capsys.readouterr().err == "icarl train: interrupted\n"
+
+
+def test_a_failed_write_of_numbas_cache_names_the_cache(tmp_path):
+    """numba writes its cache on a first run; a write that fails there (a
+    full disk; here a 4 KiB file-size limit) named no file."""
+    import resource
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    r = subprocess.run([sys.executable, "-m", "icarl.cli", "train", "--trials", "3", "--no-progress",
+                        "--out", str(tmp_path / "run")], capture_output=True, text=True, env=env, preexec_fn=limit)
+    assert r.returncode == 1 and r.stderr.count("\n") == 1, r.stderr
+    assert r.stderr.startswith("icarl train: error: [Errno 27] File too large (writing numba's kernel cache in "
+                               f"{tmp_path / 'cache' / 'icarl-testbed'}/")
