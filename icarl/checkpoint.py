@@ -133,12 +133,9 @@ def _progress_problem(data: dict[str, Any], identity: dict[str, Any]) -> str | N
     for i, name in enumerate(outcomes):
         if name not in FINISHED:
             return f"outcomes[{i}] is not an outcome ({', '.join(FINISHED)})"
-    max_steps = identity.get("config", {}).get("task", {}).get("max_steps")
     for i, n in enumerate(lengths):
-        if not is_count(n):
+        if not is_count(n):  # (not bounded by task.max_steps: a serial robot judges its own trials)
             return f"lengths[{i}] is not a whole number of steps"
-        if isinstance(max_steps, int) and n > max_steps:
-            return f"lengths[{i}] is {n}, more than the run's task.max_steps ({max_steps})"
     if not is_count(done):
         return "trials_done is not a whole number"
     if not len(outcomes) == len(lengths) == done:

@@ -12,8 +12,7 @@ import select
 import sys
 
 from icarl import __version__
-from icarl.config import ConfigError
-from icarl.errors import UserError
+from icarl.errors import ConfigError, UserError
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("icarl.train", "train one learner for one run"),

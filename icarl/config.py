@@ -32,16 +32,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from icarl.errors import ConfigError
 from icarl.task import TaskConfig
 from sim.kinematic import KinematicConfig
 from sim.mujoco_config import MujocoConfig
 from sim.mujoco_config import problems as mujoco_problems
 
 SYSTEMS = ("baseline", "direct", "indexed")
-
-
-class ConfigError(ValueError):
-    """A configuration that cannot be used; the message names the problem."""
 
 
 @dataclass

@@ -26,7 +26,10 @@ def directory_lock(directory: str | Path) -> Iterator[None]:
     runs never write one directory. The lock is released when its holder
     exits, however it exits; the empty lock file stays."""
     path = Path(directory) / LOCK_NAME
-    fh = open(path, "a")
+    try:
+        fh = open(path, "a")
+    except OSError as err:
+        raise UserError(f"cannot write to output directory {directory}: {err.strerror or err}") from None
     try:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -71,7 +74,7 @@ def path_arg(text: str) -> Path:
     """argparse's type for a path flag: ``Path("")`` is the current
     directory, which no one means by an empty argument (an unset shell
     variable, most likely)."""
-    if not text.strip():
+    if text == "":  # (" " is a name, if an odd one)
         import argparse
 
         raise argparse.ArgumentTypeError(f"an empty path ({text!r})")
@@ -116,6 +119,8 @@ def read_npz(path: str | Path, names: Iterable[str], optional: Iterable[str] = (
         raise
     except OSError as err:
         raise ValueError(f"cannot read it: {err.strerror or err}") from None
+    except MemoryError:  # a valid file too big for this machine is not damage
+        raise
     # A file cut short fails in the zip directory, one damaged inside in zlib or
     # a CRC check; a flipped bit elsewhere in zipfile's flags ("encrypted",
     # "compression method not supported") or in an array's header (numpy

@@ -413,15 +413,18 @@ def _array_problem(template: Learner, arrays: dict[str, np.ndarray]) -> str | No
         mine, theirs = getattr(template, name), arrays[name]
         if theirs.shape != mine.shape or theirs.dtype != mine.dtype:
             return f"array {name!r} is {theirs.dtype} {theirs.shape}, not {mine.dtype} {mine.shape}"
-    for name in ("w_hitch", "w_goal", "w_grid", "v", "e"):
+    # (the input maps may hold inf and NaN: a config may move them past any
+    # bound, and their kernels cope; the output weights and traces may not)
+    for name in ("v", "e"):
         if not np.isfinite(arrays[name]).all():
             return f"array {name!r} holds values that are not finite"
     if np.any(arrays["v"] == 0.0):
         return "array 'v' holds 0, which the learner never lets an output weight be"
     if np.any(arrays["e"] < 0.0) or np.any(arrays["e_time"] < 0):
         return "the eligibilities or their steps are negative"
-    if template.system == "baseline" and not (np.array_equal(arrays["w_hitch"], template.w_hitch)
-                                              and np.array_equal(arrays["w_goal"], template.w_goal)):
+    # (to a rounding: earlier versions placed the centres one ulp apart from now)
+    if template.system == "baseline" and not (np.allclose(arrays["w_hitch"], template.w_hitch, rtol=0, atol=1e-12)
+                                              and np.allclose(arrays["w_goal"], template.w_goal, rtol=0, atol=1e-12)):
         return "its baseline partition is not the fixed equal-width boxes"
     return None
 

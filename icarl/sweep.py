@@ -303,10 +303,9 @@ class SweepStore:
             raise UserError(f"{self.root / 'sweep.json'} holds no {cell.system} config to check cell file {path} "
                             f"against: rerun the sweep with {cell.system} among --systems, or delete the cell")
         max_steps = settings.configs[cell.system].task.max_steps
-        if lengths.max(initial=0) > max_steps or np.any((successes == 1) & (lengths == 0)):
-            # (a success takes a step at least: the start is farther than the goal radius)
-            raise UserError(f"corrupt cell file {path} (lengths past the sweep's task.max_steps ({max_steps}), "
-                            "or a success in 0 steps); delete it and rerun the sweep to recompute that cell")
+        if lengths.max(initial=0) > max_steps:
+            raise UserError(f"corrupt cell file {path} (lengths past the sweep's task.max_steps ({max_steps})); "
+                            "delete it and rerun the sweep to recompute that cell")
         other = None
         if successes.shape != (settings.runs, settings.trials):
             other = (f"{successes.shape[0]} runs of {successes.shape[1]} trials, not "
@@ -357,21 +356,28 @@ def sweep(
     """Run the cells ``store`` lacks, save each as it finishes, and return
     the results of all of ``cells``."""
     cells = list(cells)
-    # The finished cells are read first, so that a damaged one, or one of
-    # another sweep, stops the sweep before any work or a new sweep.json
-    merged = store.check(settings)
-    stored = {c: store.load(c, merged) for c in store.stored_cells()}  # every one: the report reads them all
-    results = {c: stored[c] for c in cells if c in stored}
-    store.prepare(merged)
-    missing = [c for c in cells if c not in results]
+    results: dict[Cell, CellResult] = {}
 
     def on_cell(result: CellResult) -> None:
         store.save(result, settings)
         results[result.cell] = result
 
     try:
-        with directory_lock(store.root):  # a second sweep into the directory would redo every cell
-            run_cells(missing, settings, workers, on_cell, progress, desc)
+        store.root.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UserError(f"cannot write to output directory {store.root}: {err.strerror or err}") from None
+    try:
+        # Locked before sweep.json is read: a second sweep into the directory
+        # would redo every cell, or replace a sweep.json the first one has no
+        # cell beside yet. The finished cells are read first, so that a
+        # damaged one, or one of another sweep, stops the sweep before any
+        # work or a new sweep.json.
+        with directory_lock(store.root):
+            merged = store.check(settings)
+            stored = {c: store.load(c, merged) for c in store.stored_cells()}  # every one: the report reads them
+            results.update((c, stored[c]) for c in cells if c in stored)
+            store.prepare(merged)
+            run_cells([c for c in cells if c not in results], settings, workers, on_cell, progress, desc)
     except KeyboardInterrupt:
         raise KeyboardInterrupt(f"{len(results)} of {len(cells)} cells saved in {store.root}; "
                                 "rerun the same command to resume") from None

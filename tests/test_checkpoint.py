@@ -93,7 +93,6 @@ def _rng_state_field(value):
     (lambda d: d["outcomes"].__setitem__(0, 1), "outcomes[0] is not an outcome"),
     (lambda d: d["lengths"].__setitem__(1, "12"), "lengths[1] is not a whole number of steps"),
     (lambda d: d["lengths"].__setitem__(0, -3), "lengths[0] is not a whole number of steps"),
-    (lambda d: d["lengths"].__setitem__(0, 5000), "lengths[0] is 5000, more than the run's task.max_steps (1000)"),
     (lambda d: d.__setitem__("elapsed_s", "soon"), "elapsed_s is not a number of seconds"),
     (lambda d: d.__setitem__("resumes", None), "resumes is not a whole number"),
     (lambda d: d["lengths"].pop(), "trials_done (3), outcomes (3) and lengths (2) disagree"),

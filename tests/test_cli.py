@@ -259,7 +259,7 @@ def test_a_first_run_says_it_compiles_before_its_progress_bar(tmp_path):
 
 
 @pytest.mark.parametrize("argv", [
-    ["train", "--out", ""], ["train", "--record", " "], ["train", "--config", ""],
+    ["train", "--out", ""], ["train", "--record", ""], ["train", "--config", ""],
     ["reproduce", "--out", ""], ["reproduce", "--from", ""], ["calibrate", "--out", ""],
     ["fidelity", "--record", ""], ["robot-analog", "--out", ""], ["render", ""], ["budget", "--config", ""],
     ["emulate", "--link", ""],

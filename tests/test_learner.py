@@ -313,7 +313,7 @@ def _edited_state(tmp_path, edit_meta=None, edit_arrays=None, system="direct"):
     (None, lambda d: d.update(v=d["v"][:3]), "array 'v' is float64 (3,), not float64 (16,)"),
     (None, lambda d: d.update(v=d["v"].reshape(4, 4)), "array 'v' is float64 (4, 4), not float64 (16,)"),
     (None, lambda d: d.update(e_time=d["e_time"].astype(np.int32)), "array 'e_time' is int32"),
-    (None, lambda d: d["w_grid"].__setitem__((0, 0), np.nan), "array 'w_grid' holds values that are not finite"),
+    (None, lambda d: d["v"].__setitem__(0, np.nan), "array 'v' holds values that are not finite"),
     (None, lambda d: d["v"].__setitem__(0, 0.0), "array 'v' holds 0"),
     (None, lambda d: d["e"].__setitem__(0, -1.0), "the eligibilities or their steps are negative"),
 ])
@@ -350,3 +350,29 @@ def test_a_flipped_bit_anywhere_in_a_state_file_is_a_value_error_or_harmless(tmp
         except ValueError:
             failures += 1
     assert failures > len(good) // 2  # most flips are caught (zip CRCs cover the arrays)
+
+
+def test_states_the_code_writes_load_even_when_odd(tmp_path):
+    """Input maps driven past any bound (a config with gamma 1000 overflows
+    them to inf and NaN, and the kernels cope), and baseline centres one ulp
+    from today's (as an earlier version placed them), are states this code
+    wrote: they load."""
+    odd = _edited_state(tmp_path, edit_arrays=lambda d: d["w_grid"].__setitem__((0, 0), np.nan))
+    assert np.isnan(Learner.load(odd).w_grid[0, 0])
+    old = _edited_state(tmp_path, edit_arrays=lambda d: d["w_hitch"].__setitem__(1, np.nextafter(d["w_hitch"][1], 9)),
+                        system="baseline")
+    assert Learner.load(old).system == "baseline"
+
+
+def test_a_state_too_big_for_memory_is_not_called_damaged(tmp_path, monkeypatch):
+    from icarl import io
+
+    a = make("direct")
+    a.save(tmp_path / "s.npz")
+
+    def too_big(*args, **kwargs):
+        raise MemoryError
+
+    monkeypatch.setattr(io.np, "load", too_big)
+    with pytest.raises(MemoryError):
+        Learner.load(tmp_path / "s.npz")

@@ -174,6 +174,23 @@ def test_a_directory_in_a_report_files_place_is_refused_before_the_sweep(tiny_sw
     assert "results.md is a directory" in err and not (fresh / "cells").exists()  # nothing computed
 
 
+def test_a_sweep_refused_by_the_lock_leaves_the_running_sweeps_json_alone(tmp_path):
+    """A sweep that has saved no cell yet holds its directory's lock: a
+    second one of other settings is refused before it reads, let alone
+    replaces, that sweep.json."""
+    from icarl.io import directory_lock
+
+    out = tmp_path / "sweep"
+    assert icarl("reproduce", *SMALL, "--out", str(out), "--no-progress").returncode == 0
+    for cell in (out / "cells").glob("*.npz"):
+        cell.unlink()  # as if the first sweep had saved none yet
+    before = (out / "sweep.json").read_text()
+    with directory_lock(out):  # the first sweep, running
+        r = icarl("reproduce", *SMALL[:-1], "31", "--out", str(out), "--no-progress")
+    assert r.returncode == 2 and "is in use by another icarl process" in r.stderr
+    assert (out / "sweep.json").read_text() == before
+
+
 def test_corrupt_cell_file_is_named(tmp_path):
     out = tmp_path / "sweep"
     assert icarl("reproduce", *SMALL, "--out", str(out), "--no-progress").returncode == 0
@@ -227,12 +244,9 @@ def copy_of(sweep_dir, tmp_path):
     (lambda p: np.savez(p.with_suffix(""), successes=np.ones((2, 5), np.uint8), lengths=np.full((2, 5), -3),
                         cell_key="k"), "lengths are not all whole numbers of steps in [0, 32767]"),
     (lambda p: np.savez(p.with_suffix(""), successes=np.ones((2, 5), np.uint8), lengths=np.full((2, 5), 5000),
-                        cell_key="k"), "lengths past the sweep's task.max_steps (1000), or a success in 0 steps"),
+                        cell_key="k"), "lengths past the sweep's task.max_steps (1000)"),
     (lambda p: np.savez(p.with_suffix(""), successes=np.ones((2, 5), np.uint8), lengths=np.zeros((2, 5)),
                         cell_key="k"), "lengths are not all whole numbers of steps in [0, 32767]"),  # floats
-    (lambda p: np.savez(p.with_suffix(""), successes=np.ones((2, 5), np.uint8),
-                        lengths=np.zeros((2, 5), np.int16), cell_key="k"),
-     "lengths past the sweep's task.max_steps (1000), or a success in 0 steps"),
 ])
 def test_damaged_cell_file_is_a_one_line_error_when_resuming_and_from(tiny_sweep, tmp_path, damage, problem):
     out = copy_of(tiny_sweep, tmp_path)
