@@ -213,8 +213,10 @@ MAX_LOG_LENGTH = 1_000_000
 """The largest state log (entries); a log longer than ``task.max_steps`` is never filled."""
 MAX_SCALE = 1e6
 """The largest initial weight, eligibility increment, gamma and sigma: far
-past any value that means something, and small enough that no weight
-update can overflow to infinity (1e308 did, silently)."""
+past any value that means something, and small enough that no output
+weight update can overflow to infinity (1e308 did, silently). The input
+maps can: alpha * gamma far above 1 makes partition learning overshoot
+(gamma 1000 overflows them), and their kernels cope with inf and NaN."""
 MAX_SUBSTEPS = 10_000
 """The most kinematic sub-periods per control period (one is exact; the
 tests compare with 256)."""
