@@ -38,7 +38,7 @@ import numpy as np
 
 from icarl.config import SYSTEMS, Config, apply_overrides, validate
 from icarl.errors import UserError
-from icarl.io import atomic_path, ensure_writable_dir, path_arg
+from icarl.io import atomic_path, output_dir, path_arg
 from icarl.report import PAPER_CASE1
 from icarl.reproduce import parse_sizes, parse_systems
 from icarl.run import check_seed
@@ -199,10 +199,7 @@ def calibrate(args: CalibrateArgs) -> dict[str, Evaluation]:
     bad = [n for n in args.sizes if n not in PAPER_CASE1]
     if bad:
         raise UserError(f"the paper's table has sizes 2..10 only, not {bad[0]}")
-    try:
-        ensure_writable_dir(args.out)
-    except OSError as err:
-        raise UserError(f"cannot write to output directory {args.out}: {err.strerror or err}") from None
+    output_dir(args.out)
     everything: list[Evaluation] = []
     chosen: dict[str, Evaluation] = {}
     for system in args.systems:

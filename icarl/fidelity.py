@@ -44,7 +44,7 @@ from tqdm import tqdm
 
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import atomic_path, ensure_writable_dir, path_arg, write_json
+from icarl.io import atomic_path, output_dir, path_arg, write_json
 from icarl.outline import BodyGeometry
 from icarl import NUMERICS
 from icarl.recording import Recorder, Track, check_record_path, recording_id_for
@@ -299,10 +299,7 @@ def fidelity(args: FidelityArgs) -> dict:
     if args.record is not None:  # before the open-loop maneuvers: refused now, not minutes later
         earlier = f"fidelity-{args.system}-size{args.size}-case{args.case}-seed{args.seed}"  # before the digest
         check_record_path(args.record, recording_id(args, config), earlier_id=earlier)
-    try:
-        ensure_writable_dir(args.out)
-    except OSError as err:
-        raise UserError(f"cannot write to output directory {args.out}: {err.strerror or err}") from None
+    output_dir(args.out)
     task = Task.for_case(args.case, config.task)
     metrics, traces = open_loop(config, task, args)
     report = {

@@ -159,6 +159,15 @@ def check_output_file(path: Path, flag: str, example: str) -> None:
         raise UserError(f"{flag} {path}: {path.parent} is not a folder")
 
 
+def output_dir(path: str | Path) -> Path:
+    """:func:`ensure_writable_dir` for a command's output directory: a
+    :class:`UserError` naming the directory if it cannot be written."""
+    try:
+        return ensure_writable_dir(path)
+    except OSError as err:
+        raise UserError(f"cannot write to output directory {path}: {err.strerror or err}") from None
+
+
 def ensure_writable_dir(path: str | Path) -> Path:
     """Create ``path`` if needed and prove a file can be written in it;
     raises ``OSError`` naming the problem."""

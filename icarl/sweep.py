@@ -29,7 +29,7 @@ from icarl import NUMERICS
 from icarl.config import MAX_STEPS, Config, validate
 from icarl.errors import UserError
 from icarl.fast import run_fast
-from icarl.io import atomic_path, directory_lock, is_count, read_json_object, read_npz, write_json
+from icarl.io import atomic_path, directory_lock, is_count, output_dir, read_json_object, read_npz, write_json
 from icarl.learner import SYSTEM_CODES
 from icarl.metrics import ULTIMATE_WINDOW
 from icarl.robot import Outcome
@@ -362,10 +362,7 @@ def sweep(
         store.save(result, settings)
         results[result.cell] = result
 
-    try:
-        store.root.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise UserError(f"cannot write to output directory {store.root}: {err.strerror or err}") from None
+    output_dir(store.root)
     try:
         # Locked before sweep.json is read: a second sweep into the directory
         # would redo every cell, or replace a sweep.json the first one has no
