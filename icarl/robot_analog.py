@@ -42,7 +42,7 @@ import numpy as np
 from icarl import checkpoint
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import atomic_path, ensure_writable_dir, path_arg, write_json
+from icarl.io import atomic_path, output_dir, path_arg, write_json
 from icarl.rigs import check_rig
 from icarl.run import check_seed, check_size
 from icarl.train import TrainArgs, check_model, read_finished_run, run_identity, train
@@ -77,7 +77,7 @@ def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
                                    seed=args.seed + k, rig=args.rig, config=args.config,
                                    out=Path(args.out) / system / f"run-{k}", progress=args.progress)
             for system in SYSTEMS for k in range(args.runs)}
-    finished = {key: finished_run(run, args.trials) or unfinished_run(run) for key, run in runs.items()}
+    finished = {key: earlier_run(run, args.trials) for key, run in runs.items()}
     out = {system: np.empty((args.runs, args.trials)) for system in SYSTEMS}
     for (system, k), run in runs.items():
         summary = finished[system, k] or train(run)
@@ -85,13 +85,20 @@ def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
     return out
 
 
-def finished_run(run: TrainArgs, trials: int) -> dict | None:
-    """The summary of ``run`` if its directory holds it finished, ``None``
-    if it does not yet (:func:`icarl.train.read_finished_run`: a summary of
-    another experiment, or one that cannot be read, is a :class:`UserError`),
-    checked to hold ``trials`` outcomes of :data:`OUTCOME_VALUES`."""
-    summary = read_finished_run(run.run_dir(), run_identity(run, Config.load(run.config, run.system)))
+def earlier_run(run: TrainArgs, trials: int) -> dict | None:
+    """The summary of ``run`` if its directory holds it finished, checked
+    to hold ``trials`` outcomes of :data:`OUTCOME_VALUES`; ``None`` if it
+    does not yet, once a checkpoint there is found resumable (its own run,
+    readable). A summary or checkpoint of another experiment, or one that
+    cannot be read, is a :class:`UserError`
+    (:func:`icarl.train.read_finished_run`, :func:`icarl.checkpoint.load`)."""
+    identity = run_identity(run, Config.load(run.config, run.system))
+    summary = read_finished_run(run.run_dir(), identity)
     if summary is None:
+        try:
+            checkpoint.load(run.run_dir(), identity)  # checked, not kept: train loads it again
+        except ValueError as err:
+            raise UserError(str(err)) from None
         return None
     outcomes = summary.get("outcomes")
     problem = None
@@ -105,16 +112,6 @@ def finished_run(run: TrainArgs, trials: int) -> dict | None:
         raise UserError(f"{run.run_dir() / 'summary.json'} is not a run summary ({problem}): "
                         "delete it, or give another --out")
     return summary
-
-
-def unfinished_run(run: TrainArgs) -> None:
-    """Check that a run not yet finished can be resumed (its checkpoint, if
-    any, is of this run and readable), without loading it for training."""
-    try:
-        checkpoint.load(run.run_dir(), run_identity(run, Config.load(run.config, run.system)))
-    except ValueError as err:
-        raise UserError(str(err)) from None
-    return None
 
 
 def _mean(values: np.ndarray) -> float | None:
@@ -204,10 +201,7 @@ def validate(args: AnalogArgs) -> None:
 
 def robot_analog(args: AnalogArgs) -> dict:
     validate(args)
-    try:
-        ensure_writable_dir(args.out)
-    except OSError as err:
-        raise UserError(f"cannot write to output directory {args.out}: {err.strerror or err}") from None
+    output_dir(args.out)
     successes = run_all(args)
     report = {"case": 1, "size": args.size, "runs": args.runs, "trials": args.trials, "block": args.block,
               "seed": args.seed, "alpha": args.alpha, "rig": args.rig, **block_stats(successes, args.block, args.alpha),
