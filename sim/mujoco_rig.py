@@ -23,10 +23,9 @@ import numpy as np
 
 from dm_control.rl import control
 
-from icarl.config import ConfigError
 from icarl.robot import InitialConditions, Observation, Outcome, Pose, Rig
 from icarl.task import Task
-from sim.mujoco_config import MujocoConfig, problems
+from sim.mujoco_config import MujocoConfig
 from sim.sensor_noise import SensorNoise
 from sim.truck_physics import TruckPhysics
 
@@ -37,20 +36,9 @@ class MujocoRig(Rig):
     def __init__(self, task: Task, config: MujocoConfig | None = None) -> None:
         self.task = task
         self.config = config or MujocoConfig()
-        # Before the model is loaded and settled: at a timestep the period
-        # does not divide (1 s, say) the settled drive would be reported wrong instead.
-        errors = problems(self.config)  # (a timestep of 0 first: it divides nothing)
-        if errors:
-            raise ConfigError(errors[0])
-        period = task.config.control_period
-        substeps = period / self.config.timestep
-        self.substeps = round(substeps)
-        if self.substeps < 1 or abs(substeps - self.substeps) > 1e-6:
-            raise ConfigError(
-                f"the control period ({period} s) must be a whole number of mujoco.timestep "
-                f"({self.config.timestep} s)")
         self.physics = TruckPhysics.for_task(self.config, task.config.speed, task.steering_angle,
-                                             task.config.start_distance)
+                                             task.config.start_distance, task.config.control_period)
+        self.substeps = round(task.config.control_period / self.physics.timestep())  # whole: for_task checked
         self.noise = SensorNoise(self.config.noise)
         self._camera = None
         self._steps = 0

@@ -118,7 +118,8 @@ def backing(case: int = 1, config: MujocoConfig | None = None, task: Task | None
     """The backing environment for ``case`` (or a given :class:`Task`)."""
     config = config or MujocoConfig(noise=NoiseConfig(enabled=False))
     task = task or Task.for_case(case)
-    physics = Physics.for_task(config, task.config.speed, task.steering_angle, task.config.start_distance)
+    physics = Physics.for_task(config, task.config.speed, task.steering_angle, task.config.start_distance,
+                               task.config.control_period)
     return control.Environment(
         physics, Backing(task, config.noise, config.settle_time, random=random),
         time_limit=math.inf, control_timestep=task.config.control_period, **(environment_kwargs or {}))

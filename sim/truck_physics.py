@@ -143,15 +143,24 @@ class TruckPhysics(dm_mujoco.Physics):
         return physics
 
     @classmethod
-    def for_task(cls, config: MujocoConfig, speed: float, steering_angle: float, start_distance: float) -> "TruckPhysics":
+    def for_task(cls, config: MujocoConfig, speed: float, steering_angle: float, start_distance: float,
+                 control_period: float) -> "TruckPhysics":
         """:meth:`load` for a rig configured by ``config`` that runs a task at
-        ``speed`` (in/s) and ``steering_angle`` (radians): ``ConfigError`` for
-        a config :func:`sim.mujoco_config.problems` refuses, or a task the
-        model cannot follow (:meth:`task_problems`, judged once the wheels
-        have settled, at the radius the drive is commanded with)."""
+        ``speed`` (in/s) and ``steering_angle`` (radians), one control step
+        every ``control_period`` (s): ``ConfigError`` for a config
+        :func:`sim.mujoco_config.problems` refuses, a period that is not a
+        whole number of physics timesteps, or a task the model cannot follow
+        (:meth:`task_problems`, judged once the wheels have settled, at the
+        radius the drive is commanded with)."""
         errors = problems(config)
         if errors:
             raise ConfigError(errors[0])
+        # Before the model is settled: at a timestep the period does not
+        # divide (1 s, say) the settled drive would be reported wrong instead.
+        substeps = control_period / config.timestep
+        if round(substeps) < 1 or abs(substeps - round(substeps)) > 1e-6:
+            raise ConfigError(f"the control period ({control_period} s) must be a whole number of mujoco.timestep "
+                              f"({config.timestep} s)")
         physics = cls.load(config.model, config.timestep, config.slew_rate_deg_s)
         physics.place(InitialConditions(0.0, 0.0), start_distance, config.settle_time)
         errors = physics.task_problems(speed, steering_angle)
