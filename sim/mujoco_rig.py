@@ -15,7 +15,9 @@ naming it; it is never judged, so it can never count as a success.
 
 from __future__ import annotations
 
-import sim.headless  # noqa: F401  (before dm_control)
+from sim.headless import require_mujoco
+
+require_mujoco()  # before mujoco and dm_control: MUJOCO_GL=egl unless set
 
 import math
 

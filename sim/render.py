@@ -15,7 +15,9 @@ offheight>``, 640 x 480 in the packaged model) is enlarged to fit.
 
 from __future__ import annotations
 
-import sim.headless  # noqa: F401  (before mujoco picks a GL backend)
+from sim.headless import require_mujoco
+
+require_mujoco()  # before mujoco and dm_control: MUJOCO_GL=egl unless set
 
 import math
 

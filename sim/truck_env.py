@@ -30,7 +30,9 @@ Example::
 
 from __future__ import annotations
 
-import sim.headless  # noqa: F401  (before dm_control)
+from sim.headless import require_mujoco
+
+require_mujoco()  # before mujoco and dm_control: MUJOCO_GL=egl unless set
 
 import collections
 import math

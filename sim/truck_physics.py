@@ -23,7 +23,9 @@ commanded ground speed.
 
 from __future__ import annotations
 
-import sim.headless  # noqa: F401  (before mujoco and dm_control)
+from sim.headless import require_mujoco
+
+require_mujoco()  # before mujoco and dm_control: MUJOCO_GL=egl unless set
 
 import hashlib
 import math

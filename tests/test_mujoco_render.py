@@ -81,3 +81,15 @@ def test_camera_aimed_at_the_episode_frames_the_goal_where_the_drawing_does():
     expected_col, expected_row = view.pixels([pose.goal_x, pose.goal_y])
     row, col = found.mean(axis=0)
     assert abs(row - expected_row) < 4 and abs(col - expected_col) < 4
+
+
+def test_a_rendering_backend_mujoco_cannot_use_is_a_one_line_error(tmp_path):
+    # MuJoCo starts the backend as it is imported, so this needs a fresh process.
+    env = dict(os.environ, MUJOCO_GL="no-such-backend")
+    done = subprocess.run([sys.executable, "-m", "icarl.cli", "train", "--rig", "mujoco", "--trials", "1",
+                           "--out", str(tmp_path / "run"), "--no-progress"],
+                          env=env, cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr, done.stderr
+    assert "MUJOCO_GL='no-such-backend'" in done.stderr
+    assert not (tmp_path / "run").exists()
