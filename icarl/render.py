@@ -50,8 +50,9 @@ from icarl.trial import TrialResult, run_trial
 
 HOLD_SECONDS = 0.5
 """How long each episode's last frame is held."""
-MAX_FPS = 1000.0
-"""The highest --fps (the MP4 writer refuses a frame rate past 65535)."""
+MIN_FPS, MAX_FPS = 0.01, 1000.0
+"""The --fps range (the MP4 writer refuses a frame rate past 65535, or of
+0.001 or less, and says so with lines of its own)."""
 MAX_SIDE = 4096
 """The largest --width and --height, pixels (the MP4 writer takes 4096 x
 4096, and not 8192 x 8192)."""
@@ -153,8 +154,8 @@ def validate(args: RenderArgs) -> None:
     --out stops the command before the episodes are run, not after."""
     if args.episodes < 1:
         raise UserError(f"--episodes must be at least 1, got {args.episodes}")
-    if not 0 < args.fps <= MAX_FPS:
-        raise UserError(f"--fps must be positive and at most {MAX_FPS:.0f}, got {args.fps}")
+    if not MIN_FPS <= args.fps <= MAX_FPS:
+        raise UserError(f"--fps must be in [{MIN_FPS:g}, {MAX_FPS:g}], got {args.fps}")
     check_seed(args.seed)
     if not (16 <= args.width <= MAX_SIDE and 16 <= args.height <= MAX_SIDE) or args.width % 2 or args.height % 2:
         raise UserError(f"--width and --height must be even and in [16, {MAX_SIDE}], "

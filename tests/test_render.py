@@ -13,7 +13,7 @@ import pytest
 
 from icarl.cli import main
 from icarl.learner import Learner
-from icarl.render import RenderArgs, hold_frames, render
+from icarl.render import MAX_FPS, MIN_FPS, RenderArgs, hold_frames, render
 from icarl.task import Task
 from icarl.train import TrainArgs, train
 from icarl.trial import run_trial
@@ -156,11 +156,19 @@ def test_a_damaged_learner_state_is_the_promised_one_line_error(run_dir: Path, t
     assert not list(run.glob("*.mp4"))
 
 
+def test_the_mp4_writer_takes_the_ends_of_the_fps_range(tmp_path: Path) -> None:
+    for fps in (MIN_FPS, MAX_FPS):
+        writer = cv2.VideoWriter(str(tmp_path / "ep.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), fps, (64, 48))
+        assert writer.isOpened(), fps
+        writer.release()
+
+
 @pytest.mark.parametrize("flags,message", [
     (["--seed", "-1"], "--seed must be non-negative, got -1"),
-    (["--fps", "inf"], "--fps must be positive and at most 1000, got inf"),  # would never end
-    (["--fps", "0"], "--fps must be positive and at most 1000, got 0.0"),
-    (["--fps", "1e9"], "--fps must be positive and at most 1000, got 1000000000.0"),  # the MP4 writer refuses it
+    (["--fps", "inf"], "--fps must be in [0.01, 1000], got inf"),  # would never end
+    (["--fps", "0"], "--fps must be in [0.01, 1000], got 0.0"),
+    (["--fps", "0.001"], "--fps must be in [0.01, 1000], got 0.001"),  # the MP4 writer refuses it
+    (["--fps", "1e9"], "--fps must be in [0.01, 1000], got 1000000000.0"),  # the MP4 writer refuses it
     (["--width", "100000", "--height", "100000"], "--width and --height must be even and in [16, 4096]"),
     (["--width", "15"], "--width and --height must be even and in [16, 4096], got 15x480"),
 ])
