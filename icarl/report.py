@@ -164,7 +164,7 @@ REPORT_FILES = ("results.csv", "results.md", "learning_curves_case1.png", "learn
 def check_report_paths(out: Path) -> None:
     """Refuse, before a sweep computes anything, a report file name that a
     directory already holds (the report would fail only at the end)."""
-    for name in REPORT_FILES[:2]:  # (the figures' names depend on the cells; a figure's fails at the end)
+    for name in REPORT_FILES:  # (a figure of a case with no size-5/8 cell is not written, but is refused too)
         if (out / name).is_dir():
             raise UserError(f"{out / name} is a directory, where the report writes a file: move it, "
                             "or give another --out")

@@ -172,6 +172,10 @@ def test_a_directory_in_a_report_files_place_is_refused_before_the_sweep(tiny_sw
     (fresh / "results.md").mkdir(parents=True)
     err = one_line_error(icarl("reproduce", *TINY, "--out", str(fresh), "--no-progress"))
     assert "results.md is a directory" in err and not (fresh / "cells").exists()  # nothing computed
+    (fresh / "results.md").rmdir()
+    (fresh / "learning_curves_case1.png").mkdir()
+    err = one_line_error(icarl("reproduce", *TINY, "--out", str(fresh), "--no-progress"))
+    assert "learning_curves_case1.png is a directory" in err and not (fresh / "cells").exists()
 
 
 def test_a_sweep_refused_by_the_lock_leaves_the_running_sweeps_json_alone(tmp_path):
