@@ -53,10 +53,13 @@ class MujocoRig(Rig):
         self.noise.rng.bit_generator.state = state
 
     def reset(self, initial: InitialConditions) -> Observation:
-        self.physics.place(initial, self.task.config.start_distance, self.config.settle_time,
-                           self.task.config.speed)
         self.noise.reset()
         self._steps = 0
+        try:
+            self.physics.place(initial, self.task.config.start_distance, self.config.settle_time,
+                               self.task.config.speed)
+        except control.PhysicsError as err:
+            return self._abort(f"MuJoCo physics diverged while the rig settled at reset: {err}".strip())
         return self._observe()
 
     def step(self, steering_angle: float) -> Observation:

@@ -57,6 +57,11 @@ REQUIRED = {
 }
 """Names the rig needs in a model, by MuJoCo object type."""
 
+MAX_SINK = 0.05
+"""The most a wheel may sink into the floor as the rig settles, a fraction
+of its radius (the packaged model sinks 0.25 % at the default timestep,
+1 % at 0.01 s and 11 % at 0.025 s)."""
+
 WHEELS = ("rear_left_wheel", "rear_right_wheel", "front_left_wheel", "front_right_wheel",
           "trailer_left_wheel", "trailer_right_wheel")
 """Wheel spin joints (and bodies), set rolling at the start of a trial."""
@@ -107,6 +112,9 @@ def load_model(path: str | Path = "", timestep: float | None = None) -> mujoco.M
     stages = {int(model.sensor_needstage[i]) for i in range(model.nsensor)}
     if stages - {int(mujoco.mjtStage.mjSTAGE_POS)}:
         raise ModelError(f"MuJoCo model {path}: the rig reads position-stage sensors only")
+    if model.body_mocapid[model.body("goal").id] < 0:
+        raise ModelError(f"MuJoCo model {path}: body 'goal' must be a mocap body (mocap=\"true\"), "
+                         "which the rig moves to each trial's goal")
     if model.jnt_type[model.joint("truck_root").id] != mujoco.mjtJoint.mjJNT_FREE:
         raise ModelError(f"MuJoCo model {path}: joint 'truck_root' must be a free joint")
     steering = model.actuator("steering").id
@@ -159,17 +167,43 @@ class TruckPhysics(dm_mujoco.Physics):
             raise ConfigError(errors[0])
         # Before the model is settled: at a timestep the period does not
         # divide (1 s, say) the settled drive would be reported wrong instead.
-        substeps = control_period / config.timestep
-        if round(substeps) < 1 or abs(substeps - round(substeps)) > 1e-6:
+        try:  # dm_control's test, so that the rig takes what the environment (``backing``) takes
+            control.compute_n_steps(control_period, config.timestep)
+        except ValueError:
             raise ConfigError(f"the control period ({control_period} s) must be a whole number of mujoco.timestep "
-                              f"({config.timestep} s)")
+                              f"({config.timestep} s)") from None
         physics = cls.load(config.model, config.timestep, config.slew_rate_deg_s)
-        physics.place(InitialConditions(0.0, 0.0), start_distance, config.settle_time)
-        errors = physics.task_problems(speed, steering_angle)
+        try:
+            physics.place(InitialConditions(0.0, 0.0), start_distance, config.settle_time)
+        except control.PhysicsError as err:
+            physics.free()
+            raise ConfigError(f"the model diverges as it settles on its wheels at mujoco.timestep "
+                              f"{config.timestep} s ({err})") from None
+        errors = physics.settle_problems() + physics.task_problems(speed, steering_angle)
         if errors:
             physics.free()
             raise ConfigError(errors[0])
         return physics
+
+    _OWN = ("slew_rate", "_rolling_radius_m", "_target")
+    """What this class keeps outside MuJoCo's data, which dm_control's
+    ``copy`` and pickling carry alone."""
+
+    def copy(self, share_model: bool = False) -> "TruckPhysics":
+        new = super().copy(share_model)
+        new.__dict__.update(self._own())
+        return new
+
+    def __getstate__(self) -> tuple:
+        return self.data, self._own()
+
+    def __setstate__(self, state: tuple) -> None:
+        data, own = state
+        super().__setstate__(data)
+        self.__dict__.update(own)
+
+    def _own(self) -> dict:
+        return {name: self.__dict__[name] for name in self._OWN if name in self.__dict__}
 
     def _reload_from_data(self, data) -> None:  # dm_control hook: (re)bind ids
         super()._reload_from_data(data)
@@ -228,6 +262,19 @@ class TruckPhysics(dm_mujoco.Physics):
         if not m.actuator_ctrllimited[self._drive_act]:
             return math.inf
         return float(np.abs(m.actuator_ctrlrange[self._drive_act]).min()) / self.drive_command(1.0)
+
+    def settle_problems(self) -> list[str]:
+        """What is wrong with how the rig rested on its wheels at the last
+        :meth:`place`: wheels that sank more than :data:`MAX_SINK` of their
+        radius into the floor (a timestep too long for the contacts, or
+        contacts too soft) would have the drive run on a radius far from the
+        wheel's, and the rig far from the kinematic model."""
+        sink = 1.0 - self._rolling_radius_m / self._wheel_radius_m
+        if abs(sink) > MAX_SINK:
+            return [f"the wheels sink {100 * sink:.1f} % of their radius into the floor as the rig settles "
+                    f"(at most {100 * MAX_SINK:g} %): a shorter mujoco.timestep than {self.timestep():g} s, or "
+                    "stiffer contacts in the model"]
+        return []
 
     def task_problems(self, speed: float, steering_angle: float) -> list[str]:
         """What of a task's speed (in/s) and steering angle (radians) this
@@ -309,7 +356,8 @@ class TruckPhysics(dm_mujoco.Physics):
         rests ``settle_time`` s on its wheels so the contacts carry its weight,
         then is put exactly in the drawn pose, rolling at ``speed`` in/s with
         straight steering (the kinematic rig's motion at that instant), and
-        the drive is set to hold that speed."""
+        the drive is set to hold that speed. Raises
+        ``dm_control.rl.control.PhysicsError`` if the settle diverges."""
         state = np.zeros(kinematics.STATE_SIZE)
         goal = kinematics.place(state, initial.hitch_angle, initial.goal_angle, start_distance,
                                 self.trailer_length())
@@ -321,7 +369,12 @@ class TruckPhysics(dm_mujoco.Physics):
         d.ctrl[self._steer_act] = 0.0
         self._put(state, self._wheel_radius_m)
         if settle_time > 0:
-            mujoco.mj_step(m, d, nstep=max(1, round(settle_time / m.opt.timestep)))
+            # Checked as step() is: a divergence here would leave MuJoCo's
+            # warning count raised, and hide every later one from the check.
+            with self.check_invalid_state():
+                mujoco.mj_step(m, d, nstep=max(1, round(settle_time / m.opt.timestep)))
+            if not self.finite():
+                raise control.PhysicsError("physics diverged while settling: NaN or infinite state")
             self._rolling_radius_m = float(d.qpos[self._root_qpos + 2])
             self._put(state, self._rolling_radius_m)
         self._roll(state, speed)

@@ -85,6 +85,11 @@ def test_missing_and_malformed_models_are_named(tmp_path):
                         + text[text.index("/>", start) + 2:])
     with pytest.raises(ModelError, match="actuator 'steering' must be an integrator"):
         load_model(position)
+    fixed_goal = tmp_path / "fixed_goal.xml"  # the rig moves the goal to each trial's: set_goal needs a mocap body
+    assert XML.read_text().count('<body name="goal" mocap="true"') == 1
+    fixed_goal.write_text(XML.read_text().replace('<body name="goal" mocap="true"', '<body name="goal"'))
+    with pytest.raises(ModelError, match="body 'goal' must be a mocap body"):
+        load_model(fixed_goal)
     assert set(REQUIRED) >= {"joint", "sensor", "site"}
 
 

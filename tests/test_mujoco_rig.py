@@ -22,7 +22,11 @@ from sim.kinematic import KinematicRig
 from sim.mujoco_config import MujocoConfig, NoiseConfig
 from sim.mujoco_rig import MujocoRig
 from sim.truck_env import backing
+from sim.truck_physics import packaged_model
 from cli_helpers import interrupted_then_resumed
+
+
+MODEL = packaged_model()
 
 
 def quiet() -> MujocoConfig:
@@ -123,6 +127,69 @@ def test_physics_divergence_aborts_the_trial_and_leaves_the_learner_alone():
     rig.physics.data.qvel[:] = 1e12  # MuJoCo's own instability warning (BADQVEL)
     obs = rig.step(0.0)
     assert obs.outcome is Outcome.ABORTED and "mjWARN" in obs.message
+
+
+def test_a_divergence_while_settling_at_reset_aborts_the_trial_and_hides_no_later_one():
+    with MujocoRig(Task.for_case(1), quiet()) as rig:
+        gravity = rig.physics.model.opt.gravity.copy()
+        rig.physics.model.opt.gravity[2] = -1e30
+        obs = rig.reset(InitialConditions(0.1, 0.2))
+        assert obs.outcome is Outcome.ABORTED and "while the rig settled" in obs.message and "mjWARN" in obs.message
+        with pytest.raises(RuntimeError):
+            rig.step(0.0)
+        rig.physics.model.opt.gravity[:] = gravity
+        assert rig.reset(InitialConditions(0.1, 0.2)).outcome is Outcome.RUNNING
+        rig.physics.data.qacc_warmstart[:] = 1e30
+        rig.physics.data.qvel[:] = 1e12
+        assert rig.step(0.0).outcome is Outcome.ABORTED  # MuJoCo's warning count was cleared, so this one shows
+
+
+def test_a_model_that_diverges_or_sinks_as_it_settles_is_refused(tmp_path, capsys):
+    # The settled axle height is the drive's rolling radius: sunk 72 %, the drive would spin 3.6 times too fast.
+    config = tmp_path / "long.toml"
+    config.write_text("[task]\ncontrol_period = 0.05\n[mujoco]\ntimestep = 0.05\n")
+    assert main(["train", "--rig", "mujoco", "--trials", "1", "--no-progress", "--config", str(config),
+                 "--out", str(tmp_path / "run")]) == 2
+    assert capsys.readouterr().err == (
+        "icarl train: error: the wheels sink 72.5 % of their radius into the floor as the rig settles (at most 5 %): "
+        "a shorter mujoco.timestep than 0.05 s, or stiffer contacts in the model\n")
+    text = MODEL.read_text()
+    for old, new in (('integrator="implicitfast"', 'integrator="Euler"'), ('kp="2" actrange', 'kp="1e5" actrange'),
+                     ('forcerange="-0.3 0.3"', "")):
+        assert old in text
+        text = text.replace(old, new)
+    unstable = tmp_path / "unstable.xml"
+    unstable.write_text(text)
+    config.write_text(f"[mujoco]\nmodel = '{unstable}'\n")
+    assert main(["train", "--rig", "mujoco", "--trials", "1", "--no-progress", "--config", str(config),
+                 "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("icarl train: error: the model diverges as it settles on its wheels at mujoco.timestep "
+                          "0.005 s (") and "mjWARN_BADQACC" in err and err.count("\n") == 1, err
+    assert not (tmp_path / "run" / "summary.json").exists()
+
+
+def test_the_rig_and_the_environment_take_the_same_timesteps():
+    # 1e-7 off a whole number of timesteps: dm_control's Environment refuses it, so the rig does too
+    odd = MujocoConfig(timestep=0.05 / 10.000001, noise=NoiseConfig(enabled=False))
+    with pytest.raises(ConfigError, match="whole number of mujoco.timestep"):
+        MujocoRig(Task.for_case(1), odd)
+    with pytest.raises(ConfigError, match="whole number of mujoco.timestep"):
+        backing(config=odd)
+
+
+def test_a_copied_or_unpickled_physics_keeps_its_servo_and_rolling_radius():
+    import pickle
+
+    from sim.truck_physics import TruckPhysics
+
+    physics = TruckPhysics.load("", 0.005, math.inf)  # ideal steering, not the class's 400 deg/s
+    physics.place(InitialConditions(0.1, 0.2), 72.0, 0.1, -5.0)
+    physics.set_steering(0.5)
+    for other in (physics.copy(), pickle.loads(pickle.dumps(physics))):
+        assert other.slew_rate == math.inf and other.drive_command(-5.0) == physics.drive_command(-5.0)
+        other.step(10)
+        assert other.steering_angle() == pytest.approx(0.5, abs=1e-6)  # the target came along, and moved at once
 
 
 def test_bad_mujoco_config_is_rejected_by_name():
