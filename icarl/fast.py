@@ -100,4 +100,5 @@ def run_fast(
         np.ascontiguousarray(initials, dtype=np.float64), values, tc.max_steps, kc.substeps, outcomes, lengths,
     )
     learner.trial += n
+    learner.after_learning()
     return outcomes, lengths

@@ -272,6 +272,7 @@ class Learner:
         if self.learning:
             learn(self.params, *self.kernel_arrays(), self.t, bool(success), self.trial)
             self.trial += 1
+            self.after_learning()
         else:
             clear_trial(self.e, self.e_time)
         self.t = 0
@@ -311,6 +312,16 @@ class Learner:
         ``icarl.fast.run_fast``): change the weights between trials only."""
         if self.counts.shape[0] and not np.array_equal(self.w_grid, self._cache_weights):
             network.clear_cache(self.counts)
+            self._cache_weights[...] = self.w_grid
+
+    def after_learning(self) -> None:
+        """After :func:`learn` has run (here, or in ``icarl.fast.run_fast``):
+        it cleared the winner cache if it moved the weights, so the cache now
+        stands for the weights as they are, and :meth:`check_cache` must
+        compare with those. (Compared with the weights of an earlier check,
+        weights a script set back to those would keep a cache built since for
+        others.)"""
+        if self.counts.shape[0]:
             self._cache_weights[...] = self.w_grid
 
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:

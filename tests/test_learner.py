@@ -7,6 +7,8 @@ from icarl.config import Config, ConfigError
 from icarl.learner import Learner
 from icarl.run import setup
 from icarl.task import Task
+from icarl.trial import run_trial
+from sim.kinematic import KinematicRig
 
 
 def make(system, size=4, seed=0, config=None):
@@ -279,6 +281,30 @@ def test_weights_changed_between_trials_outside_learn_clear_the_cache(tmp_path):
     learner.w_grid[...] = -learner.w_grid
     drive(learner, steps=30)
     assert _assert_cache_matches_weights(learner) > 0
+
+
+def test_weights_set_back_to_those_of_an_earlier_trial_get_their_own_cache():
+    """The fast path's trials move the weights and build squares for the
+    moved ones; weights then set back to those at its start are checked
+    against the weights the cache stands for, not those it saw at the start."""
+    from icarl.fast import run_fast
+
+    for trained in ("fast", "interface"):
+        task, learner, rng = setup("direct", 8, 1, Config.defaults("direct"), 0)
+        start = learner.w_grid.copy()
+        if trained == "fast":
+            run_fast(learner, task, task.sample_initials(rng, 30))
+        else:
+            for _ in range(30):
+                run_trial(KinematicRig(task), learner, task, task.sample_initial(rng))
+        assert not np.array_equal(learner.w_grid, start) and np.any(learner.counts >= 0)
+        learner.w_grid[...] = start
+        inputs = np.random.default_rng(1).uniform(-1.0, 1.0, (500, 2)) * learner.input_bounds
+        expected = learner.selected_neurons(inputs[:, 0], inputs[:, 1])
+        for (hitch, goal), neuron in zip(inputs, expected):
+            learner.act(hitch, goal)
+            assert np.flatnonzero(learner.e).tolist() == [neuron], trained
+            learner.abort_trial()
 
 
 def _edited_state(tmp_path, edit_meta=None, edit_arrays=None, system="direct"):
