@@ -27,6 +27,23 @@ def check_rig(name: str) -> None:
     parse_rig_name(name)
 
 
+def rig_identity(name: str) -> str:
+    """What of a rig's name makes the experiment, for a run's identity: its
+    kind, not the port or the link's settings (a robot may come back on
+    another device, slower), but whether a serial robot positions itself,
+    which makes the trials' starts its own draws rather than the run's."""
+    kind = name.split(":", 1)[0]
+    if kind == "serial":
+        from hardware.serial_rig import parse_rig_name
+
+        try:
+            if parse_rig_name(name)[1].self_position:
+                return "serial, self-positioned"
+        except UserError:  # a name this command did not give (a damaged file's): as it reads
+            return name
+    return kind
+
+
 def make_rig(name: str, task: Task, config: Config) -> Rig:
     """The rig called ``name`` running ``task``."""
     if name == "kinematic":

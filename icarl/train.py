@@ -51,7 +51,7 @@ from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success
 from icarl.outline import BodyGeometry
 from icarl.plots import learning_curve
 from icarl.recording import Recorder, Resume, check_record_every, check_record_path, recording_id_for
-from icarl.rigs import check_rig, make_rig
+from icarl.rigs import check_rig, make_rig, rig_identity
 from icarl.robot import InitialConditions, Outcome, RigDisconnected
 from icarl.run import check_run, setup
 from icarl.task import Task
@@ -405,10 +405,11 @@ def _ctrl_c_deferred() -> Iterator[None]:
 
 def run_identity(args: TrainArgs, config: Config) -> dict:
     """What a checkpoint must agree on to be resumed by this command (the
-    rig's kind, not its port: a robot may come back on another device; on
-    the MuJoCo rig, the model file's contents as well as its name)."""
+    rig's kind, not its port: a robot may come back on another device
+    (:func:`icarl.rigs.rig_identity`); on the MuJoCo rig, the model file's
+    contents as well as its name)."""
     identity = {"system": args.system, "size": args.size, "case": args.case, "seed": args.seed,
-                "trials": args.trials, "rig": args.rig.split(":", 1)[0], "config": config.to_dict(),
+                "trials": args.trials, "rig": rig_identity(args.rig), "config": config.to_dict(),
                 "numerics": NUMERICS}
     if args.rig == "mujoco":
         identity["model_sha256"] = rig_model_digest(args.rig, config)
@@ -431,7 +432,7 @@ def read_finished_run(out: Path, identity: dict) -> dict | None:
         raise UserError(f"{path} is not a run summary ({err}): delete it, or give another --out") from None
     theirs = {key: summary.get(key) for key in identity}
     if isinstance(theirs.get("rig"), str):
-        theirs["rig"] = theirs["rig"].split(":", 1)[0]
+        theirs["rig"] = rig_identity(theirs["rig"])
     differ = [IDENTITY_NAMES.get(key, key) for key in identity if theirs[key] != identity[key]]
     if differ:
         verb = "differs" if len(differ) == 1 else "differ"
