@@ -205,7 +205,8 @@ class Emulator:
         self.stats.executed += 1
         try:
             msg = P.decode_message(frame)
-        except P.ProtocolError:
+        except P.ProtocolError:  # the trial, if any, is over after a FAULT (protocol section 4)
+            self._running = False
             return self._status(P.TrialStatus.FAULT, P.FaultCode.BAD_REQUEST).encode(frame.seq)
         if isinstance(msg, P.Hello):
             period_us = round(self.task.config.control_period * 1e6)
@@ -237,6 +238,7 @@ class Emulator:
                 self._last_steer = time.monotonic()
             return self._reading(self._call(self.rig.step, msg.steering_angle)).encode(frame.seq)
         # a robot-to-host type sent to the robot
+        self._running = False
         return self._status(P.TrialStatus.FAULT, P.FaultCode.BAD_REQUEST).encode(frame.seq)
 
     def _call(self, fn, arg) -> Observation | None:

@@ -124,6 +124,11 @@ class FrameDecoder:
         self.too_long = 0
         self.skipped_bytes = 0
 
+    def discard_partial(self) -> None:
+        """Forget the bytes of a frame not yet complete (counted as skipped)."""
+        self.skipped_bytes += len(self._buf)
+        self._buf.clear()
+
     def feed(self, data: bytes) -> list[Frame]:
         """Add received bytes; return the complete, CRC-valid frames in them."""
         self._buf += data

@@ -52,6 +52,10 @@ reading must be for the robot's judgement of it to count as another case's:
 a real robot's limit switch and angle sensors need not agree to the degree."""
 
 
+MAX_BAUD = 2**31 - 1
+"""The fastest baud rate a port is asked for (the termios call takes a C int)."""
+
+
 @dataclass
 class SerialOptions:
     """Host-side link settings (``docs/hardware-protocol.md`` section 5)."""
@@ -103,7 +107,8 @@ def parse_rig_name(name: str) -> tuple[str, SerialOptions]:
         try:
             value = float(values[-1]) if kind is float else int(values[-1])
         except ValueError:
-            raise UserError(f"serial option {key} must be a number, got {values[-1]!r}") from None
+            what = "a number" if kind is float else "a whole number"
+            raise UserError(f"serial option {key} must be {what}, got {values[-1]!r}") from None
         if kind is bool:
             if value not in (0, 1):
                 raise UserError(f"serial option {key} must be 0 or 1, got {values[-1]!r}")
@@ -113,8 +118,8 @@ def parse_rig_name(name: str) -> tuple[str, SerialOptions]:
         raise UserError("serial timeouts must be positive and finite")
     if options.retries < 0 or options.abort_limit < 1:
         raise UserError("serial retries must be >= 0 and abort_limit >= 1")
-    if options.baud < 1:
-        raise UserError(f"serial option baud must be positive, got {options.baud}")
+    if not 1 <= options.baud <= MAX_BAUD:
+        raise UserError(f"serial option baud must be in 1..{MAX_BAUD}, got {options.baud}")
     return port, options
 
 
@@ -192,8 +197,12 @@ class SerialRig(Rig):
     def _handshake(self) -> None:
         reply = self._request(P.Hello(P.VERSION), (P.HelloReply, P.Status), self.options.timeout)
         if reply is None:
+            if self.stats.protocol_errors:
+                raise UserError(f"the robot on {self.port_name} answers HELLO, but not with a HELLO_REPLY or STATUS "
+                                f"this host can read ({self._rejections()}): does it speak protocol version "
+                                f"{P.VERSION}?")
             raise UserError(f"no robot answers on {self.port_name} (no HELLO reply after "
-                            f"{self.options.retries + 1} tries of {self.options.timeout} s)")
+                            f"{self.options.retries + 1} tries of {self.options.timeout} s; {self._rejections()})")
         if isinstance(reply, P.Status):
             raise UserError(f"robot on {self.port_name} refused HELLO({P.VERSION}): "
                             f"{_name(P.TrialStatus, reply.status)} with fault {_name(P.FaultCode, reply.fault)}")
@@ -221,7 +230,15 @@ class SerialRig(Rig):
             return self._abort(f"robot reported step {reply.step} on {what}, expected {self._step}")
         if reply.status not in _STATUS_OUTCOME or not (math.isfinite(reply.hitch_angle) and math.isfinite(reply.goal_angle)):
             return self._abort(f"robot sent an unusable reading (status {reply.status}) on {what}")
+        if not (abs(reply.hitch_angle) <= math.pi and abs(reply.goal_angle) <= math.pi):
+            # a learner fed one would move its input maps by as much, for good
+            return self._abort(f"robot sent angles outside [-pi, pi] on {what} (hitch {reply.hitch_angle:.6g}, "
+                               f"goal {reply.goal_angle:.6g} rad)")
         outcome = _STATUS_OUTCOME[P.TrialStatus(reply.status)]
+        if outcome is Outcome.RUNNING and reply.step >= self.task.config.max_steps:
+            # the handshake agreed on the cap; a robot that runs past it would have the learner learn from it
+            return self._abort(f"robot reported RUNNING at step {reply.step} on {what}, the task's cap is "
+                               f"{self.task.config.max_steps} steps")
         self._check_bounds(reply, outcome)
         self._aborts_in_a_row = 0
         self._ended = outcome.ended
@@ -265,7 +282,8 @@ class SerialRig(Rig):
     def _rejections(self) -> str:
         d = self.stats.decoder
         return (f"{d.crc_errors} CRC errors, {d.too_long} over-long frames, "
-                f"{self.stats.stale_or_duplicate} stale/duplicate so far")
+                f"{self.stats.stale_or_duplicate} stale/duplicate, "
+                f"{self.stats.protocol_errors} of the wrong type or length so far")
 
     def _request(self, msg: P.Message, expect: tuple[type[P.Message], ...], timeout: float,
                  tries: int | None = None) -> P.Message | None:
@@ -275,6 +293,7 @@ class SerialRig(Rig):
         self._seq = (self._seq + 1) % P.SEQ_MODULUS
         frame = msg.encode(seq)
         self.stats.requests += 1
+        self._discard_unasked()
         for attempt in range((self.options.retries + 1) if tries is None else tries):
             if attempt:
                 self.stats.retransmissions += 1
@@ -284,6 +303,16 @@ class SerialRig(Rig):
                 self.stats.replies_accepted += 1
                 return reply
         return None
+
+    def _discard_unasked(self) -> None:
+        """Drop what has arrived before a new request is sent, whole frames
+        and the start of one: the robot never speaks unasked, so none of it
+        can be this request's reply, even with its SEQ (a robot that sent
+        it ahead would have the host take a trial's end it never drove)."""
+        self._pending.extend(self.stats.decoder.feed(self._read_waiting()))
+        self.stats.stale_or_duplicate += len(self._pending)
+        self._pending.clear()
+        self.stats.decoder.discard_partial()
 
     def _await(self, seq: int, expect: tuple[type[P.Message], ...], deadline: float) -> P.Message | None:
         # the port's read timeout (20 ms) bounds how late a deadline is noticed
@@ -316,6 +345,14 @@ class SerialRig(Rig):
         try:
             waiting = self._port.in_waiting
             return self._port.read(max(1, waiting))
+        except _LINK_ERRORS as err:
+            raise RigDisconnected(f"serial link to {self.port_name} lost: {_reason(err)}") from None
+
+    def _read_waiting(self) -> bytes:
+        """What the port holds now, without waiting for more."""
+        try:
+            waiting = self._port.in_waiting
+            return self._port.read(waiting) if waiting else b""
         except _LINK_ERRORS as err:
             raise RigDisconnected(f"serial link to {self.port_name} lost: {_reason(err)}") from None
 

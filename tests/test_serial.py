@@ -160,7 +160,7 @@ def test_missing_busy_and_wrong_version_devices():
     assert parse_rig_name("serial:/dev/ttyUSB0?self_position=1")[1].self_position is True
     with pytest.raises(UserError, match="serial option self_position must be 0 or 1, got '2'"):
         parse_rig_name("serial:/dev/ttyUSB0?self_position=2")
-    with pytest.raises(UserError, match="serial option baud must be positive, got 0"):
+    with pytest.raises(UserError, match=r"serial option baud must be in 1\.\.2147483647, got 0"):
         parse_rig_name("serial:/dev/ttyUSB0?baud=0")
 
 
@@ -457,3 +457,122 @@ def test_a_robot_whose_readings_lag_its_judgement_is_not_taken_for_another_case(
             serial_rig(em.device, timeout=2.0) as rig:
         results, _, _ = run_trials(rig, 15)
     assert len(results) == 15 and any(r.outcome is Outcome.FAILURE and r.steps > 0 for r in results)
+
+
+def _scripted_robot(max_steps, reading_for):
+    """A robot on a pty that answers HELLO for a task of ``max_steps`` steps
+    and each RESET (step 0) and STEER (step n) with the bytes
+    ``reading_for(seq, step)``; returns (device, stop)."""
+    state = {"step": 0}
+
+    def reply_for(frame):
+        if frame.type == P.MessageType.HELLO:
+            return P.HelloReply(P.VERSION, 50000, max_steps).encode(frame.seq)
+        if frame.type == P.MessageType.STOP:
+            return P.Status(P.TrialStatus.IDLE, P.FaultCode.NONE, state["step"]).encode(frame.seq)
+        state["step"] = 0 if frame.type == P.MessageType.RESET else state["step"] + 1
+        return reading_for(frame.seq, state["step"])
+
+    return _hand_built_robot(reply_for)
+
+
+def _reading(seq, step, hitch=0.1, goal=0.2, status=P.TrialStatus.RUNNING):
+    return P.Reading(step, 0, hitch, goal, status).encode(seq)
+
+
+def _one_trial(device, max_steps=20):
+    """One trial of a learner through SerialRig: (result, learner, learner before)."""
+    from icarl.task import Task, TaskConfig
+
+    config = Config.defaults(SYSTEM)
+    config.task = TaskConfig(max_steps=max_steps)
+    task, learner, rng = setup(SYSTEM, SIZE, CASE, config, SEED)
+    before = [a.copy() for a in learner.arrays()]
+    with SerialRig(Task.for_case(CASE, config.task), device, SerialOptions(timeout=0.2, retries=1)) as rig:
+        return run_trial(rig, learner, task, task.sample_initial(rng)), learner, before
+
+
+def test_a_reading_outside_the_angles_range_aborts_and_leaves_the_learner_alone():
+    # A finite 1e300 rad passed the finiteness check, and the learner's input maps moved by 7e297.
+    device, stop = _scripted_robot(20, lambda seq, step: _reading(seq, step, hitch=1e300 if step == 3 else 0.1))
+    try:
+        result, learner, before = _one_trial(device)
+    finally:
+        stop()
+    assert result.outcome is Outcome.ABORTED and result.steps == 3
+    assert "angles outside [-pi, pi] on steer (hitch 1e+300" in result.message
+    assert all(np.array_equal(a, b) for a, b in zip(before[:4], learner.arrays()[:4]))  # the weights
+
+
+def test_a_robot_that_runs_past_the_step_cap_is_stopped_there():
+    device, stop = _scripted_robot(20, _reading)  # RUNNING, whatever the step
+    try:
+        result, learner, before = _one_trial(device, max_steps=20)
+    finally:
+        stop()
+    assert result.outcome is Outcome.ABORTED and result.steps == 20
+    assert "RUNNING at step 20 on steer, the task's cap is 20 steps" in result.message
+    assert learner.trial == 0
+
+
+def test_a_frame_sent_before_its_request_is_not_taken_for_the_reply():
+    # The robot sends, with each reply, a SUCCESS frame under the next request's SEQ.
+    def reading_for(seq, step):
+        status = P.TrialStatus.SUCCESS if step == 5 else P.TrialStatus.RUNNING
+        return _reading(seq, step, status=status) + _reading(seq + 1, step + 1, status=P.TrialStatus.SUCCESS)
+
+    device, stop = _scripted_robot(20, reading_for)
+    try:
+        result, _, _ = _one_trial(device)
+    finally:
+        stop()
+    assert (result.outcome, result.steps) == (Outcome.SUCCESS, 5)  # not a success at step 1 it never drove
+
+
+def test_a_hello_reply_the_host_cannot_read_is_named_not_taken_for_silence():
+    too_long = lambda f: P.encode_frame(f.seq, P.MessageType.HELLO_REPLY, struct.pack("<BIHB", 1, 50000, 1000, 0))
+    device, stop = _hand_built_robot(too_long)
+    try:
+        with pytest.raises(UserError, match=re.escape("answers HELLO, but not with a HELLO_REPLY or STATUS this host "
+                                                      "can read (0 CRC errors, 0 over-long frames, 0 stale/duplicate, "
+                                                      "2 of the wrong type or length so far)")):
+            serial_rig(device, timeout=0.2, retries=1)
+    finally:
+        stop()
+
+
+@pytest.mark.parametrize("query,message", [
+    ("baud=3000000000", "serial option baud must be in 1..2147483647, got 3000000000"),  # pyserial's OverflowError
+    ("retries=1.5", "serial option retries must be a whole number, got '1.5'"),
+    ("timeout=fast", "serial option timeout must be a number, got 'fast'"),
+])
+def test_serial_option_values_out_of_reach_are_named(query, message):
+    with pytest.raises(UserError, match=re.escape(message)):
+        parse_rig_name(f"serial:/dev/ttyUSB0?{query}")
+
+
+def test_the_emulator_ends_the_trial_after_a_fault():
+    def frame(data):
+        (only,) = P.FrameDecoder().feed(data)
+        return only
+
+    rig, task = build("kinematic", CASE, None)
+    robot = Emulator(rig, task)
+    ask = lambda data: P.decode_message(frame(robot.handle(frame(data))))
+    ask(P.Hello(P.VERSION).encode(0))
+    reading = ask(P.Reset(P.ResetMode.PLACE, 0.1, 0.2).encode(1))
+    assert isinstance(reading, P.Reading) and reading.status == P.TrialStatus.RUNNING
+    bad_steer = P.encode_frame(2, P.MessageType.STEER, b"\x00" * 4)  # a payload of the wrong length
+    assert ask(bad_steer) == P.Status(P.TrialStatus.FAULT, P.FaultCode.BAD_REQUEST, 0)
+    assert ask(P.Steer(0.5).encode(3)) == P.Status(P.TrialStatus.FAULT, P.FaultCode.NO_TRIAL, 0)
+
+
+def test_a_self_positioning_robot_is_another_experiment_its_port_and_timings_are_not():
+    from icarl.train import run_identity
+
+    config = Config.defaults(SYSTEM)
+    placed = run_identity(TrainArgs(rig="serial:/dev/ttyUSB0"), config)
+    assert run_identity(TrainArgs(rig="serial:/dev/ttyACM1?timeout=1&baud=9600"), config) == placed
+    assert run_identity(TrainArgs(rig="serial:/dev/ttyUSB0?self_position=0"), config) == placed
+    itself = run_identity(TrainArgs(rig="serial:/dev/ttyUSB0?self_position=1"), config)
+    assert itself != placed and itself["rig"] == "serial, self-positioned"
