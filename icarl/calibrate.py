@@ -23,7 +23,11 @@ parameter set per system for all sizes**:
 Every evaluation is a resumable sweep under ``DIR/sweeps/``, so a killed
 calibration picks up where it stopped. ``DIR`` gets ``candidates.csv`` (every
 candidate's parameters, per-size rates and score), ``best-SYSTEM.toml`` (the
-chosen set as a config file) and ``calibration.md``.
+chosen set as a config file), ``calibration.md`` and ``calibrate.json`` (the
+settings and the systems calibrated there). A later calibration into
+``DIR`` with the same settings adds its systems to those (the tables then
+hold them all, each earlier one read back from its sweeps); one with other
+settings is refused.
 """
 
 from __future__ import annotations
@@ -36,9 +40,10 @@ from typing import Any
 
 import numpy as np
 
+from icarl import NUMERICS
 from icarl.config import SYSTEMS, Config, apply_overrides, validate
 from icarl.errors import UserError
-from icarl.io import atomic_path, output_dir, path_arg
+from icarl.io import atomic_path, output_dir, path_arg, read_json_object, write_json
 from icarl.report import PAPER_CASE1
 from icarl.reproduce import parse_sizes, parse_systems
 from icarl.run import check_seed
@@ -46,6 +51,8 @@ from icarl.sweep import Cell, Settings, SweepStore, default_workers, sweep
 
 CASE = 1
 """Calibration uses case 1 alone; case 2 is the held-out check."""
+RECORD = "calibrate.json"
+"""The file in ``--out`` naming the settings and the systems calibrated there."""
 
 # Each entry: dotted config key -> the values drawn from (uniformly).
 COMMON: dict[str, list[Any]] = {
@@ -200,9 +207,10 @@ def calibrate(args: CalibrateArgs) -> dict[str, Evaluation]:
     if bad:
         raise UserError(f"the paper's table has sizes 2..10 only, not {bad[0]}")
     output_dir(args.out)
+    systems = _record(args)
     everything: list[Evaluation] = []
     chosen: dict[str, Evaluation] = {}
-    for system in args.systems:
+    for system in systems:
         rng = np.random.default_rng(np.random.SeedSequence([args.seed, SYSTEMS.index(system)]))
         candidates = [start_params(system)] + [draw(system, rng) for _ in range(args.candidates - 1)]
         search = [evaluate(args, system, k, "search", p, args.runs, args.seed) for k, p in enumerate(candidates)]
@@ -215,6 +223,40 @@ def calibrate(args: CalibrateArgs) -> dict[str, Evaluation]:
         _write_best(args.out / f"best-{system}.toml", system, chosen[system])
         _write_table(args, everything, chosen)
     return chosen
+
+
+def _settings(args: CalibrateArgs) -> dict[str, Any]:
+    """What makes a calibration's figures (not where or how fast it runs)."""
+    return {"seed": args.seed, "sizes": list(args.sizes), "candidates": args.candidates, "runs": args.runs,
+            "confirm": args.confirm, "confirm_runs": args.confirm_runs, "trials": args.trials, "numerics": NUMERICS}
+
+
+def _record(args: CalibrateArgs) -> list[str]:
+    """The systems to calibrate in ``args.out``: those asked for, and those
+    an earlier calibration of the same settings did there (its record,
+    :data:`RECORD`), in the order of ``SYSTEMS``; the record is updated. An
+    earlier calibration of other settings is a :class:`UserError`: the
+    tables would mix them."""
+    path = args.out / RECORD
+    earlier: list[str] = []
+    if path.exists():
+        try:
+            data = read_json_object(path)
+        except ValueError as err:
+            raise UserError(f"{path} is not a calibration record ({err}): delete it, or give another --out") from None
+        mine = _settings(args)
+        theirs = data.get("settings") if isinstance(data.get("settings"), dict) else {}
+        differ = [key for key in mine if theirs.get(key) != mine[key]]
+        if differ:
+            raise UserError(f"{args.out} holds a calibration of other settings ({', '.join(differ)} "
+                            f"{'differs' if len(differ) == 1 else 'differ'}): give another --out")
+        earlier = data.get("systems")
+        if not (isinstance(earlier, list) and all(system in SYSTEMS for system in earlier)):
+            raise UserError(f"{path} is not a calibration record (its systems are {earlier!r}): "
+                            "delete it, or give another --out")
+    systems = [system for system in SYSTEMS if system in earlier or system in args.systems]
+    write_json(path, {"settings": _settings(args), "systems": systems})
+    return systems
 
 
 def _write_best(path: Path, system: str, chosen: Evaluation) -> None:

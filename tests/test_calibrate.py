@@ -121,3 +121,26 @@ def test_the_search_ranks_by_the_claims_before_the_score_and_confirms_on_fresh_r
     assert calls == [("search", 0, 4, 5), ("search", 1, 4, 5), ("search", 2, 4, 5),
                      ("confirm", 2, 7, 6), ("confirm", 0, 7, 6)]
     assert chosen.index == 2 and chosen.stage == "confirm"
+
+
+def test_a_second_calibration_into_the_same_out_adds_its_systems_to_the_tables(tmp_path, capsys):
+    tiny = dict(sizes=[2, 4], candidates=2, runs=2, confirm=1, confirm_runs=2, trials=20, workers=1, out=tmp_path,
+                progress=False)
+    calibrate(CalibrateArgs(systems=["direct"], **tiny))
+    alone = (tmp_path / "best-direct.toml").read_text()
+    chosen = calibrate(CalibrateArgs(systems=["baseline"], **tiny))
+    assert list(chosen) == ["baseline", "direct"]
+    rows = list(csv.DictReader((tmp_path / "candidates.csv").open()))
+    assert [(r["system"], r["stage"]) for r in rows] == [("baseline", "search")] * 2 + [("baseline", "confirm")] + \
+        [("direct", "search")] * 2 + [("direct", "confirm")]
+    text = (tmp_path / "calibration.md").read_text()
+    assert "## baseline: candidate" in text and "## direct: candidate" in text
+    assert (tmp_path / "best-direct.toml").read_text() == alone  # read back from its sweeps: the same choice
+    from icarl.cli import main
+
+    assert main(["calibrate", "--systems", "indexed", "--sizes", "2,4", "--candidates", "2", "--runs", "3",
+                 "--confirm", "1", "--confirm-runs", "2", "--trials", "20", "--workers", "1", "--out", str(tmp_path),
+                 "--no-progress"]) == 2
+    assert capsys.readouterr().err == (f"icarl calibrate: error: {tmp_path} holds a calibration of other settings "
+                                       "(runs differs): give another --out\n")
+    assert not list(tmp_path.glob("sweeps/*indexed*"))
