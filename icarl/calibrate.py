@@ -58,7 +58,8 @@ RECORD = "calibrate.json"
 COMMON: dict[str, list[Any]] = {
     "learner.eligibility_decay": [0.9, 0.95, 0.97, 0.98, 0.99, 0.995],
     "learner.sigma.start": [0.003, 0.01, 0.03, 0.1, 0.3],
-    "learner.sigma.end_fraction": [0.01, 0.1, 0.3, 1.0],
+    # The spec: sigma shrinks over trials (so no fraction of 1, a constant sigma).
+    "learner.sigma.end_fraction": [0.01, 0.1, 0.3, 0.5],
     "learner.sigma.tau": [30.0, 100.0, 300.0, 1000.0],
     "learner.initial_output_weight": [0.01, 0.1, 1.0],
 }
