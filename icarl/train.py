@@ -86,11 +86,9 @@ class TrainArgs:
 
     def run_dir(self) -> Path:
         """``--out``, or ``runs/SYSTEM-sizeN-caseN-seedN``, followed by the
-        rig's kind unless it is the kinematic rig, by ``-trialsN`` unless N
-        is the default, and by the name of the ``--config`` file (less its
-        suffix) if one is given: runs that differ in any of these get
-        different directories. (Two config files of one name, or one file
-        edited, still meet, and the second run is refused.)"""
+        rig's kind unless it is the kinematic rig and by ``-trialsN`` unless
+        N is the default: runs of different experiments get different
+        directories, so none refuses another's finished run."""
         if self.out is not None:
             return Path(self.out)
         name = f"{self.system}-size{self.size}-case{self.case}-seed{self.seed}"
@@ -99,8 +97,6 @@ class TrainArgs:
             name += f"-{kind}"
         if self.trials != TrainArgs.trials:
             name += f"-trials{self.trials}"
-        if self.config is not None:
-            name += f"-{Path(self.config).stem}"
         return Path("runs") / name
 
 

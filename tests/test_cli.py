@@ -116,12 +116,8 @@ def test_default_run_directories_keep_experiments_apart(tmp_path):
     assert TrainArgs(trials=5, system="baseline").run_dir().name == "baseline-size8-case1-seed0-trials5"
     assert icarl("train", "--system", "baseline", "--trials", "5", "--no-progress", cwd=tmp_path).returncode == 0
     assert icarl("train", "--system", "baseline", "--trials", "6", "--no-progress", cwd=tmp_path).returncode == 0
-    (tmp_path / "slow.toml").write_text("[learner]\neligibility_decay = 0.97\n")
-    assert icarl("train", "--system", "baseline", "--trials", "5", "--config", "slow.toml", "--no-progress",
-                 cwd=tmp_path).returncode == 0
     assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == [
-        "baseline-size8-case1-seed0-trials5", "baseline-size8-case1-seed0-trials5-slow",
-        "baseline-size8-case1-seed0-trials6"]
+        "baseline-size8-case1-seed0-trials5", "baseline-size8-case1-seed0-trials6"]
 
 
 def test_a_finished_run_is_not_overwritten_by_another(tmp_path):
