@@ -25,6 +25,7 @@ import numpy as np
 
 from icarl.io import is_count, read_json_object, write_json
 from icarl.learner import Learner
+from icarl.rigs import rig_difference
 from icarl.robot import Outcome
 
 PROGRESS = "checkpoint.json"
@@ -91,7 +92,8 @@ def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | 
         if data["identity"] != identity:
             theirs = data["identity"] if isinstance(data["identity"], dict) else {}
             diff = sorted(k for k in set(identity) | set(theirs) if identity.get(k) != theirs.get(k))
-            raise ValueError(f"{path} belongs to another run (differs in {', '.join(diff)}); "
+            raise ValueError(f"{path} belongs to another run (differs in {', '.join(diff)}"
+                             f"{rig_difference(theirs.get('rig'), identity.get('rig'))}); "
                              "rerun with the same options, or choose another --out")
         problem = _progress_problem(data, identity)
         if problem:

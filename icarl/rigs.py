@@ -38,10 +38,23 @@ def rig_identity(name: str) -> str:
 
         try:
             if parse_rig_name(name)[1].self_position:
-                return "serial, self-positioned"
+                return SELF_POSITIONED
         except UserError:  # a name this command did not give (a damaged file's): as it reads
             return name
     return kind
+
+
+SELF_POSITIONED = "serial, self-positioned"
+""":func:`rig_identity` of a serial robot that positions itself."""
+
+
+def rig_difference(theirs: object, mine: object) -> str:
+    """Why two :func:`rig_identity` values differ, where the names alone do
+    not say: '' or a clause to add to a refusal."""
+    if {theirs, mine} == {"serial", SELF_POSITIONED}:
+        return ("; one robot positions itself (self_position=1) and the other does not: a run recorded "
+                "before icarl told them apart reads as not")
+    return ""
 
 
 def make_rig(name: str, task: Task, config: Config) -> Rig:

@@ -51,7 +51,7 @@ from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success
 from icarl.outline import BodyGeometry
 from icarl.plots import learning_curve
 from icarl.recording import Recorder, Resume, check_record_every, check_record_path, recording_id_for
-from icarl.rigs import check_rig, make_rig, rig_identity
+from icarl.rigs import check_rig, make_rig, rig_difference, rig_identity
 from icarl.robot import InitialConditions, Outcome, RigDisconnected
 from icarl.run import check_run, setup
 from icarl.task import Task
@@ -87,8 +87,10 @@ class TrainArgs:
     def run_dir(self) -> Path:
         """``--out``, or ``runs/SYSTEM-sizeN-caseN-seedN``, followed by the
         rig's kind unless it is the kinematic rig and by ``-trialsN`` unless
-        N is the default: runs of different experiments get different
-        directories, so none refuses another's finished run."""
+        N is the default: runs that differ in these get different
+        directories. Runs that differ only in their config (or a serial
+        robot's ``self_position``) meet in one, and the second is refused
+        with a message naming what differs: give it ``--out``."""
         if self.out is not None:
             return Path(self.out)
         name = f"{self.system}-size{self.size}-case{self.case}-seed{self.seed}"
@@ -432,7 +434,8 @@ def read_finished_run(out: Path, identity: dict) -> dict | None:
     differ = [IDENTITY_NAMES.get(key, key) for key in identity if theirs[key] != identity[key]]
     if differ:
         verb = "differs" if len(differ) == 1 else "differ"
-        raise UserError(f"{out} holds a finished run of another experiment ({', '.join(differ)} {verb}): "
+        raise UserError(f"{out} holds a finished run of another experiment ({', '.join(differ)} {verb}"
+                        f"{rig_difference(theirs.get('rig'), identity.get('rig'))}): "
                         f"give another --out, or delete {path}")
     return summary
 

@@ -576,3 +576,18 @@ def test_a_self_positioning_robot_is_another_experiment_its_port_and_timings_are
     assert run_identity(TrainArgs(rig="serial:/dev/ttyUSB0?self_position=0"), config) == placed
     itself = run_identity(TrainArgs(rig="serial:/dev/ttyUSB0?self_position=1"), config)
     assert itself != placed and itself["rig"] == "serial, self-positioned"
+
+
+def test_a_checkpoint_of_the_other_positioning_is_refused_naming_it(tmp_path):
+    from icarl import checkpoint
+    from icarl.train import run_identity
+
+    config = Config.defaults(SYSTEM)
+    placed = run_identity(TrainArgs(rig="serial:/dev/ttyUSB0"), config)
+    itself = run_identity(TrainArgs(rig="serial:/dev/ttyUSB0?self_position=1"), config)
+    _, learner, rng = setup(SYSTEM, SIZE, CASE, config, SEED)
+    checkpoint.save(tmp_path, placed, learner, checkpoint.Progress(rng_state=rng.bit_generator.state))
+    with pytest.raises(ValueError, match=re.escape("(differs in rig; one robot positions itself (self_position=1) "
+                                                   "and the other does not")):
+        checkpoint.load(tmp_path, itself)
+    assert checkpoint.load(tmp_path, placed) is not None
