@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 # Any sim import picks EGL before mujoco is imported.
 SCRIPT = """
@@ -83,13 +84,14 @@ def test_camera_aimed_at_the_episode_frames_the_goal_where_the_drawing_does():
     assert abs(row - expected_row) < 4 and abs(col - expected_col) < 4
 
 
-def test_a_rendering_backend_mujoco_cannot_use_is_a_one_line_error(tmp_path):
+@pytest.mark.parametrize("backend", ["no-such-backend", "EGL"])  # MuJoCo takes EGL, dm_control does not
+def test_a_rendering_backend_mujoco_cannot_use_is_a_one_line_error(tmp_path, backend):
     # MuJoCo starts the backend as it is imported, so this needs a fresh process.
-    env = dict(os.environ, MUJOCO_GL="no-such-backend")
+    env = dict(os.environ, MUJOCO_GL=backend)
     done = subprocess.run([sys.executable, "-m", "icarl.cli", "train", "--rig", "mujoco", "--trials", "1",
                            "--out", str(tmp_path / "run"), "--no-progress"],
                           env=env, cwd=tmp_path, capture_output=True, text=True)
     assert done.returncode == 2, done.stderr
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr, done.stderr
-    assert "MUJOCO_GL='no-such-backend'" in done.stderr
+    assert f"MUJOCO_GL={backend!r}" in done.stderr and "unset MUJOCO_GL" in done.stderr
     assert not (tmp_path / "run").exists()
