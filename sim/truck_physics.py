@@ -59,8 +59,12 @@ REQUIRED = {
 
 MAX_SINK = 0.05
 """The most a wheel may sink into the floor as the rig settles, a fraction
-of its radius (the packaged model sinks 0.25 % at the default timestep,
-1 % at 0.01 s and 11 % at 0.025 s)."""
+of its radius (settling the default 0.1 s, the packaged model sinks 0.25 %
+at the default timestep, 1 % at 0.01 s and 11 % at 0.025 s)."""
+
+PROBE_SETTLE_TIME = 0.1
+"""How long the rig settles for :meth:`TruckPhysics.settle_problems` when
+``mujoco.settle_time`` is 0 (its default)."""
 
 WHEELS = ("rear_left_wheel", "rear_right_wheel", "front_left_wheel", "front_right_wheel",
           "trailer_left_wheel", "trailer_right_wheel")
@@ -173,13 +177,19 @@ class TruckPhysics(dm_mujoco.Physics):
             raise ConfigError(f"the control period ({control_period} s) must be a whole number of mujoco.timestep "
                               f"({config.timestep} s)") from None
         physics = cls.load(config.model, config.timestep, config.slew_rate_deg_s)
+        # With no settle at reset the rig is still tried on its wheels, for
+        # the check; then it drives on the geometric radius, as configured.
+        settle = config.settle_time or PROBE_SETTLE_TIME
         try:
-            physics.place(InitialConditions(0.0, 0.0), start_distance, config.settle_time)
+            physics.place(InitialConditions(0.0, 0.0), start_distance, settle)
         except control.PhysicsError as err:
             physics.free()
             raise ConfigError(f"the model diverges as it settles on its wheels at mujoco.timestep "
                               f"{config.timestep} s ({err})") from None
-        errors = physics.settle_problems() + physics.task_problems(speed, steering_angle)
+        errors = physics.settle_problems(settle)
+        if not config.settle_time:
+            physics._rolling_radius_m = physics._wheel_radius_m
+        errors += physics.task_problems(speed, steering_angle)
         if errors:
             physics.free()
             raise ConfigError(errors[0])
@@ -263,17 +273,19 @@ class TruckPhysics(dm_mujoco.Physics):
             return math.inf
         return float(np.abs(m.actuator_ctrlrange[self._drive_act]).min()) / self.drive_command(1.0)
 
-    def settle_problems(self) -> list[str]:
+    def settle_problems(self, settle_time: float) -> list[str]:
         """What is wrong with how the rig rested on its wheels at the last
-        :meth:`place`: wheels that sank more than :data:`MAX_SINK` of their
-        radius into the floor (a timestep too long for the contacts, or
-        contacts too soft) would have the drive run on a radius far from the
-        wheel's, and the rig far from the kinematic model."""
+        :meth:`place`, which settled for ``settle_time`` s: wheels that sank
+        more than :data:`MAX_SINK` of their radius into the floor (a timestep
+        too long for the contacts, contacts too soft, or a settle too short
+        for the wheels to stop bouncing) would have the drive run on a
+        radius far from the wheel's, and the rig far from the kinematic
+        model."""
         sink = 1.0 - self._rolling_radius_m / self._wheel_radius_m
         if abs(sink) > MAX_SINK:
-            return [f"the wheels sink {100 * sink:.1f} % of their radius into the floor as the rig settles "
-                    f"(at most {100 * MAX_SINK:g} %): a shorter mujoco.timestep than {self.timestep():g} s, or "
-                    "stiffer contacts in the model"]
+            return [f"the wheels sink {100 * sink:.1f} % of their radius into the floor after settling for "
+                    f"{settle_time:g} s (at most {100 * MAX_SINK:g} %): a shorter mujoco.timestep than "
+                    f"{self.timestep():g} s, a longer mujoco.settle_time, or stiffer contacts in the model"]
         return []
 
     def task_problems(self, speed: float, steering_angle: float) -> list[str]:

@@ -150,9 +150,17 @@ def test_a_model_that_diverges_or_sinks_as_it_settles_is_refused(tmp_path, capsy
     config.write_text("[task]\ncontrol_period = 0.05\n[mujoco]\ntimestep = 0.05\n")
     assert main(["train", "--rig", "mujoco", "--trials", "1", "--no-progress", "--config", str(config),
                  "--out", str(tmp_path / "run")]) == 2
-    assert capsys.readouterr().err == (
-        "icarl train: error: the wheels sink 72.5 % of their radius into the floor as the rig settles (at most 5 %): "
-        "a shorter mujoco.timestep than 0.05 s, or stiffer contacts in the model\n")
+    sunk = ("the wheels sink 72.5 % of their radius into the floor after settling for 0.1 s (at most 5 %): a "
+            "shorter mujoco.timestep than 0.05 s, a longer mujoco.settle_time, or stiffer contacts in the model")
+    assert capsys.readouterr().err == f"icarl train: error: {sunk}\n"
+    # with no settle at reset the rig is still tried on its wheels
+    config.write_text("[task]\ncontrol_period = 0.05\n[mujoco]\ntimestep = 0.05\nsettle_time = 0.0\n")
+    assert main(["train", "--rig", "mujoco", "--trials", "1", "--no-progress", "--config", str(config),
+                 "--out", str(tmp_path / "run")]) == 2
+    assert capsys.readouterr().err == f"icarl train: error: {sunk}\n"
+    unsettled = MujocoRig(Task.for_case(1), MujocoConfig(settle_time=0.0, noise=NoiseConfig(enabled=False)))
+    assert unsettled.physics.drive_command(-5.0) == -5.0 * 0.0254 / unsettled.physics._wheel_radius_m  # geometric
+    unsettled.close()
     text = MODEL.read_text()
     for old, new in (('integrator="implicitfast"', 'integrator="Euler"'), ('kp="2" actrange', 'kp="1e5" actrange'),
                      ('forcerange="-0.3 0.3"', "")):
