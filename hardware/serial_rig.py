@@ -25,6 +25,7 @@ import time
 import urllib.parse
 from dataclasses import dataclass, field, fields
 
+import numpy as np
 import serial
 
 try:  # termios.error (tcdrain on a hung-up tty) is not an OSError
@@ -52,6 +53,9 @@ reading must be for the robot's judgement of it to count as another case's:
 a real robot's limit switch and angle sensors need not agree to the degree."""
 
 
+MAX_ANGLE = float(np.float32(math.pi))
+"""The largest angle a reading may hold: pi as single precision rounds it,
+up (firmware may compute in float; an AVR board's double is a float)."""
 MAX_BAUD = 2**31 - 1
 """The fastest baud rate a port is asked for (the termios call takes a C int)."""
 
@@ -230,10 +234,10 @@ class SerialRig(Rig):
             return self._abort(f"robot reported step {reply.step} on {what}, expected {self._step}")
         if reply.status not in _STATUS_OUTCOME or not (math.isfinite(reply.hitch_angle) and math.isfinite(reply.goal_angle)):
             return self._abort(f"robot sent an unusable reading (status {reply.status}) on {what}")
-        if not (abs(reply.hitch_angle) <= math.pi and abs(reply.goal_angle) <= math.pi):
+        if not (abs(reply.hitch_angle) <= MAX_ANGLE and abs(reply.goal_angle) <= MAX_ANGLE):
             # a learner fed one would move its input maps by as much, for good
-            return self._abort(f"robot sent angles outside [-pi, pi] on {what} (hitch {reply.hitch_angle:.6g}, "
-                               f"goal {reply.goal_angle:.6g} rad)")
+            return self._abort(f"robot sent angles outside [-pi, pi] on {what} (hitch {reply.hitch_angle!r}, "
+                               f"goal {reply.goal_angle!r} rad)")
         outcome = _STATUS_OUTCOME[P.TrialStatus(reply.status)]
         if outcome is Outcome.RUNNING and reply.step >= self.task.config.max_steps:
             # the handshake agreed on the cap; a robot that runs past it would have the learner learn from it

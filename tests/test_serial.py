@@ -502,6 +502,17 @@ def test_a_reading_outside_the_angles_range_aborts_and_leaves_the_learner_alone(
     assert result.outcome is Outcome.ABORTED and result.steps == 3
     assert "angles outside [-pi, pi] on steer (hitch 1e+300" in result.message
     assert all(np.array_equal(a, b) for a, b in zip(before[:4], learner.arrays()[:4]))  # the weights
+    # pi as float firmware computes it (3.1415927410) is not past pi
+    float_pi = float(np.float32(np.pi))
+    assert float_pi > np.pi
+    device, stop = _scripted_robot(20, lambda seq, step: _reading(
+        seq, step, goal=float_pi if step == 3 else 0.2,
+        status=P.TrialStatus.FAILURE if step == 4 else P.TrialStatus.RUNNING))
+    try:
+        result, _, _ = _one_trial(device)
+    finally:
+        stop()
+    assert (result.outcome, result.steps) == (Outcome.FAILURE, 4)
 
 
 def test_a_robot_that_runs_past_the_step_cap_is_stopped_there():
