@@ -115,6 +115,8 @@ def trace(rig: Rig, initial: InitialConditions, steering: np.ndarray) -> np.ndar
     physics), until the sequence ends or the trial does."""
     rows = []
     obs = rig.reset(initial)
+    if obs.outcome is Outcome.ABORTED:  # the MuJoCo rig's settle diverged
+        raise UserError(f"fidelity run aborted: {obs.message}")
     physics = getattr(rig, "physics", None)
     for k in range(len(steering) + 1):
         pose = rig.pose()

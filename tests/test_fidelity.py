@@ -143,3 +143,19 @@ def test_unwritable_record_path(tmp_path):
     blocker.write_text("")
     r = main(["fidelity", "--out", str(tmp_path / "o"), "--record", str(blocker / "x.rrd"), "--trials", "1"])
     assert r == 2
+
+
+def test_a_reset_that_diverges_stops_the_comparison_by_name():
+    import numpy as np
+
+    from icarl.errors import UserError
+    from icarl.fidelity import trace
+    from icarl.robot import InitialConditions
+    from icarl.task import Task
+    from sim.mujoco_config import MujocoConfig, NoiseConfig
+    from sim.mujoco_rig import MujocoRig
+
+    with MujocoRig(Task.for_case(1), MujocoConfig(noise=NoiseConfig(enabled=False))) as rig:
+        rig.physics.model.opt.gravity[2] = -1e30  # the settle at reset blows up
+        with pytest.raises(UserError, match="fidelity run aborted: MuJoCo physics diverged while the rig settled"):
+            trace(rig, InitialConditions(0.0, 0.0), np.zeros(5))
