@@ -168,6 +168,30 @@ def output_dir(path: str | Path) -> Path:
         raise UserError(f"cannot write to output directory {path}: {err.strerror or err}") from None
 
 
+@contextlib.contextmanager
+def locked_output_dir(path: str | Path) -> Iterator[Path]:
+    """:func:`output_dir`, then :func:`directory_lock` on it while the block
+    runs. If the block fails having written nothing there, the directories
+    this call created go again: a run refused before it began (a serial
+    port that does not open, a Ctrl-C during the first compile) leaves no
+    empty directory behind."""
+    path = Path(path)
+    created = [p for p in (path, *path.parents) if not p.exists()]  # innermost first
+    output_dir(path)
+    with directory_lock(path):
+        try:
+            yield path
+        except BaseException:
+            if created and set(os.listdir(path)) <= {LOCK_NAME}:
+                (path / LOCK_NAME).unlink(missing_ok=True)  # still held: no one else can be using it
+                for directory in created:
+                    try:
+                        directory.rmdir()
+                    except OSError:  # another's files are in it now
+                        break
+            raise
+
+
 def ensure_writable_dir(path: str | Path) -> Path:
     """Create ``path`` if needed and prove a file can be written in it;
     raises ``OSError`` naming the problem."""

@@ -45,7 +45,7 @@ from tqdm import tqdm
 from icarl import NUMERICS, __version__, checkpoint
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
-from icarl.io import directory_lock, output_dir, path_arg, read_json_object, write_json
+from icarl.io import locked_output_dir, path_arg, read_json_object, write_json
 from icarl.learner import Learner
 from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success_rate
 from icarl.outline import BodyGeometry
@@ -166,8 +166,7 @@ def train(args: TrainArgs) -> dict:
         check_record_path(args.record, recording_id_for("train", identity), earlier_id=earlier)
     out = args.run_dir()
     read_finished_run(out, identity)  # the same run again is recomputed, identically
-    output_dir(out)
-    with directory_lock(out):  # a second run would resume off this one's checkpoints and write over it
+    with locked_output_dir(out):  # a second run would resume off this one's checkpoints and write over it
         return _train(args, config, identity, out)
 
 

@@ -602,3 +602,17 @@ def test_a_checkpoint_of_the_other_positioning_is_refused_naming_it(tmp_path):
                                                    "and the other does not")):
         checkpoint.load(tmp_path, itself)
     assert checkpoint.load(tmp_path, placed) is not None
+
+
+def test_a_port_that_does_not_open_leaves_no_directory_behind(tmp_path, capsys):
+    out = tmp_path / "runs" / "run"
+    assert main(["train", "--rig", "serial:/dev/no-such-tty", "--trials", "2", "--out", str(out), "--no-progress"]) == 2
+    assert "cannot open serial device /dev/no-such-tty" in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()  # made for the run, and empty
+    out.mkdir(parents=True)  # a directory of the user's own stays
+    assert main(["train", "--rig", "serial:/dev/no-such-tty", "--trials", "2", "--out", str(out), "--no-progress"]) == 2
+    assert out.is_dir()
+    analog = tmp_path / "analog"
+    assert main(["robot-analog", "--rig", "serial:/dev/no-such-tty", "--runs", "2", "--trials", "10", "--block", "5",
+                 "--out", str(analog), "--no-progress"]) == 2
+    assert list(analog.iterdir()) == []
