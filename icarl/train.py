@@ -460,8 +460,27 @@ def rig_model_digest(rig: str, config: Config) -> str | None:
     return model_digest(config.mujoco.model)
 
 
+@contextlib.contextmanager
+def _stops_as_ctrl_c() -> Iterator[None]:
+    """SIGTERM and SIGHUP (a batch scheduler's stop, ``timeout``, a closed
+    terminal) stop the run as Ctrl-C does, so that it saves a checkpoint of
+    every finished trial first; by default they end the process at once, and
+    the trials since the last checkpoint are run again on resume."""
+    def as_ctrl_c(number: int, frame: object) -> None:
+        signal.raise_signal(signal.SIGINT)  # to whichever Ctrl-C handler is in force (see _ctrl_c_deferred)
+
+    stops = [s for s in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)) if s is not None]
+    previous = {s: signal.signal(s, as_ctrl_c) for s in stops}
+    try:
+        yield
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, signal.SIG_DFL if handler is None else handler)
+
+
 def run_command(args: TrainArgs) -> int:
-    summary = train(args)
+    with _stops_as_ctrl_c():
+        summary = train(args)
     completed = args.trials - summary["aborted"]
     over = f"last {min(ULTIMATE_WINDOW, completed)} of {args.trials} trials"
     if summary["aborted"]:

@@ -175,7 +175,11 @@ def test_bad_config_file(tmp_path, text, match):
     assert r.returncode == 2 and match in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
-def test_interrupted_run_leaves_no_summary(tmp_path):
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_interrupted_run_leaves_no_summary(tmp_path, stop):
+    """Ctrl-C, and SIGTERM or SIGHUP (a batch scheduler, `timeout`, a closed
+    terminal) as Ctrl-C: every finished trial is saved, not only those up to
+    the last checkpoint."""
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "train", "--trials", "1000000",
                              "--out", str(out)], stderr=subprocess.PIPE, text=True)
@@ -184,11 +188,12 @@ def test_interrupted_run_leaves_no_summary(tmp_path):
     seen = ""
     while time.monotonic() < deadline and "trial/s" not in seen:
         seen += proc.stderr.read(200)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(stop)
     proc.wait(timeout=60)
     assert proc.returncode == 130
     assert not (out / "summary.json").exists()
     done = json.loads((out / "checkpoint.json").read_text())["trials_done"]
+    assert done > 0
     last = proc.stderr.read().strip().splitlines()[-1]
     assert last == (f"icarl train: interrupted: {done} finished trials and the learner saved in {out}; "
                     "rerun the same command to resume")
