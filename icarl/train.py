@@ -461,7 +461,7 @@ def rig_model_digest(rig: str, config: Config) -> str | None:
 
 
 @contextlib.contextmanager
-def _stops_as_ctrl_c() -> Iterator[None]:
+def stops_as_ctrl_c() -> Iterator[None]:
     """SIGTERM and SIGHUP (a batch scheduler's stop, ``timeout``, a closed
     terminal) stop the run as Ctrl-C does, so that it saves a checkpoint of
     every finished trial first; by default they end the process at once, and
@@ -479,7 +479,7 @@ def _stops_as_ctrl_c() -> Iterator[None]:
 
 
 def run_command(args: TrainArgs) -> int:
-    with _stops_as_ctrl_c():
+    with stops_as_ctrl_c():
         summary = train(args)
     completed = args.trials - summary["aborted"]
     over = f"last {min(ULTIMATE_WINDOW, completed)} of {args.trials} trials"
