@@ -50,8 +50,9 @@ SELF_POSITIONED = "serial, self-positioned"
 
 def rig_difference(theirs: object, mine: object) -> str:
     """Why two :func:`rig_identity` values differ, where the names alone do
-    not say: '' or a clause to add to a refusal."""
-    if {theirs, mine} == {"serial", SELF_POSITIONED}:
+    not say: '' or a clause to add to a refusal. ``theirs`` is read from a
+    file, and may be anything."""
+    if isinstance(theirs, str) and isinstance(mine, str) and {theirs, mine} == {"serial", SELF_POSITIONED}:
         return ("; one robot positions itself (self_position=1) and the other does not: a run recorded "
                 "before icarl told them apart reads as not")
     return ""

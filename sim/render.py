@@ -15,15 +15,18 @@ offheight>``, 640 x 480 in the packaged model) is enlarged to fit.
 
 from __future__ import annotations
 
-from sim.headless import require_mujoco
+from sim.headless import backend_advice, require_mujoco
 
 require_mujoco()  # before mujoco and dm_control: MUJOCO_GL=egl unless set
 
 import math
+import os
+import warnings
 
 import mujoco
 import numpy as np
 
+from icarl.errors import UserError
 from sim.truck_physics import METRE_PER_INCH, TruckPhysics
 
 CAMERAS = ("top", "chase")
@@ -50,7 +53,13 @@ def renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
     larger than the buffer)."""
     g = model.vis.global_
     g.offwidth, g.offheight = max(int(g.offwidth), width), max(int(g.offheight), height)
-    return mujoco.Renderer(model, height=height, width=width)
+    try:
+        with warnings.catch_warnings():  # glfw warns of a missing display, then fails: the error says it all
+            warnings.simplefilter("ignore")
+            return mujoco.Renderer(model, height=height, width=width)
+    except Exception as err:  # no GL context: AttributeError (disable), mujoco.FatalError (glfw, no display)
+        raise UserError(f"MuJoCo cannot render with MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} "
+                        f"({type(err).__name__}: {err}); {backend_advice(rendering=True)}") from None
 
 
 class Camera:

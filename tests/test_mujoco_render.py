@@ -95,3 +95,26 @@ def test_a_rendering_backend_mujoco_cannot_use_is_a_one_line_error(tmp_path, bac
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr, done.stderr
     assert f"MUJOCO_GL={backend!r}" in done.stderr and "unset MUJOCO_GL" in done.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_a_backend_that_loads_but_cannot_render_is_a_one_line_error(tmp_path):
+    run = tmp_path / "run"
+    train = [sys.executable, "-m", "icarl.cli", "train", "--trials", "2", "--out", str(run), "--no-progress"]
+    subprocess.run(train, check=True, capture_output=True)
+    env = dict(os.environ, MUJOCO_GL="disable")  # the rig runs without rendering, but render cannot
+    done = subprocess.run([sys.executable, "-m", "icarl.cli", "render", str(run), "--rig", "mujoco", "--episodes", "1",
+                           "--out", str(tmp_path / "ep.mp4"), "--no-progress"],
+                          env=env, cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr, done.stderr
+    assert "cannot render with MUJOCO_GL='disable'" in done.stderr and "unset MUJOCO_GL" in done.stderr
+
+
+def test_an_egl_that_cannot_start_points_elsewhere_than_egl(tmp_path):
+    env = dict(os.environ, MUJOCO_GL="egl", __EGL_VENDOR_LIBRARY_FILENAMES=str(tmp_path / "none.json"))  # no EGL
+    done = subprocess.run([sys.executable, "-m", "icarl.cli", "train", "--rig", "mujoco", "--trials", "1",
+                           "--out", str(tmp_path / "run"), "--no-progress"],
+                          env=env, cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1, done.stderr
+    assert "MUJOCO_GL='egl'" in done.stderr and "set MUJOCO_GL=osmesa" in done.stderr and "unset" not in done.stderr

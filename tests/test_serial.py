@@ -602,6 +602,9 @@ def test_a_checkpoint_of_the_other_positioning_is_refused_naming_it(tmp_path):
                                                    "and the other does not")):
         checkpoint.load(tmp_path, itself)
     assert checkpoint.load(tmp_path, placed) is not None
+    checkpoint.save(tmp_path, dict(placed, rig=["serial"]), learner, checkpoint.Progress(rng_state=rng.bit_generator.state))
+    with pytest.raises(ValueError, match=re.escape("(differs in rig); rerun")):  # a damaged file's value
+        checkpoint.load(tmp_path, placed)
 
 
 def test_a_port_that_does_not_open_leaves_no_directory_behind(tmp_path, capsys):
