@@ -6,8 +6,9 @@ Prints:
    (``icarl.fast.run_fast``) and for the step-by-step interface path
    (``KinematicRig`` + ``Learner.act`` + ``run_trial``), both running the
    same trials (their step counts are checked to agree), and their ratio;
-   and both paths' cost per step of each system and case; and the cost of
+   and both paths' cost per step of each system and case; the cost of
    one arctangent in compiled code (the rig's sensing takes two a step);
+   and what passing the learner's constants costs a call from Python;
 2. the wall time of a fixed slice of the default sweep: every one of its 54
    cells with ``--slice-runs`` runs instead of 100, on ``--workers`` processes;
 3. the projected time of the full default sweep (100 runs per cell) on this
@@ -98,6 +99,35 @@ def arctangent_ns() -> float:
     return 1e9 * (time.process_time() - t) / (repeats * y.shape[0])
 
 
+@kernel
+def _takes_params(p) -> int:
+    return p.size
+
+
+@kernel
+def _takes_int(n: int) -> int:
+    return n
+
+
+def params_call_us() -> float:
+    """µs that passing the learner's constants (``icarl.learner.Params``, 23
+    fields) adds to a call from Python of a compiled kernel, as every
+    interface-path step's ``Learner.act`` makes: numba types the named tuple
+    at each call. The difference of two calls that do nothing else."""
+    _, learner, _ = setup("indexed", 8, 1, Config.defaults("indexed"), 0)
+    p = learner.params
+    _takes_params(p), _takes_int(8)
+    calls = 50000
+
+    def per_call(fn, arg) -> float:
+        t = time.perf_counter()
+        for _ in range(calls):
+            fn(arg)
+        return (time.perf_counter() - t) / calls
+
+    return 1e6 * (per_call(_takes_params, p) - per_call(_takes_int, 8))
+
+
 def sweep_slice(runs: int, workers: int) -> tuple[float, int]:
     cells = [Cell(c, s, n) for c in (1, 2) for s in SYSTEMS for n in range(2, 11)]
     settings = Settings(runs, TRIALS, 12345, {s: Config.defaults(s) for s in SYSTEMS})
@@ -126,6 +156,8 @@ def main() -> None:
     print(f"interface path: {slow / 1e6:8.4f} M rig-steps/s per core ({1e9 / slow:6.0f} ns/step)")
     print(f"ratio:          {fast / slow:8.0f}x")
     print(f"math.atan2 in compiled code: {arctangent_ns():.1f} ns (sensing takes two per step)")
+    print(f"passing the learner's 23 constants to a kernel from Python: {params_call_us():.2f} us per call "
+          "(each interface step's Learner.act makes one)")
 
     wall, steps = sweep_slice(args.slice_runs, args.workers)
     trials = 54 * args.slice_runs * TRIALS
