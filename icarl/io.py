@@ -182,13 +182,13 @@ def locked_output_dir(path: str | Path) -> Iterator[Path]:
         try:
             yield path
         except BaseException:
-            if created and set(os.listdir(path)) <= {LOCK_NAME}:
-                (path / LOCK_NAME).unlink(missing_ok=True)  # still held: no one else can be using it
-                for directory in created:
-                    try:
+            try:
+                if created and set(os.listdir(path)) <= {LOCK_NAME}:
+                    (path / LOCK_NAME).unlink(missing_ok=True)  # still held: no one else can be using it
+                    for directory in created:
                         directory.rmdir()
-                    except OSError:  # another's files are in it now
-                        break
+            except OSError:  # another's files are in one now, or it is gone: the failure is what to report
+                pass
             raise
 
 
