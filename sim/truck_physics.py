@@ -64,7 +64,7 @@ at the default timestep, 1 % at 0.01 s and 11 % at 0.025 s)."""
 
 PROBE_SETTLE_TIME = 0.1
 """How long the rig settles for :meth:`TruckPhysics.settle_problems` when
-``mujoco.settle_time`` is 0 (its default)."""
+``mujoco.settle_time`` is 0 (its default is 0.1 s too)."""
 
 WHEELS = ("rear_left_wheel", "rear_right_wheel", "front_left_wheel", "front_right_wheel",
           "trailer_left_wheel", "trailer_right_wheel")
@@ -283,10 +283,15 @@ class TruckPhysics(dm_mujoco.Physics):
         model."""
         sink = 1.0 - self._rolling_radius_m / self._wheel_radius_m
         if abs(sink) > MAX_SINK:
+            settled = self.settle_steps(settle_time) * self.timestep()  # what place() ran, not what was asked
             return [f"the wheels sink {100 * sink:.1f} % of their radius into the floor after settling for "
-                    f"{settle_time:g} s (at most {100 * MAX_SINK:g} %): a shorter mujoco.timestep than "
+                    f"{settled:g} s (at most {100 * MAX_SINK:g} %): a shorter mujoco.timestep than "
                     f"{self.timestep():g} s, a longer mujoco.settle_time, or stiffer contacts in the model"]
         return []
+
+    def settle_steps(self, settle_time: float) -> int:
+        """Physics steps of a settle of ``settle_time`` s (> 0) in :meth:`place`: at least one."""
+        return max(1, round(settle_time / self.timestep()))
 
     def task_problems(self, speed: float, steering_angle: float) -> list[str]:
         """What of a task's speed (in/s) and steering angle (radians) this
@@ -384,7 +389,7 @@ class TruckPhysics(dm_mujoco.Physics):
             # Checked as step() is: a divergence here would leave MuJoCo's
             # warning count raised, and hide every later one from the check.
             with self.check_invalid_state():
-                mujoco.mj_step(m, d, nstep=max(1, round(settle_time / m.opt.timestep)))
+                mujoco.mj_step(m, d, nstep=self.settle_steps(settle_time))
             if not self.finite():
                 raise control.PhysicsError("physics diverged while settling: NaN or infinite state")
             self._rolling_radius_m = float(d.qpos[self._root_qpos + 2])

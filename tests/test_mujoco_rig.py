@@ -158,6 +158,11 @@ def test_a_model_that_diverges_or_sinks_as_it_settles_is_refused(tmp_path, capsy
     assert main(["train", "--rig", "mujoco", "--trials", "1", "--no-progress", "--config", str(config),
                  "--out", str(tmp_path / "run")]) == 2
     assert capsys.readouterr().err == f"icarl train: error: {sunk}\n"
+    # the time settled is what place() ran: whole physics steps, at least one
+    config.write_text("[task]\ncontrol_period = 0.05\n[mujoco]\ntimestep = 0.025\nsettle_time = 0.001\n")
+    assert main(["train", "--rig", "mujoco", "--trials", "1", "--no-progress", "--config", str(config),
+                 "--out", str(tmp_path / "run")]) == 2
+    assert "into the floor after settling for 0.025 s (at most 5 %)" in capsys.readouterr().err
     unsettled = MujocoRig(Task.for_case(1), MujocoConfig(settle_time=0.0, noise=NoiseConfig(enabled=False)))
     assert unsettled.physics.drive_command(-5.0) == -5.0 * 0.0254 / unsettled.physics._wheel_radius_m  # geometric
     unsettled.close()
