@@ -34,6 +34,7 @@ def run_trials(
     log: np.ndarray,
     cells: np.ndarray,
     counts: np.ndarray,
+    powers: np.ndarray,
     first_trial: int,
     initials: np.ndarray,
     task_values: np.ndarray,
@@ -63,11 +64,11 @@ def run_trials(
             outcome = judge(hitch, goal, distance, steps, goal_radius, hitch_limit, goal_limit, max_steps)
             if outcome != _RUNNING:
                 break
-            output, _ = act(p, w_hitch, w_goal, w_grid, v, e, e_time, log, cells, counts, steps, hitch, goal)
+            output, _ = act(p, w_hitch, w_goal, w_grid, v, e, e_time, log, cells, counts, powers, steps, hitch, goal)
             geometry = left if bang_bang(output, steering_angle) > 0.0 else right
             kinematics.advance(state, geometry, substeps)
             steps += 1
-        learn(p, w_hitch, w_goal, w_grid, v, e, e_time, log, cells, counts, steps, outcome == _SUCCESS,
+        learn(p, w_hitch, w_goal, w_grid, v, e, e_time, log, cells, counts, powers, steps, outcome == _SUCCESS,
               first_trial + k)
         outcomes[k] = outcome
         lengths[k] = steps

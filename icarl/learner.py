@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from sim.jit import inline_step_kernel, kernel, step_kernel
+from sim.jit import compiling, inline_step_kernel, kernel, step_kernel
 
 from icarl import network
 from icarl.config import SYSTEMS, Config, ConfigError, validate
@@ -113,6 +113,7 @@ def act(
     log: np.ndarray,
     cells: np.ndarray,
     counts: np.ndarray,
+    powers: np.ndarray,
     t: int,
     hitch_angle: float,
     goal_angle: float,
@@ -120,13 +121,14 @@ def act(
     """Step ``t`` of a trial: select, fire, log; return (output, neuron).
     Direct ICARL selects through its winner cache where it has one
     (``cells``, ``counts``: ``network.select_2d_cached``), which gives
-    :func:`select`'s neuron."""
+    :func:`select`'s neuron. ``powers`` is the learner's table of the
+    eligibility decay's powers (``network.decay_powers``)."""
     x0, x1 = normalize(p, hitch_angle, goal_angle)
     if counts.shape[0] > 0:
         k = network.select_2d_cached(w_grid, cells, counts, x0, x1)
     else:
         k = select(p, w_hitch, w_goal, w_grid, x0, x1)
-    network.fire(e, e_time, k, t, p.increment, p.decay)
+    network.fire(e, e_time, k, t, p.increment, p.decay, powers)
     if p.system != BASELINE and t % p.log_every == 0:
         row = t // p.log_every
         if row < log.shape[0]:
@@ -147,6 +149,7 @@ def learn(
     log: np.ndarray,
     cells: np.ndarray,
     counts: np.ndarray,
+    powers: np.ndarray,
     steps: int,
     success: bool,
     trial: int,
@@ -154,7 +157,7 @@ def learn(
     """End of trial ``trial`` (0-based) after ``steps`` steps: output update,
     cooperation, partition learning; then clear the eligibilities (which the
     cooperation step uses as scratch space once the output update is done)."""
-    network.settle(e, e_time, steps, p.decay)
+    network.settle(e, e_time, steps, p.decay, powers)
     signal = 1.0 if success else -1.0
     sigma = network.schedule(p.sigma_start, p.sigma_end, p.sigma_tau, trial)
     network.output_update(v, e, sigma, signal)
@@ -256,6 +259,8 @@ class Learner:
         self.log = np.zeros((log_rows, 2))
         self.cells, self.counts, self._cache_weights = _winner_cache(system, size, self.w_grid)
         self.params = make_params(system, size, self.input_bounds, config)
+        with compiling():  # (the first kernel a process calls, often)
+            self.powers = network.decay_powers(self.params.decay, network.POWERS)
 
     # -- the step-by-step interface -------------------------------------
 
@@ -296,7 +301,7 @@ class Learner:
         (traces decayed to the current step), computed on copies: call it
         before ``end_trial``, which clears them."""
         e, e_time = self.e.copy(), self.e_time.copy()
-        network.settle(e, e_time, self.t, self.params.decay)
+        network.settle(e, e_time, self.t, self.params.decay, self.powers)
         return float(e.sum())
 
     def arrays(self) -> tuple[np.ndarray, ...]:
@@ -326,11 +331,11 @@ class Learner:
 
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
         """The arrays :func:`act` and :func:`learn` take: the state (in the
-        order of ``_ARRAYS``), then the winner cache. Spelled out, as it runs
-        every step of the interface path: the loop of :meth:`arrays` costs
-        several times as much."""
+        order of ``_ARRAYS``), then the winner cache, then the table of the
+        decay's powers. Spelled out, as it runs every step of the interface
+        path: the loop of :meth:`arrays` costs several times as much."""
         return (self.w_hitch, self.w_goal, self.w_grid, self.v, self.e, self.e_time, self.log,
-                self.cells, self.counts)
+                self.cells, self.counts, self.powers)
 
     # -- in memory: undoing a trial -------------------------------------
 
@@ -397,7 +402,7 @@ class Learner:
             problem = _array_problem(template, arrays)
             if problem:
                 raise ValueError(problem)
-            learner.params = template.params
+            learner.params, learner.powers = template.params, template.powers
         except FileNotFoundError:
             raise
         except (KeyError, TypeError, ValueError) as err:  # json's and Config's errors are ValueErrors

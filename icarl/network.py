@@ -207,27 +207,54 @@ def clear_cache(counts: np.ndarray) -> None:
 # step it was last brought up to date and is decayed by delta^(elapsed steps)
 # when it is next touched. The firing at step t counts I * delta^(t_end - t)
 # at the end of a trial that ran t_end steps.
+#
+# The powers delta^n come from a table (:func:`decay_powers`) that holds the
+# very values ``delta ** n`` gives (numba's float ** int, a multiplication
+# per bit of n with a branch on each), since bang-bang steering chatters
+# between two neurons and so needs a power at about half of all steps.
+
+POWERS = 1024
+"""Entries of the table of delta^n: every gap of a trial of up to 1023 steps
+(the default cap is 1000); a longer gap computes its power."""
+
+
+@kernel
+def decay_powers(decay: float, count: int) -> np.ndarray:
+    """delta^n for n = 0 .. count - 1, each the value ``decay ** n`` is."""
+    out = np.empty(count)
+    for n in range(count):
+        out[n] = decay**n
+    return out
 
 
 @step_kernel
-def fire(eligibility: np.ndarray, updated: np.ndarray, k: int, t: int, increment: float, decay: float) -> None:
-    """Neuron ``k`` fires at step ``t``: decay its trace to ``t``, then add I."""
+def decay_by(powers: np.ndarray, decay: float, elapsed: int) -> float:
+    """delta^elapsed (elapsed >= 0): from the table ``powers`` of
+    :func:`decay_powers` where it reaches, else computed; the same value."""
+    if elapsed < powers.shape[0]:
+        return powers[elapsed]
+    return decay**elapsed
+
+
+@step_kernel
+def fire(eligibility: np.ndarray, updated: np.ndarray, k: int, t: int, increment: float, decay: float,
+         powers: np.ndarray) -> None:
+    """Neuron ``k`` fires at step ``t``: decay its trace to ``t``, then add I.
+    ``powers`` is the table of :func:`decay_powers` for ``decay``."""
     elapsed = t - updated[k]
-    if elapsed == 1:  # the common case: the same neuron as last step
-        eligibility[k] *= decay
-    elif elapsed > 1:
-        eligibility[k] *= decay**elapsed
+    if elapsed > 0:
+        eligibility[k] *= decay_by(powers, decay, elapsed)
     eligibility[k] += increment
     updated[k] = t
 
 
 @step_kernel
-def settle(eligibility: np.ndarray, updated: np.ndarray, t: int, decay: float) -> None:
+def settle(eligibility: np.ndarray, updated: np.ndarray, t: int, decay: float, powers: np.ndarray) -> None:
     """Bring every trace up to date at time ``t`` (the trial's step count)."""
     for k in range(eligibility.shape[0]):
         elapsed = t - updated[k]
         if elapsed > 0 and eligibility[k] != 0.0:
-            eligibility[k] *= decay**elapsed
+            eligibility[k] *= decay_by(powers, decay, elapsed)
         updated[k] = t
 
 

@@ -250,10 +250,10 @@ def test_only_direct_maps_of_25_neurons_or_more_have_a_winner_cache(system, size
     assert (learner.counts.shape[0] > 0) == cached
 
 
-def test_kernel_arrays_are_the_state_arrays_then_the_cache():
+def test_kernel_arrays_are_the_state_arrays_then_the_cache_then_the_powers():
     learner = make("direct", size=5)
     assert [id(a) for a in learner.kernel_arrays()] == [id(a) for a in (*learner.arrays(), learner.cells,
-                                                                          learner.counts)]
+                                                                          learner.counts, learner.powers)]
 
 
 def test_weights_changed_between_trials_outside_learn_clear_the_cache(tmp_path):

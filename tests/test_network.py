@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from numba import njit
 
 from icarl import network
 
@@ -154,25 +155,52 @@ def test_eligibility_fire_and_decay_match_the_per_step_rule():
     fired = rng.integers(0, n, steps)
     lazy, stamp = np.zeros(n), np.zeros(n, dtype=np.int64)
     eager = np.zeros(n)
+    powers = network.decay_powers(delta, network.POWERS)
     for t, k in enumerate(fired):
-        network.fire(lazy, stamp, int(k), t, inc, delta)
+        network.fire(lazy, stamp, int(k), t, inc, delta, powers)
         eager[k] += inc  # fire ...
         eager *= delta  # ... then every trace decays at the end of the step
-    network.settle(lazy, stamp, steps, delta)
+    network.settle(lazy, stamp, steps, delta, powers)
     np.testing.assert_allclose(lazy, eager, rtol=1e-12)
     # One firing at the last step counts I * delta; none decays to zero trace.
     e, s = np.zeros(2), np.zeros(2, dtype=np.int64)
-    network.fire(e, s, 0, 9, 2.0, 0.5)
-    network.settle(e, s, 10, 0.5)
+    network.fire(e, s, 0, 9, 2.0, 0.5, network.decay_powers(0.5, network.POWERS))
+    network.settle(e, s, 10, 0.5, network.decay_powers(0.5, network.POWERS))
     assert list(e) == [1.0, 0.0]
 
 
 def test_no_decay_counts_firings():
     e, s = np.zeros(3), np.zeros(3, dtype=np.int64)
+    powers = network.decay_powers(1.0, network.POWERS)
     for t, k in enumerate([0, 0, 2, 0]):
-        network.fire(e, s, k, t, 1.0, 1.0)
-    network.settle(e, s, 4, 1.0)
+        network.fire(e, s, k, t, 1.0, 1.0, powers)
+    network.settle(e, s, 4, 1.0, powers)
     assert list(e) == [3.0, 0.0, 1.0]
+
+
+@njit
+def _power(decay, n):
+    return decay**n
+
+
+@pytest.mark.parametrize("decay", [0.9, 0.98, 0.995, 0.123456789])
+def test_the_table_of_powers_holds_what_the_power_gives_and_gaps_past_it_compute_it(decay):
+    """The table must hold the very values ``decay ** n`` gives, bit for
+    bit (numba's float ** int multiplies per bit of n, which libm's pow does
+    not match), so that the decay is the same with or without it; a gap past
+    the table's end computes the same power."""
+    powers = network.decay_powers(decay, network.POWERS)
+    assert powers.shape == (network.POWERS,)
+    assert [powers[n] for n in range(network.POWERS)] == [_power(decay, n) for n in range(network.POWERS)]
+    assert powers[1] == decay and powers[0] == 1.0
+    assert sum(powers[n] != math.pow(decay, n) for n in range(network.POWERS)) > 0  # libm's would differ
+    for gap in (1, 2, 37, network.POWERS - 1, network.POWERS, network.POWERS + 1, 5000):
+        e, s = np.array([0.75]), np.array([3], dtype=np.int64)
+        network.fire(e, s, 0, 3 + gap, 0.5, decay, powers)
+        assert e[0] == 0.75 * _power(decay, gap) + 0.5, gap
+        e, s = np.array([0.75]), np.array([3], dtype=np.int64)
+        network.settle(e, s, 3 + gap, decay, powers)
+        assert e[0] == 0.75 * _power(decay, gap), gap
 
 
 def test_output_update_preserves_sign_and_flips_past_zero():
