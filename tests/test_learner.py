@@ -402,3 +402,46 @@ def test_a_state_too_big_for_memory_is_not_called_damaged(tmp_path, monkeypatch)
     monkeypatch.setattr(io.np, "load", too_big)
     with pytest.raises(MemoryError):
         Learner.load(tmp_path / "s.npz")
+
+
+@pytest.mark.parametrize("size, case", [(5, 2), (8, 1), (8, 2), (10, 2)])
+def test_direct_icarl_with_the_winner_cache_trains_as_without_it(size, case):
+    """The cache changes no selection: a learner stripped of it, which
+    searches every neuron at each step, ends every trial and every weight
+    the same, bit for bit."""
+    from icarl.fast import run_fast
+
+    config = Config.defaults("direct")
+    task, cached, rng = setup("direct", size, case, config, 11)
+    initials = task.sample_initials(rng, 200)
+    task, full, _ = setup("direct", size, case, config, 11)
+    full.cells, full.counts, full._cache_weights = cached.cells[:0], cached.counts[:0], np.zeros((0, 2))
+    a, b = run_fast(cached, task, initials), run_fast(full, task, initials)
+    assert a[0].tolist() == b[0].tolist() and a[1].tolist() == b[1].tolist()
+    assert (a[0] == 2).sum() > 50  # failures: the partition moved
+    for x, y in zip(cached.arrays(), full.arrays()):
+        assert x.tobytes() == y.tobytes()
+
+
+def test_a_direct_learner_resumed_from_its_file_trains_as_one_never_stopped(tmp_path):
+    """A loaded learner starts with an empty winner cache where the one that
+    ran on has squares built (it stopped after a success, which leaves them):
+    their trials and weights still agree."""
+    from icarl.fast import run_fast
+
+    config = Config.defaults("direct")
+    task, probe, rng = setup("direct", 8, 2, config, 5)
+    initials = task.sample_initials(rng, 160)
+    split = 1 + max(k for k, outcome in enumerate(run_fast(probe, task, initials[:80])[0]) if outcome == 1)
+    task, whole, _ = setup("direct", 8, 2, config, 5)
+    task, part, _ = setup("direct", 8, 2, config, 5)
+    run_fast(whole, task, initials[:split]), run_fast(part, task, initials[:split])
+    assert np.any(whole.counts >= 0)
+    part.save(tmp_path / "part.npz")
+    resumed = Learner.load(tmp_path / "part.npz")
+    assert np.all(resumed.counts == -1)
+    a, b = run_fast(whole, task, initials[split:]), run_fast(resumed, task, initials[split:])
+    assert a[0].tolist() == b[0].tolist() and a[1].tolist() == b[1].tolist()
+    assert (a[0] == 2).sum() > 10
+    for x, y in zip(whole.arrays(), resumed.arrays()):
+        assert x.tobytes() == y.tobytes()
