@@ -26,7 +26,9 @@ neighborhood its schedule reaches: its start, or its rounded end if it grows,
 Direct ICARL's winner cache on the host (``network.select_2d_cached``) is a
 speed structure that picks the same neuron as the full search; it is not
 part of the algorithm a robot runs, and is neither counted in the bytes nor
-in the classify operations (``eta^2`` here, as the spec has them).
+in the classify operations (``eta^2`` here, as the spec has them). Nor is
+the host's table of the eligibility decay's powers
+(``network.decay_powers``), which holds values the decay computes anyway.
 """
 
 from __future__ import annotations

@@ -22,6 +22,20 @@ _SUCCESS = 1
 
 
 @step_kernel
+def bang_bang_maps(
+    values: np.ndarray, substeps: int
+) -> tuple[tuple[float, float, float, float, float, float, float, float],
+           tuple[float, float, float, float, float, float, float, float]]:
+    """Bang-bang steering takes two values, so a run's rig has two fixed
+    maps per period (``kinematics.steering_geometry``): steering left
+    (+angle) and right, for the ``values`` of :func:`task_values`."""
+    speed, period, steering_angle = values[4], values[5], values[6]
+    wheelbase, trailer_length = values[7], values[8]
+    return (kinematics.steering_geometry(steering_angle, speed, period, wheelbase, trailer_length, substeps),
+            kinematics.steering_geometry(-steering_angle, speed, period, wheelbase, trailer_length, substeps))
+
+
+@step_kernel
 def run_trials(
     state: np.ndarray,
     p: Params,
@@ -37,23 +51,21 @@ def run_trials(
     powers: np.ndarray,
     first_trial: int,
     initials: np.ndarray,
-    task_values: np.ndarray,
+    values: np.ndarray,
     max_steps: int,
     substeps: int,
     outcomes: np.ndarray,
     lengths: np.ndarray,
 ) -> None:
     """Run ``len(initials)`` trials; write each outcome code and length.
-    ``state`` is the rig's state vector (scratch). Compiled without numba's
+    ``values`` are the task's and rig's (:func:`task_values`); ``state`` is
+    the rig's state vector (scratch). Compiled without numba's
     reference counting, like every kernel it calls, so that ``act`` inlines
     into this loop with no per-step bookkeeping."""
-    (goal_radius, hitch_limit, goal_limit, start_distance, speed, period,
-     steering_angle, wheelbase, trailer_length) = (
-        task_values[0], task_values[1], task_values[2], task_values[3], task_values[4],
-        task_values[5], task_values[6], task_values[7], task_values[8])
-    # Bang-bang steering takes two values: their arc geometry is fixed.
-    left = kinematics.steering_geometry(steering_angle, speed, period, wheelbase, trailer_length, substeps)
-    right = kinematics.steering_geometry(-steering_angle, speed, period, wheelbase, trailer_length, substeps)
+    goal_radius, hitch_limit, goal_limit = values[0], values[1], values[2]
+    start_distance = values[3]
+    steering_angle, trailer_length = values[6], values[8]
+    left, right = bang_bang_maps(values, substeps)
     for k in range(initials.shape[0]):
         goal_x, goal_y = kinematics.place(
             state, initials[k, 0], initials[k, 1], start_distance, trailer_length
@@ -74,6 +86,15 @@ def run_trials(
         lengths[k] = steps
 
 
+def task_values(task: Task, kinematic: KinematicConfig) -> np.ndarray:
+    """The task's and the rig's numbers as :func:`run_trials` takes them."""
+    tc, kc = task.config, kinematic
+    return np.array([
+        tc.goal_radius, task.hitch_limit, task.goal_limit, tc.start_distance, tc.speed,
+        tc.control_period, task.steering_angle, kc.wheelbase, kc.trailer_length,
+    ])
+
+
 def run_fast(
     learner: Learner,
     task: Task,
@@ -88,17 +109,14 @@ def run_fast(
         raise ValueError("run_fast needs a learner between trials (t = 0) that is learning")
     kc = kinematic or KinematicConfig()
     tc = task.config
-    values = np.array([
-        tc.goal_radius, task.hitch_limit, task.goal_limit, tc.start_distance, tc.speed,
-        tc.control_period, task.steering_angle, kc.wheelbase, kc.trailer_length,
-    ])
     learner.check_cache()
     n = initials.shape[0]
     outcomes = np.zeros(n, dtype=np.int64)
     lengths = np.zeros(n, dtype=np.int64)
     run_trials(
         np.zeros(kinematics.STATE_SIZE), learner.params, *learner.kernel_arrays(), learner.trial,
-        np.ascontiguousarray(initials, dtype=np.float64), values, tc.max_steps, kc.substeps, outcomes, lengths,
+        np.ascontiguousarray(initials, dtype=np.float64), task_values(task, kc), tc.max_steps, kc.substeps,
+        outcomes, lengths,
     )
     learner.trial += n
     learner.after_learning()

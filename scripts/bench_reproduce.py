@@ -6,8 +6,10 @@ Prints:
    (``icarl.fast.run_fast``) and for the step-by-step interface path
    (``KinematicRig`` + ``Learner.act`` + ``run_trial``), both running the
    same trials (their step counts are checked to agree), and their ratio;
-   and both paths' cost per step of each system and case; the cost of
-   one arctangent in compiled code (the rig's sensing takes two a step);
+   and both paths' cost per step of each system and case; where the fast
+   path's step goes (the rig and its sensing alone, the learner's step,
+   and the end-of-trial learning spread over the trial's steps); the cost
+   of one arctangent in compiled code (the rig's sensing takes two a step);
    and what passing the learner's constants costs a call from Python;
 2. the wall time of a fixed slice of the default sweep: every one of its 54
    cells with ``--slice-runs`` runs instead of 100, on ``--workers`` processes;
@@ -30,10 +32,13 @@ import numpy as np
 from sim.jit import kernel
 
 from icarl.config import SYSTEMS, Config
-from icarl.fast import run_fast
+from icarl.fast import bang_bang_maps, run_fast, task_values
+from icarl.learner import learn
 from icarl.run import setup
 from icarl.sweep import Cell, Settings, SweepStore, default_workers, sweep, warm_up
+from icarl.task import judge
 from icarl.trial import run_trial
+from sim import kinematics
 from sim.kinematic import KinematicRig
 
 FULL_RUNS = 100
@@ -49,7 +54,79 @@ def warm_up_interface() -> None:
         run_trial(KinematicRig(task, config.kinematic), learner, task, task.sample_initial(rng))
 
 
-def per_core_rates(trials: int) -> tuple[float, float, dict[tuple[str, int], tuple[float, float]]]:
+class Recorder:
+    """What :func:`icarl.learner.learn` reads and changes, copied just before
+    each trial's learning (``Learner.end_trial`` of the interface path), and
+    each step's steering (``KinematicRig.step``): the learning is then timed
+    apart from the steps, and the rig apart from the learner."""
+
+    ARRAYS = ("w_hitch", "w_goal", "w_grid", "v", "e", "e_time", "log", "counts")
+
+    def __init__(self, learner, rig: KinematicRig) -> None:
+        self.copies: list[tuple[np.ndarray, ...]] = []
+        self.steps: list[int] = []
+        self.successes: list[bool] = []
+        self.steer_left: list[list[bool]] = [[]]
+        end_trial, step = learner.end_trial, rig.step
+
+        def copying_end_trial(success: bool) -> None:
+            self.copies.append(tuple(getattr(learner, name).copy() for name in self.ARRAYS))
+            self.steps.append(learner.t)
+            self.successes.append(bool(success))
+            self.steer_left.append([])
+            end_trial(success)
+
+        def recording_step(steering_angle: float):
+            self.steer_left[-1].append(steering_angle > 0.0)
+            return step(steering_angle)
+
+        learner.end_trial, rig.step = copying_end_trial, recording_step
+
+    def stacked(self) -> tuple[np.ndarray, ...]:
+        return tuple(np.stack([c[i] for c in self.copies]) for i in range(len(self.ARRAYS)))
+
+    def steering(self) -> np.ndarray:
+        out = np.zeros((len(self.steps), max(self.steps) + 1), dtype=np.bool_)
+        for k, steps in enumerate(self.steer_left[:-1]):
+            out[k, :len(steps)] = steps
+        return out
+
+
+@kernel
+def _learn_from(p, arrays, stacked, steps, successes, first_trial, learning) -> None:
+    """Put back each trial's copy and, if ``learning``, learn from it: the
+    difference of the two timings is the learning alone."""
+    w_hitch, w_goal, w_grid, v, e, e_time, log, cells, counts, powers = arrays
+    s_hitch, s_goal, s_grid, s_v, s_e, s_time, s_log, s_counts = stacked
+    for k in range(steps.shape[0]):
+        w_hitch[:], w_goal[:], w_grid[:], v[:] = s_hitch[k], s_goal[k], s_grid[k], s_v[k]
+        e[:], e_time[:], log[:], counts[:] = s_e[k], s_time[k], s_log[k], s_counts[k]
+        if learning:
+            learn(p, w_hitch, w_goal, w_grid, v, e, e_time, log, cells, counts, powers, steps[k], successes[k],
+                  first_trial + k)
+
+
+@kernel
+def _rig_alone(state, initials, lengths, values, max_steps, substeps, steer_left) -> int:
+    """The rig's steps and sensing as ``icarl.fast.run_trials`` takes them,
+    with no learner: each trial runs its recorded length, each step is
+    judged and steered as recorded (``steer_left``)."""
+    goal_radius, hitch_limit, goal_limit = values[0], values[1], values[2]
+    start_distance = values[3]
+    trailer_length = values[8]
+    left, right = bang_bang_maps(values, substeps)
+    judged = 0
+    for k in range(initials.shape[0]):
+        goal_x, goal_y = kinematics.place(state, initials[k, 0], initials[k, 1], start_distance, trailer_length)
+        for step in range(lengths[k] + 1):  # the last reading ends the trial
+            hitch, goal, distance = kinematics.sense(state, goal_x, goal_y, trailer_length)
+            judged += judge(hitch, goal, distance, step, goal_radius, hitch_limit, goal_limit, max_steps)
+            if step < lengths[k]:
+                kinematics.advance(state, left if steer_left[k, step] else right, substeps)
+    return judged
+
+
+def per_core_rates(trials: int) -> tuple[float, float, dict]:
     """Steps per CPU second of the fast and the interface path, each running
     the same ``trials`` trials (same seed, so the same trajectories: their
     step counts must agree) of the three systems at size 8 in both cases;
@@ -76,6 +153,56 @@ def per_core_rates(trials: int) -> tuple[float, float, dict[tuple[str, int], tup
             fast_time, slow_time, total = fast_time + fast, slow_time + slow, total + steps
             each[system, case] = (1e9 * fast / steps, 1e9 * slow / steps)
     return total / fast_time, total / slow_time, each
+
+
+def best_seconds(runs: dict, repeats: int = 7) -> dict:
+    """The least CPU time of ``repeats`` calls ``run(repeat)`` of each of
+    ``runs`` (name: run), their calls taken in turn so that they meet the
+    same moments of this shared machine: its noise only adds."""
+    best = dict.fromkeys(runs, math.inf)
+    for repeat in range(repeats):
+        for name, run in runs.items():
+            started = time.process_time()
+            run(repeat)
+            best[name] = min(best[name], time.process_time() - started)
+    return best
+
+
+def step_parts(trials: int) -> dict[tuple[str, int], tuple[float, float, float]]:
+    """Where the fast path's step goes, for the trials of
+    :func:`per_core_rates`: (rig and sensing, learner's step, end-of-trial
+    learning) in ns per step of each system and case, from the best of
+    seven timings of each of: the whole (``run_fast``); the learning, from
+    copies taken before it in a run of the interface path that also records
+    the steering (less the time to put the copies back); and the rig alone.
+    The learner's step is what is left."""
+    parts = {}
+    for system in SYSTEMS:
+        for case in (1, 2):
+            config = Config.defaults(system)
+            runs = [setup(system, 8, case, config, 1) for _ in range(7)]
+            initials = runs[0][0].sample_initials(runs[0][2], trials)
+
+            task, learner, rng = setup(system, 8, case, config, 1)
+            rig = KinematicRig(task, config.kinematic)
+            recorder = Recorder(learner, rig)
+            for _ in range(trials):
+                run_trial(rig, learner, task, task.sample_initial(rng))
+            arrays, stacked = learner.kernel_arrays(), recorder.stacked()
+            lengths, successes = np.array(recorder.steps), np.array(recorder.successes)
+            values, steering = task_values(task, config.kinematic), recorder.steering()
+            best = best_seconds({
+                "whole": lambda r: run_fast(runs[r][1], runs[r][0], initials, config.kinematic),
+                "learn": lambda r: _learn_from(learner.params, arrays, stacked, lengths, successes, 0, True),
+                "restore": lambda r: _learn_from(learner.params, arrays, stacked, lengths, successes, 0, False),
+                "rig": lambda r: _rig_alone(np.zeros(kinematics.STATE_SIZE), initials, lengths, values,
+                                            task.config.max_steps, config.kinematic.substeps, steering),
+            })
+            steps = lengths.sum()
+            learning = max(best["learn"] - best["restore"], 0.0)
+            parts[system, case] = (1e9 * best["rig"] / steps, 1e9 * (best["whole"] - learning - best["rig"]) / steps,
+                                   1e9 * learning / steps)
+    return parts
 
 
 @kernel
@@ -155,6 +282,15 @@ def main() -> None:
     print(f"fast path:      {fast / 1e6:8.2f} M rig-steps/s per core ({1e9 / fast:6.0f} ns/step)")
     print(f"interface path: {slow / 1e6:8.4f} M rig-steps/s per core ({1e9 / slow:6.0f} ns/step)")
     print(f"ratio:          {fast / slow:8.0f}x")
+    print("where a fast-path step goes (ns, best of seven timings each; the learning timed from copies "
+          "taken before it, the rig alone steered as recorded, the learner's step what is left):")
+    parts = step_parts(args.trials)
+    for (system, case), (rig_ns, step_ns, learn_ns) in parts.items():
+        print(f"  {system:8s} size 8 case {case}: rig and sensing {rig_ns:4.0f} + learner's step {step_ns:4.0f} "
+              f"+ end-of-trial learning {learn_ns:4.0f} = {rig_ns + step_ns + learn_ns:4.0f}")
+    rig_ns = min(r for r, _, _ in parts.values())
+    print(f"  the 100x target asks for {1e9 / slow / 100:.0f} ns per fast-path step at this interface path's speed; "
+          f"the rig and sensing alone take {rig_ns:.0f}")
     print(f"math.atan2 in compiled code: {arctangent_ns():.1f} ns (sensing takes two per step)")
     print(f"passing the learner's 23 constants to a kernel from Python: {params_call_us():.2f} us per call "
           "(each interface step's Learner.act makes one)")

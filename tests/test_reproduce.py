@@ -471,3 +471,24 @@ def test_a_sweep_too_big_for_memory_is_one_line(tmp_path):
     assert r.returncode == 1 and "Traceback" not in r.stderr
     assert r.stderr == ("icarl reproduce: error: out of memory: ask for fewer runs or trials, "
                         "or a smaller size\n")
+
+
+def test_the_sweep_benchmark_runs_and_prints_each_of_its_figures():
+    """scripts/bench_reproduce.py calls the kernels directly, so a change of
+    their arguments would break it unseen: a short run prints every figure
+    (no timing is asserted: the numbers are the machine's)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "scripts" / "bench_reproduce.py"
+    r = subprocess.run([sys.executable, str(script), "--trials", "20", "--slice-runs", "1", "--workers", "1"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    for start in ("fast path:", "interface path:", "ratio:", "where a fast-path step goes", "math.atan2",
+                  "passing the learner's 23 constants", "slice:", "projected full default sweep"):
+        assert sum(line.startswith(start) for line in lines) == 1, (start, r.stdout)
+    parts = [line for line in lines if "size 8" in line and "rig and sensing" in line]
+    assert len(parts) == 6 and all("learner's step" in line and "end-of-trial learning" in line for line in parts)
+    assert sum(line.startswith("  the 100x target asks for") for line in lines) == 1
