@@ -1,8 +1,11 @@
-"""Atomic file output: a reader never sees a half-written file."""
+"""Atomic file output: a reader never sees a half-written file, and a file
+written survives a crash of the machine (its data reach the disk before its
+name does)."""
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import json
 import os
@@ -42,18 +45,37 @@ def directory_lock(directory: str | Path) -> Iterator[None]:
         fh.close()
 
 
+def _sync(path: str | Path, directory: bool = False) -> None:
+    """Flush ``path``'s data (or a directory's entries) to the disk. A file
+    system that cannot sync (EINVAL: some FUSE and network mounts) is passed
+    over; a failure to write (EIO, ENOSPC) is raised."""
+    fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
+    try:
+        os.fsync(fd)
+    except OSError as err:
+        if err.errno not in (errno.EINVAL, errno.ENOTSUP, errno.EBADF):
+            raise
+    finally:
+        os.close(fd)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     """Yield a temporary path beside ``path`` (ending in ``suffix``, for
-    writers that choose a format by it); on success rename it over ``path``
-    with the permissions a plain new file would get, on error remove it."""
+    writers that choose a format by it); on success sync it to the disk and
+    rename it over ``path`` with the permissions a plain new file would get,
+    then sync the directory (so that after a crash of the machine ``path``
+    holds the old file or the whole new one, never a cut-short or empty
+    one); on error remove it."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
     os.close(fd)
     try:
         yield Path(tmp)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private to its owner
+        _sync(tmp)
         os.replace(tmp, path)
+        _sync(path.parent, directory=True)
     except OSError as err:
         Path(tmp).unlink(missing_ok=True)
         if err.filename not in (None, tmp):

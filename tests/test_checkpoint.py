@@ -236,6 +236,57 @@ def test_a_write_that_fails_for_lack_of_space_names_the_file(tmp_path):
     assert list(tmp_path.iterdir()) == []  # nor is the temporary file left
 
 
+def test_an_atomic_write_reaches_the_disk_before_its_name_does(tmp_path, monkeypatch):
+    """A crash of the machine between the rename and the file system's own
+    flush could leave the new name on an empty file: the data are synced
+    before the rename, and the directory after it."""
+    import os
+
+    from icarl import io
+
+    calls = []
+    real_fsync, real_replace = os.fsync, os.replace
+
+    def fsync(fd):
+        calls.append(("fsync", os.readlink(f"/proc/self/fd/{fd}")))
+        real_fsync(fd)
+
+    def replace(src, dst):
+        calls.append(("replace", str(dst)))
+        real_replace(src, dst)
+
+    monkeypatch.setattr(io.os, "fsync", fsync)
+    monkeypatch.setattr(io.os, "replace", replace)
+    target = tmp_path / "state.json"
+    io.write_json(target, {"trial": 3})
+    assert [c[0] for c in calls] == ["fsync", "replace", "fsync"]
+    assert calls[0][1].startswith(str(tmp_path / ".state.json.")) and calls[1][1] == str(target)
+    assert calls[2][1] == str(tmp_path)
+    assert json.loads(target.read_text()) == {"trial": 3}
+
+
+def test_a_file_system_that_cannot_sync_still_gets_its_files(tmp_path, monkeypatch):
+    """Some mounts refuse fsync with EINVAL: the file is written all the same;
+    a failure to write (EIO) is an error naming the file."""
+    import errno
+    import os
+
+    from icarl import io
+
+    def refuse(code):
+        def fsync(fd):
+            raise OSError(code, os.strerror(code))
+        return fsync
+
+    monkeypatch.setattr(io.os, "fsync", refuse(errno.EINVAL))
+    io.write_json(tmp_path / "a.json", [1])
+    assert json.loads((tmp_path / "a.json").read_text()) == [1]
+    monkeypatch.setattr(io.os, "fsync", refuse(errno.EIO))
+    with pytest.raises(OSError, match=f"Input/output error: '{tmp_path / 'b.json'}'"):
+        io.write_json(tmp_path / "b.json", [2])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json"]  # no temporary file left
+
+
 def test_a_run_directory_in_use_is_refused(tmp_path, monkeypatch, capsys):
     # A second run into the directory of one under way would resume off its
     # live checkpoint and write over it: while a run holds its directory, the
