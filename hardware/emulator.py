@@ -389,7 +389,7 @@ def run_command(ns: argparse.Namespace) -> int:
         rig.close()
     s = emulator.stats
     why = f"line pulled after {s.requests} requests" if s.disconnected else "stopped"
-    print(f"icarl emulate: {why}; {s.requests} requests, {s.replies} replies "
+    print(f"icarl emulate: {why}; {s.requests} requests ({s.requests_dropped} dropped), {s.replies} replies "
           f"({s.replies_dropped} dropped, {s.replies_corrupted} corrupted, {s.replies_duplicated} duplicated)",
           file=sys.stderr, flush=True)
     return 0

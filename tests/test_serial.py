@@ -239,8 +239,10 @@ def test_cli_emulate_and_train(tmp_path):
     finally:
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=10)
-    assert "stopped;" in err and proc.returncode == 0
-    assert not link.exists()
+    assert proc.returncode == 0 and not link.exists()
+    # no faults asked for: every request executed, every reply sent whole
+    assert re.search(r"^icarl emulate: stopped; [1-9][0-9]* requests \(0 dropped\), [1-9][0-9]* replies "
+                     r"\(0 dropped, 0 corrupted, 0 duplicated\)$", err, re.M), err
 
 
 def test_pulled_line_while_writing_is_a_lost_link():
