@@ -27,7 +27,7 @@ chosen set as a config file), ``calibration.md`` and ``calibrate.json`` (the
 settings and the systems calibrated there). A later calibration into
 ``DIR`` with the same settings adds its systems to those (the tables then
 hold them all, each earlier one read back from its sweeps); one with other
-settings is refused.
+settings is refused, unless the earlier one saved no result yet.
 """
 
 from __future__ import annotations
@@ -237,10 +237,11 @@ def _record(args: CalibrateArgs) -> list[str]:
     an earlier calibration of the same settings did there (its record,
     :data:`RECORD`), in the order of ``SYSTEMS``; the record is updated. An
     earlier calibration of other settings is a :class:`UserError`: the
-    tables would mix them."""
+    tables would mix them. One stopped, or refused, before any of its
+    sweeps saved a cell holds nothing to protect: its record is replaced."""
     path = args.out / RECORD
     earlier: list[str] = []
-    if path.exists():
+    if path.exists() and any((args.out / "sweeps").glob("*/cells/*.npz")):
         try:
             data = read_json_object(path)
         except ValueError as err:

@@ -1,11 +1,13 @@
 """``icarl calibrate``: the search space, the score, a tiny end-to-end search."""
 
 import csv
+import json
 import tomllib
 from pathlib import Path
 
 import pytest
 
+import icarl.calibrate as cal
 from icarl.calibrate import SPACE, CalibrateArgs, calibrate, start_params, meets_claims, score, to_config
 from icarl.config import Config
 from icarl.report import PAPER_CASE1
@@ -144,3 +146,18 @@ def test_a_second_calibration_into_the_same_out_adds_its_systems_to_the_tables(t
     assert capsys.readouterr().err == (f"icarl calibrate: error: {tmp_path} holds a calibration of other settings "
                                        "(runs differs): give another --out\n")
     assert not list(tmp_path.glob("sweeps/*indexed*"))
+
+
+def test_a_calibration_stopped_before_any_cell_does_not_hold_its_out(tmp_path):
+    """A first call with a mistaken setting, stopped (or refused) before any
+    sweep saved a cell, leaves only its record: the corrected call replaces
+    it rather than be refused for settings that computed nothing."""
+    from icarl.io import write_json
+
+    tiny = dict(sizes=[2], candidates=1, runs=2, confirm=1, confirm_runs=2, trials=10, workers=1, out=tmp_path,
+                progress=False)
+    write_json(tmp_path / cal.RECORD, {"settings": {"runs": 99}, "systems": ["indexed"]})
+    (tmp_path / "sweeps" / "search-indexed-000" / "cells").mkdir(parents=True)
+    assert list(calibrate(CalibrateArgs(systems=["baseline"], **tiny))) == ["baseline"]
+    record = json.loads((tmp_path / cal.RECORD).read_text())
+    assert record["systems"] == ["baseline"] and record["settings"]["runs"] == 2
