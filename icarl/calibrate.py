@@ -241,7 +241,7 @@ def _record(args: CalibrateArgs) -> list[str]:
     sweeps saved a cell holds nothing to protect: its record is replaced."""
     path = args.out / RECORD
     earlier: list[str] = []
-    if path.exists() and any((args.out / "sweeps").glob("*/cells/*.npz")):
+    if path.exists():
         try:
             data = read_json_object(path)
         except ValueError as err:
@@ -249,10 +249,10 @@ def _record(args: CalibrateArgs) -> list[str]:
         mine = _settings(args)
         theirs = data.get("settings") if isinstance(data.get("settings"), dict) else {}
         differ = [key for key in mine if theirs.get(key) != mine[key]]
-        if differ:
+        if differ and any((args.out / "sweeps").glob("*/cells/*.npz")):
             raise UserError(f"{args.out} holds a calibration of other settings ({', '.join(differ)} "
                             f"{'differs' if len(differ) == 1 else 'differ'}): give another --out")
-        earlier = data.get("systems")
+        earlier = [] if differ else data.get("systems")
         if not (isinstance(earlier, list) and all(system in SYSTEMS for system in earlier)):
             raise UserError(f"{path} is not a calibration record (its systems are {earlier!r}): "
                             "delete it, or give another --out")
