@@ -11,7 +11,7 @@ and compact numbers (``--number float32`` or ``int16`` fixed point).
 Operation counts (``d`` = 2 inputs, ``eta`` = size, ``W`` = the widest
 neighborhood its schedule reaches: its start, or its rounded end if it grows,
 ``L`` = the log entries a trial can fill: ``log_length``, or fewer when
-``task.max_steps / log_every`` is fewer):
+``task.max_steps / log_every``, rounded up, is fewer):
 
 * classify, per step: distance evaluations, ``d eta`` (baseline, indexed) or
   ``eta^d`` 2-vector distances (direct);
@@ -49,8 +49,6 @@ from icarl.learner import Learner
 from icarl.reproduce import parse_sizes, parse_systems
 from icarl.task import Task
 
-INPUTS = 2
-"""d_I: the learner's input dimensions (hitch angle, goal angle)."""
 NUMBERS = {"float64": 8, "float32": 4, "int16": 2}
 """Bytes of one stored number per representation."""
 EMBEDDED_LOG_EVERY = 5

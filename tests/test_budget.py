@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from hardware.budget import NUMBERS, budget, embedded_config
@@ -125,6 +126,10 @@ def test_partition_ops_count_only_the_log_entries_a_trial_can_fill():
     (["--systems", "foo"], "unknown system 'foo'"),
     (["--size", "1"], "--size must be in 2..100, got 1"),
     (["--runs", "1"], "--runs must be at least 2 for a standard error, got 1"),
+    # checked before the minute of runs, not after it
+    (["--json", "/nonexistent/dir/x.json"], "--json /nonexistent/dir/x.json: folder /nonexistent/dir does not exist"),
+    (["--json", "/tmp"], "--json /tmp: is a directory, give a file name such as embedded_cost.json"),
+    (["--json", ""], "argument --json: an empty path ('')"),
 ])
 def test_the_embedded_cost_script_refuses_bad_flags_in_one_line(flags, message):
     import subprocess
@@ -145,3 +150,25 @@ def test_a_schedule_held_for_ever_is_counted_at_its_start():
     b = budget("indexed", 8, config)
     assert b.partition_ops_per_trial == 1000 * (2 * 8 + 2 * 1)
     assert b.cooperation_ops_per_trial == 0
+
+
+def test_the_embedded_cost_scripts_compact_weights_keep_their_sign():
+    """The learner never lets a weight be 0 (it keeps the smallest normal
+    magnitude, 2.2e-308, with the weight's sign): float32 and fixed point
+    keep a sign too, where a plain cast would give -0.0, which bang-bang
+    steering reads as positive; fixed point says when it clips."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "scripts" / "embedded_cost.py"
+    spec = importlib.util.spec_from_file_location("embedded_cost", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    tiny = 2.2250738585072014e-308
+    v = np.array([-tiny, tiny, 0.3, -5e-5])
+    script.to_float32(v)
+    assert list(np.sign(v)) == [-1, 1, 1, -1] and v[2] == np.float32(0.3)
+    w = np.array([-tiny, tiny, 300.0, -1e-9])
+    assert script.to_fixed(w, script.OUTPUT_STEP, script.OUTPUT_LIMIT)  # 300 is past +-256
+    assert list(np.sign(w)) == [-1, 1, 1, -1] and w[2] == script.OUTPUT_LIMIT - script.OUTPUT_STEP
+    assert not script.to_fixed(np.array([255.0, -256.0]), script.OUTPUT_STEP, script.OUTPUT_LIMIT)
