@@ -45,7 +45,7 @@ from tqdm import tqdm
 from icarl import NUMERICS, __version__, checkpoint
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
-from icarl.io import locked_output_dir, path_arg, read_json_object, write_json
+from icarl.io import LOCK_NAME, locked_output_dir, path_arg, read_json_object, write_json
 from icarl.learner import Learner
 from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success_rate
 from icarl.outline import BodyGeometry
@@ -142,6 +142,10 @@ def load_kernels(task: Task, learner: Learner, config: Config, say: bool) -> Non
                         InitialConditions(0.0, 0.0))
 
 
+RUN_FILES = ("summary.json", "learner.npz", checkpoint.PROGRESS, *checkpoint.SLOTS, LOCK_NAME)
+"""The files a run keeps in its directory."""
+
+
 def validate(args: TrainArgs) -> None:
     check_run(args.system, args.size, args.case, args.seed)
     if args.trials < 1:
@@ -152,6 +156,10 @@ def validate(args: TrainArgs) -> None:
     if args.record is None and args.record_every is not None:
         raise UserError("--record-every needs --record PATH.rrd (it chooses which trials the recording keeps)")
     if args.record is not None:
+        record = Path(args.record)
+        if record.name in RUN_FILES and record.resolve().parent == args.run_dir().resolve():
+            raise UserError(f"--record {record}: is one of the run's own files in {args.run_dir()}, which the run "
+                            "writes over: give another name, such as run.rrd")
         check_record_path(args.record)  # whose recording it holds is checked once the config is read
 
 

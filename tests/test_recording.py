@@ -408,6 +408,30 @@ def test_unwritable_record_path_is_a_one_line_error(tmp_path: Path, capsys) -> N
     assert not (tmp_path / "run" / "summary.json").exists()
 
 
+def test_a_record_path_that_is_a_dangling_link_a_pipe_or_a_run_file_is_a_one_line_error(tmp_path: Path,
+                                                                                     capsys) -> None:
+    """Through a link to nothing the link became the recording and an empty
+    target stayed; a FIFO hung the command for ever; and a run file named as
+    the recording (its summary.json) was written over by the run. (A link to
+    a file or a device is followed: a test below records onto /dev/full.)"""
+    base = ["train", "--trials", "2", "--no-progress", "--out", str(tmp_path / "run")]
+    link = tmp_path / "link.rrd"
+    link.symlink_to(tmp_path / "target.rrd")
+    err = one_line_error(capsys, base + ["--record", str(link)])
+    assert err == f"icarl train: error: --record {link}: is a symbolic link to nothing ({tmp_path / 'target.rrd'}): " \
+                  "give the file itself\n"
+    assert link.is_symlink() and not (tmp_path / "target.rrd").exists()
+    fifo = tmp_path / "fifo.rrd"
+    os.mkfifo(fifo)
+    err = one_line_error(capsys, base + ["--record", str(fifo)])
+    assert err == f"icarl train: error: --record {fifo}: is a pipe or a socket: give a file name such as run.rrd\n"
+    for name in ("summary.json", "learner.npz", "checkpoint.json"):
+        err = one_line_error(capsys, base + ["--record", str(tmp_path / "run" / name)])
+        assert err == (f"icarl train: error: --record {tmp_path / 'run' / name}: is one of the run's own files in "
+                       f"{tmp_path / 'run'}, which the run writes over: give another name, such as run.rrd\n")
+    assert not (tmp_path / "run").exists()
+
+
 def test_record_every_zero_is_a_one_line_error(tmp_path: Path, capsys) -> None:
     err = one_line_error(capsys, ["train", "--trials", "2", "--no-progress", "--out", str(tmp_path / "run"),
                                   "--record", str(tmp_path / "x.rrd"), "--record-every", "0"])
