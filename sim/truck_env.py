@@ -87,7 +87,10 @@ class Backing(base.Task):
         return specs.BoundedArray((1,), np.float64, -limit, limit, name="steering")
 
     def before_step(self, action: np.ndarray, physics: Physics) -> None:
-        steering = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
+        action = np.asarray(action, dtype=np.float64)
+        if action.size != 1:  # (dm_control's set_control would refuse it too)
+            raise ValueError(f"steering action must hold one value (shape (1,)), got shape {action.shape}")
+        steering = float(action.reshape(-1)[0])
         if not math.isfinite(steering):
             raise ValueError(f"steering action is not finite: {steering}")
         physics.set_steering(steering)

@@ -111,3 +111,18 @@ def test_a_non_finite_action_is_named():
         assert "steering action is not finite" in str(err)
     else:
         raise AssertionError("a NaN action was accepted")
+
+
+def test_an_action_that_is_not_one_value_is_refused():
+    """Only the first element was read: [1.0, 2.0, 3.0] steered by 1.0, and
+    an empty action was a raw IndexError."""
+    env = backing(random=0)
+    env.reset()
+    for action in ([1.0, 2.0, 3.0], [], [[0.1, 0.2]]):
+        try:
+            env.step(action)
+        except ValueError as err:
+            assert "steering action must hold one value (shape (1,))" in str(err)
+        else:
+            raise AssertionError(f"the action {action!r} was accepted")
+    assert not env.step([[0.1]]).first() and not env.step(np.array(0.2)).first()  # one value, any shape
