@@ -191,6 +191,10 @@ def step_parts(trials: int) -> dict[tuple[str, int], tuple[float, float, float]]
             arrays, stacked = learner.kernel_arrays(), recorder.stacked()
             lengths, successes = np.array(recorder.steps), np.array(recorder.successes)
             values, steering = task_values(task, config.kinematic), recorder.steering()
+            check_task, check_learner, _ = setup(system, 8, case, config, 1)
+            _, fast_lengths = run_fast(check_learner, check_task, initials, config.kinematic)
+            if fast_lengths.tolist() != lengths.tolist():
+                raise SystemExit(f"{system} case {case}: the recorded trials are not the fast path's")
             best = best_seconds({
                 "whole": lambda r: run_fast(runs[r][1], runs[r][0], initials, config.kinematic),
                 "learn": lambda r: _learn_from(learner.params, arrays, stacked, lengths, successes, 0, True),
@@ -287,7 +291,8 @@ def main() -> None:
     parts = step_parts(args.trials)
     for (system, case), (rig_ns, step_ns, learn_ns) in parts.items():
         print(f"  {system:8s} size 8 case {case}: rig and sensing {rig_ns:4.0f} + learner's step {step_ns:4.0f} "
-              f"+ end-of-trial learning {learn_ns:4.0f} = {rig_ns + step_ns + learn_ns:4.0f}")
+              f"+ end-of-trial learning {learn_ns:4.0f} = {rig_ns + step_ns + learn_ns:4.0f}"
+              + (" (below 0: a part was timed under other load; rerun)" if step_ns < 0 else ""))
     rig_ns = min(r for r, _, _ in parts.values())
     print(f"  the 100x target asks for {1e9 / slow / 100:.0f} ns per fast-path step at this interface path's speed; "
           f"the rig and sensing alone take {rig_ns:.0f}")

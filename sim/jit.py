@@ -75,7 +75,7 @@ three times the arithmetic (measured with a loop of ``icarl.learner.act``:
 inline_step_kernel = njit(cache=True, _nrt=False, inline="always")
 """A :data:`step_kernel` that numba inlines into every compiled caller, for
 the per-step kernels that take many arguments (``icarl.learner.act`` takes the
-learner's 23 constants and seven arrays, which a call must move every step).
+learner's 23 constants and ten arrays, which a call must move every step).
 Inlining pays only in a caller compiled without reference counting too
 (``icarl.fast.run_trials``): in one with it, the inlined body's arrays are
 counted, which costs more than the call saved."""
