@@ -82,6 +82,18 @@ class Backing(base.Task):
         # step and reading the noise twice; run only the base's own part.
         base.Task.after_step(self, physics)
 
+    @property
+    def visualize_reward(self) -> bool:
+        return False
+
+    @visualize_reward.setter
+    def visualize_reward(self, value: bool) -> None:
+        # dm_control recolours the suite's self/effector/target materials,
+        # which this model does not have: reset() would die on a KeyError.
+        if value:
+            raise ValueError("visualize_reward is not supported: the truck model has none of the suite's "
+                             "self, effector and target materials")
+
     def action_spec(self, physics: Physics) -> specs.BoundedArray:
         limit = physics.steering_limit
         return specs.BoundedArray((1,), np.float64, -limit, limit, name="steering")

@@ -126,3 +126,29 @@ def test_an_action_that_is_not_one_value_is_refused():
         else:
             raise AssertionError(f"the action {action!r} was accepted")
     assert not env.step([[0.1]]).first() and not env.step(np.array(0.2)).first()  # one value, any shape
+
+
+def test_the_conformance_sequence_reaches_the_end_of_an_episode():
+    """dm_env's mixin only logs when its action sequence never ends an
+    episode, so the checks of LAST would stop running unseen."""
+    env = BackingConformance().make_object_under_test()
+    timestep = env.reset()
+    for action in BackingConformance().make_action_sequence():
+        timestep = env.step(action)
+        if timestep.last():
+            break
+    assert timestep.last() and timestep.discount == 0.0
+
+
+def test_visualize_reward_is_refused_as_the_model_has_no_reward_materials():
+    """dm_control's suite recolours its self/effector/target materials: with
+    the flag set, reset() died on a KeyError ('self_default')."""
+    env = backing(random=0)
+    env.task.visualize_reward = False
+    try:
+        env.task.visualize_reward = True
+    except ValueError as err:
+        assert "visualize_reward is not supported" in str(err)
+    else:
+        raise AssertionError("visualize_reward = True was accepted")
+    assert env.task.visualize_reward is False and env.reset().first()
