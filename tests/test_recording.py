@@ -992,3 +992,40 @@ def test_a_file_kept_aside_never_replaces_one_kept_before(tmp_path: Path, capsys
     assert (tmp_path / "p.rrd.unreadable").read_bytes() == b"precious1"
     assert (tmp_path / "p.rrd.unreadable.1").read_bytes() == b"precious2"
     assert "kept as " + str(tmp_path / "p.rrd.unreadable.1") in capsys.readouterr().err
+
+
+def _views(container):
+    """The views of a blueprint container, depth first."""
+    contents = getattr(container, "contents", None)
+    if getattr(container, "origin", None) is not None:
+        yield container
+    if isinstance(contents, (list, tuple)):
+        for item in contents:
+            if not isinstance(item, str):
+                yield from _views(item)
+
+
+@pytest.mark.parametrize("system", ["indexed", "direct"])
+def test_every_view_of_the_stored_layout_shows_entities_the_recording_has(tmp_path: Path, system: str) -> None:
+    """A renamed entity would leave a view of the default blueprint empty,
+    with no error anywhere: each view's origin and contents must name
+    entities of a real recording."""
+    from icarl.recording import entity_paths
+    from icarl.recording_writer import blueprint
+
+    rrd = tmp_path / "run.rrd"
+    assert main(["train", "--system", system, "--trials", "3", "--no-progress", "--out", str(tmp_path / "run"),
+                 "--record", str(rrd)]) == 0
+    paths = entity_paths(rrd)
+    checked = 0
+    for view in _views(blueprint(("rig",), learner=True).root_container):
+        expressions = view.contents if isinstance(view.contents, (list, tuple)) else [view.contents]
+        for expression in expressions:
+            target = expression.removeprefix("+ ").replace("$origin", view.origin.rstrip("/"))
+            if target.endswith("/**"):
+                prefix = target.removesuffix("/**")
+                assert any(p == prefix or p.startswith(prefix + "/") for p in paths), (view.name, expression)
+            else:
+                assert target in paths, (view.name, expression)
+            checked += 1
+    assert checked >= 8
