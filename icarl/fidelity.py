@@ -47,7 +47,7 @@ from icarl.errors import UserError
 from icarl.io import atomic_path, output_dir, path_arg, write_json
 from icarl.outline import BodyGeometry
 from icarl import NUMERICS
-from icarl.recording import Recorder, Track, check_record_path, recording_id_for
+from icarl.recording import Recorder, Track, check_record_not_among, check_record_path, recording_id_for
 from icarl.robot import InitialConditions, Outcome, Rig
 from icarl.run import check_run, setup
 from icarl.task import Case, Task
@@ -281,6 +281,7 @@ def validate(args: FidelityArgs) -> None:
     if args.record is not None:
         if args.trials < 1:
             raise UserError("--record needs --trials of at least 1: it records the closed-loop trials")
+        check_record_not_among(args.record, args.out, ("fidelity.json", "fidelity.png"))
         check_record_path(args.record)  # whose recording it holds is checked once the config is read
 
 

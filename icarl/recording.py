@@ -79,7 +79,7 @@ import warnings
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Sequence
+from typing import Iterable, Sequence
 
 import numpy as np
 import pyarrow as pa
@@ -112,6 +112,17 @@ def recording_id_for(kind: str, identity: dict) -> str:
     digest = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:12]
     parts = [identity[key] for key in ("system", "size", "case", "seed")]
     return f"{kind}-{parts[0]}-size{parts[1]}-case{parts[2]}-seed{parts[3]}-{identity.get('rig', 'both')}-{digest}"
+
+
+def check_record_not_among(path: str | Path, directory: str | Path, names: Iterable[str]) -> None:
+    """A one-line :class:`UserError` when ``path`` is one of the files
+    ``names`` that a command writes in its output ``directory``: the command
+    would write over the recording."""
+    path = Path(path)
+    # realpath, not resolve: a link loop at the name is no error here
+    if path.name in names and os.path.realpath(path.parent) == os.path.realpath(directory):
+        raise UserError(f"--record {path}: is one of the files this command writes in {directory}: "
+                        "give another name, such as run.rrd")
 
 
 def check_record_path(path: str | Path, recording_id: str | None = None, keep_unreadable: bool = False,

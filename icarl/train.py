@@ -50,7 +50,8 @@ from icarl.learner import Learner
 from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success_rate
 from icarl.outline import BodyGeometry
 from icarl.plots import learning_curve
-from icarl.recording import Recorder, Resume, check_record_every, check_record_path, recording_id_for
+from icarl.recording import (Recorder, Resume, check_record_every, check_record_not_among, check_record_path,
+                             recording_id_for)
 from icarl.rigs import check_rig, make_rig, rig_difference, rig_identity
 from icarl.robot import InitialConditions, Outcome, RigDisconnected
 from icarl.run import check_run, setup
@@ -142,8 +143,8 @@ def load_kernels(task: Task, learner: Learner, config: Config, say: bool) -> Non
                         InitialConditions(0.0, 0.0))
 
 
-RUN_FILES = ("summary.json", "learner.npz", checkpoint.PROGRESS, *checkpoint.SLOTS, LOCK_NAME)
-"""The files a run keeps in its directory."""
+RUN_FILES = ("summary.json", "learner.npz", "learning_curve.png", checkpoint.PROGRESS, *checkpoint.SLOTS, LOCK_NAME)
+"""The files a run writes in its directory."""
 
 
 def validate(args: TrainArgs) -> None:
@@ -156,10 +157,7 @@ def validate(args: TrainArgs) -> None:
     if args.record is None and args.record_every is not None:
         raise UserError("--record-every needs --record PATH.rrd (it chooses which trials the recording keeps)")
     if args.record is not None:
-        record = Path(args.record)
-        if record.name in RUN_FILES and record.resolve().parent == args.run_dir().resolve():
-            raise UserError(f"--record {record}: is one of the run's own files in {args.run_dir()}, which the run "
-                            "writes over: give another name, such as run.rrd")
+        check_record_not_among(args.record, args.run_dir(), RUN_FILES)
         check_record_path(args.record)  # whose recording it holds is checked once the config is read
 
 

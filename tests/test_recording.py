@@ -425,11 +425,19 @@ def test_a_record_path_that_is_a_dangling_link_a_pipe_or_a_run_file_is_a_one_lin
     os.mkfifo(fifo)
     err = one_line_error(capsys, base + ["--record", str(fifo)])
     assert err == f"icarl train: error: --record {fifo}: is a pipe or a socket: give a file name such as run.rrd\n"
-    for name in ("summary.json", "learner.npz", "checkpoint.json"):
+    for name in ("summary.json", "learner.npz", "checkpoint.json", "learning_curve.png"):
         err = one_line_error(capsys, base + ["--record", str(tmp_path / "run" / name)])
-        assert err == (f"icarl train: error: --record {tmp_path / 'run' / name}: is one of the run's own files in "
-                       f"{tmp_path / 'run'}, which the run writes over: give another name, such as run.rrd\n")
-    assert not (tmp_path / "run").exists()
+        assert err == (f"icarl train: error: --record {tmp_path / 'run' / name}: is one of the files this command "
+                       f"writes in {tmp_path / 'run'}: give another name, such as run.rrd\n")
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "summary.json").symlink_to("summary.json")  # a loop: one line all the same
+    err = one_line_error(capsys, base + ["--record", str(tmp_path / "run" / "summary.json")])
+    assert "is one of the files this command writes in" in err
+    fidelity = ["fidelity", "--trials", "1", "--duration", "1", "--out", str(tmp_path / "cmp")]
+    for name in ("fidelity.json", "fidelity.png"):
+        err = one_line_error(capsys, fidelity + ["--record", str(tmp_path / "cmp" / name)])
+        assert err == (f"icarl fidelity: error: --record {tmp_path / 'cmp' / name}: is one of the files this "
+                       f"command writes in {tmp_path / 'cmp'}: give another name, such as run.rrd\n")
 
 
 def test_record_every_zero_is_a_one_line_error(tmp_path: Path, capsys) -> None:
