@@ -45,16 +45,36 @@ def directory_lock(directory: str | Path) -> Iterator[None]:
         fh.close()
 
 
-def _sync(path: str | Path, directory: bool = False) -> None:
-    """Flush ``path``'s data (or a directory's entries) to the disk. A file
-    system that cannot sync (EINVAL: some FUSE and network mounts) is passed
-    over; a failure to write (EIO, ENOSPC) is raised."""
-    fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
+def _sync_file(path: str | Path) -> None:
+    """Flush the data of the file at ``path`` to the disk: a failure to write
+    them (EIO, ENOSPC) is raised. A file system that cannot sync (EINVAL:
+    some FUSE and network mounts), or a file this process may write but not
+    open again (a umask without the owner's read bit), is passed over."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except PermissionError:
+        return
     try:
         os.fsync(fd)
     except OSError as err:
         if err.errno not in (errno.EINVAL, errno.ENOTSUP, errno.EBADF):
             raise
+    finally:
+        os.close(fd)
+
+
+def _sync_directory(path: str | Path) -> None:
+    """Flush a directory's entries to the disk, as far as it can be: the file
+    renamed into it is in place whatever this gives (a directory this process
+    may write but not read cannot be opened to sync), so no error is raised."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
     finally:
         os.close(fd)
 
@@ -73,9 +93,9 @@ def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     try:
         yield Path(tmp)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private to its owner
-        _sync(tmp)
+        _sync_file(tmp)
         os.replace(tmp, path)
-        _sync(path.parent, directory=True)
+        _sync_directory(path.parent)
     except OSError as err:
         Path(tmp).unlink(missing_ok=True)
         if err.filename not in (None, tmp):

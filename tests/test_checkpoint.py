@@ -2,6 +2,7 @@
 outcomes of an uninterrupted run; a foreign or damaged one is refused."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -285,6 +286,38 @@ def test_a_file_system_that_cannot_sync_still_gets_its_files(tmp_path, monkeypat
     with pytest.raises(OSError, match=f"Input/output error: '{tmp_path / 'b.json'}'"):
         io.write_json(tmp_path / "b.json", [2])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json"]  # no temporary file left
+
+    def fail_on_directories(fd):  # the file is in place by then: no error
+        if os.path.isdir(f"/proc/self/fd/{fd}"):
+            raise OSError(errno.EIO, os.strerror(errno.EIO))
+        real_fsync(fd)
+
+    monkeypatch.undo()
+    real_fsync = os.fsync
+    monkeypatch.setattr(io.os, "fsync", fail_on_directories)
+    io.write_json(tmp_path / "c.json", [3])
+    assert json.loads((tmp_path / "c.json").read_text()) == [3]
+
+
+def test_an_atomic_write_into_a_folder_it_may_write_but_not_read_succeeds(tmp_path, monkeypatch):
+    """Syncing the directory opens it, which a folder of mode 0333 does not
+    allow its writer (EACCES; the tests may run as root, who reads any
+    folder, so the refusal is made here): the file renamed into place is
+    written all the same, and so is a file the umask left unreadable."""
+    import errno
+
+    from icarl import io
+
+    real_open = os.open
+
+    def no_reading(path, flags, *args):
+        if flags & os.O_DIRECTORY or (flags & os.O_ACCMODE) == os.O_RDONLY and ".x.json." in str(path):
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
+        return real_open(path, flags, *args)
+
+    monkeypatch.setattr(io.os, "open", no_reading)
+    io.write_json(tmp_path / "x.json", [1])
+    assert json.loads((tmp_path / "x.json").read_text()) == [1]
 
 
 def test_a_run_directory_in_use_is_refused(tmp_path, monkeypatch, capsys):
