@@ -27,7 +27,8 @@ chosen set as a config file), ``calibration.md`` and ``calibrate.json`` (the
 settings and the systems calibrated there). A later calibration into
 ``DIR`` with the same settings adds its systems to those (the tables then
 hold them all, each earlier one read back from its sweeps); one with other
-settings is refused, unless the earlier one saved no result yet.
+settings is refused, unless no sweep under ``DIR/sweeps/`` holds a saved
+cell yet.
 """
 
 from __future__ import annotations

@@ -55,8 +55,9 @@ def warm_up_interface() -> None:
 
 
 class Recorder:
-    """What :func:`icarl.learner.learn` reads and changes, copied just before
-    each trial's learning (``Learner.end_trial`` of the interface path), and
+    """What :func:`icarl.learner.learn` reads and changes (of the winner
+    cache, only the counts, which it clears), copied just before each
+    trial's learning (``Learner.end_trial`` of the interface path), and
     each step's steering (``KinematicRig.step``): the learning is then timed
     apart from the steps, and the rig apart from the learner."""
 

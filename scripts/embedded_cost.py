@@ -82,8 +82,9 @@ def quantize(learner, kind: str) -> bool:
 
 
 def one_run(system: str, size: int, case: int, seed: int, kind: str, trials: int) -> tuple[float, float, bool]:
-    """(ultimate success rate, largest |output weight| after any trial,
-    whether an output weight was clipped at the fixed-point limit)."""
+    """(ultimate success rate, largest |output weight| after any trial (as
+    the trial left it, before the rounding to the format), whether an output
+    weight was clipped at the fixed-point limit)."""
     config = Config.defaults(system)
     if kind != "full":
         config = embedded_config(config)

@@ -90,6 +90,8 @@ class Backing(base.Task):
     def visualize_reward(self, value: bool) -> None:
         # dm_control recolours the suite's self/effector/target materials,
         # which this model does not have: reset() would die on a KeyError.
+        if not isinstance(value, bool):
+            raise ValueError(f"Expected a boolean, got {type(value)}.")  # (as dm_control's own setter says)
         if value:
             raise ValueError("visualize_reward is not supported: the truck model has none of the suite's "
                              "self, effector and target materials")

@@ -151,4 +151,11 @@ def test_visualize_reward_is_refused_as_the_model_has_no_reward_materials():
         assert "visualize_reward is not supported" in str(err)
     else:
         raise AssertionError("visualize_reward = True was accepted")
+    for value in (None, 0, "no"):  # not booleans: dm_control's own setter refuses them too
+        try:
+            env.task.visualize_reward = value
+        except ValueError as err:
+            assert "Expected a boolean" in str(err)
+        else:
+            raise AssertionError(f"visualize_reward = {value!r} was accepted")
     assert env.task.visualize_reward is False and env.reset().first()
