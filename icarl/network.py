@@ -211,7 +211,7 @@ def clear_cache(counts: np.ndarray) -> None:
 # The powers delta^n come from a table (:func:`decay_powers`) that holds the
 # very values ``delta ** n`` gives (numba's float ** int, a multiplication
 # per bit of n with a branch on each), since bang-bang steering chatters
-# between two neurons and so needs a power at about half of all steps.
+# between two neurons and so needs a power at many steps.
 
 POWERS = 1024
 """Entries of the table of delta^n: every gap of a trial of up to 1023 steps
