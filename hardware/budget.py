@@ -169,7 +169,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--systems", default=",".join(SYSTEMS), help="comma-separated systems (default all)")
     p.add_argument("--sizes", default="2-10", help="e.g. 2-10 (default) or 5,8")
     p.add_argument("--embedded", action="store_true",
-                   help="the robot's configuration: log every 5th state, 200 entries, float32 numbers")
+                   help="the robot's configuration: log every 5th state, 200 entries (whatever a --config "
+                   "says), float32 numbers")
     p.add_argument("--number", choices=tuple(NUMBERS), help="bytes per stored number (default float64; "
                    "float32 with --embedded)")
     p.add_argument("--config", type=path_arg, help="TOML config (its learner table is used)")
@@ -191,7 +192,8 @@ def run_command(ns: argparse.Namespace) -> int:
         config = Config.load(ns.config, system)
         if ns.embedded:
             config = embedded_config(config)
-        logs.add((config.learner.log_every, config.learner.log_length))
+        if system != "baseline":  # (which keeps no state log)
+            logs.add((config.learner.log_every, config.learner.log_length))
         rows += [budget(system, size, config, number) for size in sizes]
     if ns.json:
         print(json.dumps([dataclasses.asdict(r) for r in rows], indent=2))

@@ -91,6 +91,9 @@ def test_the_heading_names_the_state_log_the_config_sets(capsys, tmp_path):
     out = capsys.readouterr().out
     assert "full (log every 2nd state, 300 entries)" in out
     assert "| indexed | 8 |" in out
+    # the baseline keeps no state log: its table names none
+    assert main(["budget", "--sizes", "8", "--systems", "baseline"]) == 0
+    assert capsys.readouterr().out.startswith("Resources per learner, full, float64 numbers;")
 
 
 def test_widths_are_the_widest_the_schedules_reach_and_beta_zero_has_no_cooperation():
