@@ -241,13 +241,13 @@ def _record(args: CalibrateArgs) -> list[str]:
     tables would mix them. One stopped, or refused, before any of its
     sweeps saved a cell holds nothing to protect: its record is replaced."""
     path = args.out / RECORD
+    mine = _settings(args)
     earlier: list[str] = []
     if path.exists():
         try:
             data = read_json_object(path)
         except ValueError as err:
             raise UserError(f"{path} is not a calibration record ({err}): delete it, or give another --out") from None
-        mine = _settings(args)
         theirs = data.get("settings") if isinstance(data.get("settings"), dict) else {}
         differ = [key for key in mine if theirs.get(key) != mine[key]]
         if differ and any((args.out / "sweeps").glob("*/cells/*.npz")):
@@ -258,7 +258,7 @@ def _record(args: CalibrateArgs) -> list[str]:
             raise UserError(f"{path} is not a calibration record (its systems are {earlier!r}): "
                             "delete it, or give another --out")
     systems = [system for system in SYSTEMS if system in earlier or system in args.systems]
-    write_json(path, {"settings": _settings(args), "systems": systems})
+    write_json(path, {"settings": mine, "systems": systems})
     return systems
 
 
