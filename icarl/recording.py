@@ -144,13 +144,13 @@ def check_record_path(path: str | Path, recording_id: str | None = None, keep_un
     check_output_file(path, "--record", "run.rrd")
     # Opened to test it, a dangling link would create its target, and the
     # link itself would then be removed; a pipe would hang the command.
-    if path.is_symlink() and not path.exists():
+    existed = path.exists()
+    if path.is_symlink() and not existed:
         raise UserError(f"--record {path}: is a symbolic link to nothing ({os.readlink(path)}): "
                         "give the file itself")
-    mode = path.stat().st_mode if path.exists() else 0
+    mode = path.stat().st_mode if existed else 0
     if stat.S_ISFIFO(mode) or stat.S_ISSOCK(mode):
         raise UserError(f"--record {path}: is a pipe or a socket: give a file name such as run.rrd")
-    existed = path.exists()
     try:
         with open(path, "ab"):
             pass
