@@ -44,7 +44,7 @@ from icarl.learner import Learner
 from icarl.outline import BodyGeometry, outlines
 from icarl.rigs import make_rig
 from icarl.robot import Observation, Outcome, Pose
-from icarl.run import check_seed
+from icarl.run import LEARNER_STATE, SUMMARY, check_seed
 from icarl.task import CASES, Task
 from icarl.trial import TrialResult, run_trial
 
@@ -115,16 +115,16 @@ def load_run(run: Path) -> tuple[Learner, dict]:
     """The saved learner and summary of a run directory; :class:`UserError`
     naming what is missing or broken."""
     run = check_run_dir(run)
-    state = run / "learner.npz"
+    state = run / LEARNER_STATE
     if not state.is_file():
         raise UserError(f"{run} has no learner state ({state.name}): train one with icarl train --out {run}")
     try:
         learner = Learner.load(state)
     except ValueError as err:
         raise UserError(str(err)) from None
-    path = run / "summary.json"
+    path = run / SUMMARY
     if not path.exists():
-        raise UserError(f"{run} has no summary.json: the run did not finish")
+        raise UserError(f"{run} has no {SUMMARY}: the run did not finish")
     try:
         summary = read_json_object(path)
         case, rig = summary["case"], summary["rig"]

@@ -44,7 +44,7 @@ from icarl.config import Config
 from icarl.errors import UserError
 from icarl.io import atomic_path, output_dir, path_arg, write_json
 from icarl.rigs import check_rig
-from icarl.run import check_seed, check_size
+from icarl.run import SUMMARY, check_seed, check_size
 from icarl.train import TrainArgs, check_model, read_finished_run, run_identity, stops_as_ctrl_c, train
 
 SYSTEMS = ("baseline", "indexed")
@@ -109,7 +109,7 @@ def earlier_run(run: TrainArgs, trials: int) -> dict | None:
     elif any(not isinstance(o, str) or o not in OUTCOME_VALUES for o in outcomes):
         problem = "outcomes holds values other than " + ", ".join(OUTCOME_VALUES)
     if problem:
-        raise UserError(f"{run.run_dir() / 'summary.json'} is not a run summary ({problem}): "
+        raise UserError(f"{run.run_dir() / SUMMARY} is not a run summary ({problem}): "
                         "delete it, or give another --out")
     return summary
 

@@ -16,6 +16,13 @@ from icarl.learner import Learner
 from icarl.task import Task
 
 
+SUMMARY = "summary.json"
+"""A finished run's summary, which ``icarl train`` writes last."""
+LEARNER_STATE = "learner.npz"
+"""A finished run's learner state (``Learner.save``)."""
+LEARNING_CURVE = "learning_curve.png"
+"""A finished run's figure of its rolling success rate and trial lengths."""
+
 MIN_SIZE, MAX_SIZE = 2, 100
 """The sizes (units per input dimension) every command accepts."""
 

@@ -29,7 +29,7 @@ from icarl import NUMERICS
 from icarl.config import MAX_STEPS, Config, validate
 from icarl.errors import UserError
 from icarl.fast import run_fast
-from icarl.io import atomic_path, directory_lock, is_count, output_dir, read_json_object, read_npz, write_json
+from icarl.io import atomic_path, is_count, locked_output_dir, read_json_object, read_npz, write_json
 from icarl.learner import SYSTEM_CODES
 from icarl.metrics import ULTIMATE_WINDOW
 from icarl.robot import Outcome
@@ -362,14 +362,13 @@ def sweep(
         store.save(result, settings)
         results[result.cell] = result
 
-    output_dir(store.root)
     try:
         # Locked before sweep.json is read: a second sweep into the directory
         # would redo every cell, or replace a sweep.json the first one has no
         # cell beside yet. The finished cells are read first, so that a
         # damaged one, or one of another sweep, stops the sweep before any
         # work or a new sweep.json.
-        with directory_lock(store.root):
+        with locked_output_dir(store.root):
             merged = store.check(settings)
             stored = {c: store.load(c, merged) for c in store.stored_cells()}  # every one: the report reads them
             results.update((c, stored[c]) for c in cells if c in stored)

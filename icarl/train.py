@@ -54,7 +54,7 @@ from icarl.recording import (Recorder, Resume, check_record_every, check_record_
                              recording_id_for)
 from icarl.rigs import check_rig, make_rig, rig_difference, rig_identity
 from icarl.robot import InitialConditions, Outcome, RigDisconnected
-from icarl.run import check_run, setup
+from icarl.run import LEARNER_STATE, LEARNING_CURVE, SUMMARY, check_run, setup
 from icarl.task import Task
 from icarl.trial import run_trial
 
@@ -143,7 +143,7 @@ def load_kernels(task: Task, learner: Learner, config: Config, say: bool) -> Non
                         InitialConditions(0.0, 0.0))
 
 
-RUN_FILES = ("summary.json", "learner.npz", "learning_curve.png", checkpoint.PROGRESS, *checkpoint.SLOTS, LOCK_NAME)
+RUN_FILES = (SUMMARY, LEARNER_STATE, LEARNING_CURVE, checkpoint.PROGRESS, *checkpoint.SLOTS, LOCK_NAME)
 """The files a run writes in its directory."""
 
 
@@ -353,9 +353,9 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
     # every trial is done: checkpoint them all, since Ctrl-C could still stop what follows
     checkpoint.save(out, identity, learner, snapshot(initial_rng.bit_generator.state))
     successes = np.array([o is Outcome.SUCCESS for o in outcomes], dtype=int)
-    learner.save(out / "learner.npz")
+    learner.save(out / LEARNER_STATE)
     name = "baseline" if args.system == "baseline" else f"{args.system} ICARL"
-    learning_curve(out / "learning_curve.png", successes, np.array(lengths),
+    learning_curve(out / LEARNING_CURVE, successes, np.array(lengths),
                    title=f"{name} size {args.size}, case {args.case}, seed {args.seed}")
     completed = np.array(completed, dtype=int)
     summary = {
@@ -380,7 +380,7 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
         summary["model_sha256"] = identity["model_sha256"]
     if progress.resumes:
         summary["resumes"] = progress.resumes
-    write_json(out / "summary.json", summary)
+    write_json(out / SUMMARY, summary)
     checkpoint.remove(out)
     return summary
 
@@ -424,7 +424,7 @@ def read_finished_run(out: Path, identity: dict) -> dict | None:
     ``identity`` describes (:func:`run_identity`); ``None`` if ``out`` holds
     no finished run. A :class:`UserError` if its ``summary.json`` cannot be
     read or is of another experiment: replacing it is the user's call."""
-    path = out / "summary.json"
+    path = out / SUMMARY
     if path.exists() and not path.is_file():  # found now, not once the run is done and cannot write it
         raise UserError(f"{path} is not a file: remove it, or give another --out")
     if not path.is_file():
