@@ -18,7 +18,8 @@ ranges (:meth:`icarl.task.Task.sample_initial`, fed from the task's
 
 **Termination.** The case rules (:meth:`icarl.task.Task.judge`, from ground
 truth): success, a failure bound, or the step cap; the discount is then 0.
-No extra time limit, so the step cap ends an episode as the failure it is.
+No extra time limit unless ``environment_kwargs`` set one (:func:`backing`),
+so the step cap ends an episode as the failure it is.
 
 Example::
 
@@ -134,11 +135,23 @@ class Backing(base.Task):
 def backing(case: int = 1, config: MujocoConfig | None = None, task: Task | None = None,
             random: int | np.random.RandomState | None = None,
             environment_kwargs: dict | None = None) -> control.Environment:
-    """The backing environment for ``case`` (or a given :class:`Task`)."""
+    """The backing environment for ``case`` (or a given :class:`Task`).
+
+    ``environment_kwargs`` go to ``control.Environment``: a ``time_limit``
+    (seconds) there adds dm_control's truncation, which ends an episode
+    with discount 1, to the task's own step cap. The control period is the
+    task's (``TaskConfig.control_period``), so they may not set
+    ``control_timestep`` or ``n_sub_steps``."""
+    environment_kwargs = dict(environment_kwargs or {})
+    fixed = sorted({"control_timestep", "n_sub_steps"} & environment_kwargs.keys())
+    if fixed:
+        raise ValueError(f"environment_kwargs may not set {' or '.join(fixed)}: the control period is the "
+                         "task's (TaskConfig.control_period)")
+    environment_kwargs.setdefault("time_limit", math.inf)
     config = config or MujocoConfig(noise=NoiseConfig(enabled=False))
     task = task or Task.for_case(case)
     physics = Physics.for_task(config, task.config.speed, task.steering_angle, task.config.start_distance,
                                task.config.control_period)
     return control.Environment(
         physics, Backing(task, config.noise, config.settle_time, random=random),
-        time_limit=math.inf, control_timestep=task.config.control_period, **(environment_kwargs or {}))
+        control_timestep=task.config.control_period, **environment_kwargs)

@@ -159,3 +159,25 @@ def test_visualize_reward_is_refused_as_the_model_has_no_reward_materials():
         else:
             raise AssertionError(f"visualize_reward = {value!r} was accepted")
     assert env.task.visualize_reward is False and env.reset().first()
+
+
+def test_a_time_limit_from_environment_kwargs_truncates_with_discount_one():
+    # Driving straight back neither fails nor succeeds within 0.5 s (10 steps):
+    # dm_control's own limit ends the episode, as a truncation.
+    env = backing(random=0, environment_kwargs={"time_limit": 0.5, "flat_observation": True})
+    ts, steps = env.reset(), 0
+    assert ts.observation["observations"].shape == (2,)
+    while not ts.last():
+        ts = env.step([0.0])
+        steps += 1
+    assert steps == 10 and ts.discount == 1.0 and ts.reward == 0.0 and not env.task.outcome.ended
+
+
+def test_environment_kwargs_may_not_change_the_control_period():
+    for key, value in (("control_timestep", 0.01), ("n_sub_steps", 5)):
+        try:
+            backing(random=0, environment_kwargs={key: value})
+        except ValueError as err:
+            assert key in str(err) and "control_period" in str(err)
+        else:
+            raise AssertionError(f"{key} was accepted")
