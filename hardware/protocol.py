@@ -15,8 +15,10 @@ little-endian::
 
 :class:`FrameDecoder` finds frames in a byte stream: garbage and frames that
 fail their CRC or announce a payload longer than ``MAX_PAYLOAD`` are skipped
-and the decoder resynchronizes at the next start marker. It never returns a
-frame whose CRC does not match.
+and the decoder resynchronizes at the next start marker. A start marker whose
+frame is not complete yet is skipped too when a complete valid frame follows
+it within the bytes received, so a false marker in garbage does not hold up
+the frames after it. It never returns a frame whose CRC does not match.
 """
 
 from __future__ import annotations
@@ -154,7 +156,14 @@ class FrameDecoder:
                 continue
             end = HEADER.size + length
             if len(buf) < end + TRAILER.size:
-                break
+                later = self._whole_frame_after_start(buf)
+                if later is None:
+                    break
+                # the marker here began no frame (its announced length reaches past a whole valid
+                # one): waiting for that length would hold the valid frame until more bytes came
+                self.skipped_bytes += later
+                del buf[:later]
+                continue
             (check,) = TRAILER.unpack_from(buf, end)
             if crc16(buf[2:end]) != check:
                 self.crc_errors += 1
@@ -164,6 +173,25 @@ class FrameDecoder:
             self.frames += 1
             del buf[: end + TRAILER.size]
         return out
+
+    @staticmethod
+    def _whole_frame_after_start(buf: bytearray) -> int | None:
+        """Where in ``buf`` the first complete, CRC-valid frame after its
+        first byte begins, or ``None``. (A valid frame inside a frame still
+        arriving would take a CRC match by chance, odds of 1 in 65536, on
+        bytes that hold a start marker where a payload is.)"""
+        i = buf.find(START, 1)
+        while i >= 0:
+            if len(buf) - i < HEADER.size + TRAILER.size:
+                return None
+            length = buf[i + 2]
+            end = i + HEADER.size + length
+            if length <= MAX_PAYLOAD and end + TRAILER.size <= len(buf):
+                (check,) = TRAILER.unpack_from(buf, end)
+                if crc16(buf[i + 2:end]) == check:
+                    return i
+            i = buf.find(START, i + 1)
+        return None
 
     def _drop_marker(self) -> None:
         # skip this start marker only: a real frame may begin inside the bad one

@@ -103,3 +103,23 @@ def test_sequence_wraps():
 def test_document_example_frame():
     # the worked example of docs/hardware-protocol.md, section 2
     assert P.Ping(0x04030201).encode(0x1234) == bytes.fromhex("a55a04341213010203 0457d0".replace(" ", ""))
+
+
+def test_a_false_start_announcing_a_long_payload_does_not_hold_up_the_next_frame():
+    # Garbage holding a start marker and a length of 31: the frame after it is
+    # shorter than that, and nothing follows it on a quiet line.
+    garbage = b"\x00\xa5\x5a\x1f\x07"
+    good = P.HelloReply(P.VERSION, 50_000, 1000).encode(1)
+    dec = P.FrameDecoder()
+    assert len(garbage) - 1 + len(good) < P.HEADER.size + 31 + P.TRAILER.size
+    frames = dec.feed(garbage + good)
+    assert len(frames) == 1 and frames[0].seq == 1
+    assert dec.skipped_bytes == len(garbage)
+    # byte by byte too: the frame is found on its last byte
+    dec = P.FrameDecoder()
+    stream = garbage + good
+    found = [len(dec.feed(bytes([b]))) for b in stream]
+    assert found == [0] * (len(stream) - 1) + [1]
+    # while a frame that is merely incomplete still waits for its bytes
+    dec = P.FrameDecoder()
+    assert dec.feed(good[:-1]) == [] and len(dec.feed(good[-1:])) == 1
