@@ -9,10 +9,12 @@ import argparse
 import importlib
 import os
 import select
+import signal
 import sys
 
 from icarl import __version__
 from icarl.errors import ConfigError, UserError
+from icarl.interrupts import stop_signal, stops_as_ctrl_c
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("icarl.train", "train one learner for one run"),
@@ -110,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"icarl{' ' + _command(argv) if _command(argv) else ''}: interrupted", file=sys.stderr)
         return 130
     try:
-        return _flushed(int(ns.handler(ns) or 0))
+        with stops_as_ctrl_c():  # a scheduler's stop saves what is done, as Ctrl-C does
+            return _flushed(int(ns.handler(ns) or 0))
     except (UserError, ConfigError) as err:
         print(f"icarl {ns.command}: error: {err}", file=sys.stderr)
         return 2
@@ -127,8 +130,10 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 1
     except KeyboardInterrupt as err:  # its message, if any, says what was kept
-        print(f"icarl {ns.command}: interrupted" + (f": {err}" if err.args else ""), file=sys.stderr)
-        return 130
+        number = stop_signal()
+        how = "interrupted" if number == signal.SIGINT else f"stopped by {signal.Signals(number).name}"
+        print(f"icarl {ns.command}: {how}" + (f": {err}" if err.args else ""), file=sys.stderr)
+        return 128 + number
 
 
 if __name__ == "__main__":

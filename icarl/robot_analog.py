@@ -45,7 +45,7 @@ from icarl.errors import UserError
 from icarl.io import atomic_path, output_dir, path_arg, write_json
 from icarl.rigs import check_rig
 from icarl.run import SUMMARY, check_seed, check_size
-from icarl.train import TrainArgs, check_model, read_finished_run, run_identity, stops_as_ctrl_c, train
+from icarl.train import TrainArgs, check_model, read_finished_run, run_identity, train
 
 SYSTEMS = ("baseline", "indexed")
 
@@ -230,8 +230,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_command(args: AnalogArgs) -> int:
-    with stops_as_ctrl_c():  # each run saves its finished trials on SIGTERM and SIGHUP too
-        report = robot_analog(args)
+    report = robot_analog(args)
     for r in report["blocks"]:
         mark = "*" if r["significant"] else " "
         if r["p"] is None:

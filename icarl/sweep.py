@@ -29,6 +29,7 @@ from icarl import NUMERICS
 from icarl.config import MAX_STEPS, Config, validate
 from icarl.errors import UserError
 from icarl.fast import run_fast
+from icarl.interrupts import STOPS, ctrl_c_deferred
 from icarl.io import atomic_path, is_count, locked_output_dir, read_json_object, read_npz, write_json
 from icarl.learner import SYSTEM_CODES
 from icarl.metrics import ULTIMATE_WINDOW
@@ -146,15 +147,25 @@ def run_cells(
             if sum(s.shape[0] for s, _ in pending[cell].values()) == settings.runs:
                 chunks = pending.pop(cell)
                 ordered = [chunks[k] for k in sorted(chunks)]
-                on_cell(CellResult(cell, np.concatenate([s for s, _ in ordered]),
-                                   np.concatenate([l for _, l in ordered])))
+                with ctrl_c_deferred():  # a cell done is saved whole, not lost to a Ctrl-C in its write
+                    on_cell(CellResult(cell, np.concatenate([s for s, _ in ordered]),
+                                       np.concatenate([l for _, l in ordered])))
+
+
+_BLOCKED = {signal.SIGINT, *STOPS}
+"""Blocked while a worker is forked, until its initializer has set what they do."""
 
 
 def _ignore_ctrl_c() -> None:
     """In a worker: Ctrl-C reaches the whole process group, and the sweep
-    stops its workers itself, so a worker's own traceback would be noise."""
+    stops its workers itself, so a worker's own traceback would be noise.
+    SIGTERM and SIGHUP end it at once, as by default: the pool's terminate
+    sends SIGTERM, and the handlers forked from the sweep's process would
+    have the worker raise ``KeyboardInterrupt`` instead, with a traceback."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked while it was forked
+    for number in STOPS:
+        signal.signal(number, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _BLOCKED)  # blocked while it was forked
 
 
 class _pool:
@@ -168,15 +179,15 @@ class _pool:
         if self.workers <= 1:
             return lambda jobs: map(_job, jobs)
         # A worker starts with the signal mask of the thread that forked it:
-        # with SIGINT blocked here, none can take a Ctrl-C before its
-        # initializer ignores it. (This process still can: another of its
+        # with SIGINT, SIGTERM and SIGHUP blocked here, none can take one
+        # before its initializer has set what they do. (This process still can: another of its
         # threads takes the signal, or it waits for the unblock.)
-        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCKED)
         try:
             self.pool = multiprocessing.get_context("fork").Pool(self.workers, initializer=_ignore_ctrl_c)
         finally:
             try:
-                signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, _BLOCKED)
             except BaseException:  # a Ctrl-C that came meanwhile: __exit__ will not run, so stop the pool here
                 self.__exit__()
                 raise

@@ -32,12 +32,10 @@ import collections
 import contextlib
 import copy
 import dataclasses
-import signal
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 from tqdm import tqdm
@@ -45,6 +43,7 @@ from tqdm import tqdm
 from icarl import NUMERICS, __version__, checkpoint
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
+from icarl.interrupts import ctrl_c_deferred
 from icarl.io import LOCK_NAME, locked_output_dir, path_arg, read_json_object, write_json
 from icarl.learner import Learner
 from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success_rate
@@ -284,7 +283,7 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
                     running = True
                     hook = recorder.trial_hook(rig) if recorder is not None else None
                     result = run_trial(rig, learner, task, task.sample_initial(initial_rng), on_step=hook)
-                    with _ctrl_c_deferred():  # the trial's bookkeeping is done whole
+                    with ctrl_c_deferred():  # the trial's bookkeeping is done whole
                         outcomes.append(result.outcome)
                         lengths.append(result.steps)
                         running = False
@@ -385,27 +384,6 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
     return summary
 
 
-@contextlib.contextmanager
-def _ctrl_c_deferred() -> Iterator[None]:
-    """A Ctrl-C inside the block takes effect when the block ends, so that
-    what it does (a trial's booking, a message to the recording's writer, a
-    checkpoint) is not cut in half. Outside the main thread, where no signal
-    arrives, it does nothing."""
-    caught: list[int] = []
-    try:
-        previous = signal.signal(signal.SIGINT, lambda number, frame: caught.append(number))
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        # None: a handler not set from Python, which cannot be put back as it was
-        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
-    if caught:  # (an error leaving the block is what is reported, and stops the run anyway)
-        signal.raise_signal(signal.SIGINT)  # now, to the handler it was meant for
-
-
 def run_identity(args: TrainArgs, config: Config) -> dict:
     """What a checkpoint must agree on to be resumed by this command (the
     rig's kind, not its port: a robot may come back on another device
@@ -466,27 +444,8 @@ def rig_model_digest(rig: str, config: Config) -> str | None:
     return model_digest(config.mujoco.model)
 
 
-@contextlib.contextmanager
-def stops_as_ctrl_c() -> Iterator[None]:
-    """SIGTERM and SIGHUP (a batch scheduler's stop, ``timeout``, a closed
-    terminal) stop the run as Ctrl-C does, so that it saves a checkpoint of
-    every finished trial first; by default they end the process at once, and
-    the trials since the last checkpoint are run again on resume."""
-    def as_ctrl_c(number: int, frame: object) -> None:
-        signal.raise_signal(signal.SIGINT)  # to whichever Ctrl-C handler is in force (see _ctrl_c_deferred)
-
-    stops = [s for s in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)) if s is not None]
-    previous = {s: signal.signal(s, as_ctrl_c) for s in stops}
-    try:
-        yield
-    finally:
-        for number, handler in previous.items():
-            signal.signal(number, signal.SIG_DFL if handler is None else handler)
-
-
 def run_command(args: TrainArgs) -> int:
-    with stops_as_ctrl_c():
-        summary = train(args)
+    summary = train(args)
     completed = args.trials - summary["aborted"]
     over = f"last {min(ULTIMATE_WINDOW, completed)} of {args.trials} trials"
     if summary["aborted"]:

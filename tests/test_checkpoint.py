@@ -167,19 +167,33 @@ def test_ctrl_c_deferred_takes_effect_at_the_end_of_the_block_unless_an_error_le
     import os
     import signal
 
-    from icarl.train import _ctrl_c_deferred
+    from icarl.interrupts import ctrl_c_deferred, stop_signal, stops_as_ctrl_c
 
     done = []
     with pytest.raises(KeyboardInterrupt):
-        with _ctrl_c_deferred():
+        with ctrl_c_deferred():
             os.kill(os.getpid(), signal.SIGINT)
             done.append("the rest of the block")
     assert done == ["the rest of the block"]
     with pytest.raises(ValueError, match="the real error"):
-        with _ctrl_c_deferred():
+        with ctrl_c_deferred():
             os.kill(os.getpid(), signal.SIGINT)
             raise ValueError("the real error")
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # a SIGTERM taken as Ctrl-C is held back too, and stops even where Ctrl-C is ignored
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with stops_as_ctrl_c():
+            with ctrl_c_deferred():
+                os.kill(os.getpid(), signal.SIGINT)  # ignored, as SIGINT was
+            with pytest.raises(KeyboardInterrupt):
+                with ctrl_c_deferred():
+                    os.kill(os.getpid(), signal.SIGTERM)
+                    done.append("held back")
+            assert stop_signal() == signal.SIGTERM
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert done[-1] == "held back" and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
 
 
 def test_ctrl_c_while_the_summary_is_written_keeps_every_trial(tmp_path, monkeypatch):

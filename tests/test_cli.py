@@ -190,13 +190,55 @@ def test_interrupted_run_leaves_no_summary(tmp_path, stop):
         seen += proc.stderr.read(200)
     proc.send_signal(stop)
     proc.wait(timeout=60)
-    assert proc.returncode == 130
+    assert proc.returncode == 128 + stop
     assert not (out / "summary.json").exists()
     done = json.loads((out / "checkpoint.json").read_text())["trials_done"]
     assert done > 0
     last = proc.stderr.read().strip().splitlines()[-1]
-    assert last == (f"icarl train: interrupted: {done} finished trials and the learner saved in {out}; "
+    how = "interrupted" if stop == signal.SIGINT else f"stopped by {signal.Signals(stop).name}"
+    assert last == (f"icarl train: {how}: {done} finished trials and the learner saved in {out}; "
                     "rerun the same command to resume")
+
+
+def _started_with_ctrl_c_ignored() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a background job of a non-interactive shell starts
+
+
+def _wait_for(proc, text: str) -> str:
+    deadline, seen = time.monotonic() + 120, ""
+    while time.monotonic() < deadline and text not in seen:
+        chunk = proc.stderr.read(200)
+        if not chunk:
+            break
+        seen += chunk
+    assert text in seen, seen
+    return seen
+
+
+def test_sigterm_stops_a_run_that_ignores_ctrl_c(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "train", "--trials", "1000000", "--out", str(out)],
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_started_with_ctrl_c_ignored)
+    _wait_for(proc, "trial/s")
+    proc.send_signal(signal.SIGINT)  # ignored, as the shell asked
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    done = json.loads((out / "checkpoint.json").read_text())["trials_done"]
+    assert proc.stderr.read().strip().splitlines()[-1].startswith(f"icarl train: stopped by SIGTERM: {done} finished")
+
+
+def test_sigterm_stops_a_sweep_as_ctrl_c_does(tmp_path):
+    out = tmp_path / "sweep"
+    proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "reproduce", "--runs", "50", "--out", str(out)],
+                            stderr=subprocess.PIPE, text=True)
+    _wait_for(proc, "run/s")  # the progress bar's rate: runs are being computed
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    err = proc.stderr.read()
+    saved = len(list((out / "cells").glob("*.npz")))
+    assert err.strip().splitlines()[-1] == (f"icarl reproduce: stopped by SIGTERM: {saved} of 54 cells saved in "
+                                            f"{out}; rerun the same command to resume")
+    assert "Traceback" not in err
 
 
 def test_each_command_lists_the_help_its_own_parser_uses():
