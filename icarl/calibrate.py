@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -204,6 +205,8 @@ def calibrate(args: CalibrateArgs) -> dict[str, Evaluation]:
                         ("--confirm-runs", args.confirm_runs), ("--trials", args.trials), ("--workers", args.workers)):
         if value < 1:
             raise UserError(f"{flag} must be at least 1, got {value}")
+    # (there are no more to confirm; the record holds the number confirmed)
+    args = dataclasses.replace(args, confirm=min(args.confirm, args.candidates))
     check_seed(args.seed)
     bad = [n for n in args.sizes if n not in PAPER_CASE1]
     if bad:
@@ -281,6 +284,17 @@ def _toml(lines: list[str], table: str, data: dict[str, Any]) -> None:
         _toml(lines, f"{table}.{key}", value)
 
 
+def _config_values(e: Evaluation) -> dict[str, Any]:
+    """An evaluation's parameters under their config keys: the search's
+    ``sigma.end_fraction`` becomes the ``sigma.end`` it sets."""
+    shown = dict(e.params)
+    fraction = shown.pop("learner.sigma.end_fraction", None)
+    if fraction is not None:
+        end = to_config(e.system, e.params).learner.sigma.end
+        shown["learner.sigma.end"] = f"{end} (`sigma.start` x {fraction})"
+    return shown
+
+
 def _write_table(args: CalibrateArgs, evaluations: list[Evaluation], chosen: dict[str, Evaluation]) -> None:
     keys = sorted({k for e in evaluations for k in e.params})
     with atomic_path(args.out / "candidates.csv") as tmp, open(tmp, "w", newline="") as fh:
@@ -302,7 +316,7 @@ def _write_table(args: CalibrateArgs, evaluations: list[Evaluation], chosen: dic
                   "| size | ours % | paper % |", "|---|---|---|"]
         lines += [f"| {n} | {100 * r:.2f} | {PAPER_CASE1[n][col]:.2f} |" for n, r in sorted(e.rates.items())]
         lines += ["", "| parameter | value |", "|---|---|"]
-        lines += [f"| `{k}` | {v} |" for k, v in sorted(e.params.items())]
+        lines += [f"| `{k}` | {v} |" for k, v in sorted(_config_values(e).items())]
         lines.append("")
     with atomic_path(args.out / "calibration.md") as tmp:
         tmp.write_text("\n".join(lines))
@@ -316,7 +330,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--sizes", default="2-10", help="sizes scored (default 2-10)")
     p.add_argument("--candidates", type=int, default=d.candidates, help=f"parameter sets searched per system (default {d.candidates})")
     p.add_argument("--runs", type=int, default=d.runs, help=f"runs per size in the search (default {d.runs})")
-    p.add_argument("--confirm", type=int, default=d.confirm, help=f"best candidates rerun to confirm (default {d.confirm})")
+    p.add_argument("--confirm", type=int, default=d.confirm, help=f"best candidates rerun to confirm (default {d.confirm}; at most --candidates)")
     p.add_argument("--confirm-runs", type=int, default=d.confirm_runs, help=f"runs per size when confirming (default {d.confirm_runs})")
     p.add_argument("--trials", type=int, default=d.trials, help=f"trials per run (default {d.trials})")
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the search and its runs (default {d.seed})")

@@ -57,6 +57,10 @@ def test_tiny_search_writes_its_evidence_and_choice(tmp_path):
     loaded = Config.load(tmp_path / "best-baseline.toml", "baseline")
     assert loaded == to_config("baseline", chosen.params)
     assert best["learner"]["sigma"]["start"] == chosen.params["learner.sigma.start"]
+    # the table names config keys: the search's sigma fraction as the sigma.end it sets
+    table = (tmp_path / "calibration.md").read_text()
+    assert "end_fraction" not in table
+    assert f"| `learner.sigma.end` | {best['learner']['sigma']['end']} (`sigma.start` x " in table
     # Only case 1 was run.
     assert all(p.name.startswith("case1-") for p in tmp_path.glob("sweeps/*/cells/*.npz"))
 
@@ -161,3 +165,12 @@ def test_a_calibration_stopped_before_any_cell_does_not_hold_its_out(tmp_path):
     assert list(calibrate(CalibrateArgs(systems=["baseline"], **tiny))) == ["baseline"]
     record = json.loads((tmp_path / cal.RECORD).read_text())
     assert record["systems"] == ["baseline"] and record["settings"]["runs"] == 2
+
+
+def test_more_to_confirm_than_candidates_confirms_each_and_records_that(tmp_path):
+    args = CalibrateArgs(systems=["baseline"], sizes=[2], candidates=2, runs=1, confirm=5, confirm_runs=1,
+                         trials=5, workers=1, out=tmp_path, progress=False)
+    calibrate(args)
+    rows = list(csv.DictReader((tmp_path / "candidates.csv").open()))
+    assert [r["stage"] for r in rows] == ["search"] * 2 + ["confirm"] * 2
+    assert json.loads((tmp_path / "calibrate.json").read_text())["settings"]["confirm"] == 2
