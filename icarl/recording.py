@@ -135,7 +135,8 @@ def check_record_path(path: str | Path, recording_id: str | None = None, keep_un
     the run is recomputed, identically). With ``keep_unreadable`` (a fresh
     recording is about to overwrite it), a file there that cannot be read
     back (cut inside a message when a run and its writer were killed) is
-    kept as ``PATH.unreadable``, with a one-line warning. ``earlier_id`` is
+    kept as ``PATH.unreadable``, with a one-line warning, if its name ends
+    in ``.rrd``; any other such file is refused, as a name given by mistake. ``earlier_id`` is
     the id an earlier version of icarl gave this run (without the identity
     digest, so it cannot tell this run from others of other trials or
     config): such a file is neither refused nor carried over, but kept as
@@ -172,6 +173,9 @@ def check_record_path(path: str | Path, recording_id: str | None = None, keep_un
         raise UserError(f"--record {path} holds another recording ({', '.join(held) or 'none'}): "
                         "give another path, or delete it")
     if keep_unreadable and held is None and path.stat().st_size > 0:
+        if path.suffix != ".rrd":  # a slip of the pen (another flag's file), not a recording a kill cut short
+            raise UserError(f"--record {path}: is a file that is not a recording: give an .rrd file name, "
+                            "or delete it")
         kept = _keep_aside(path, ".unreadable", "cannot be read back as a recording")
         print(f"icarl: warning: {path} cannot be read back as a recording; kept as {kept}", file=sys.stderr)
     return path

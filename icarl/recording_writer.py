@@ -270,6 +270,7 @@ class Writer:
     def close(self) -> None:
         self.flush(wait=True)
         self.stream.disconnect()
+        self._lock.close()  # the file is whole: a later run on this path need not wait
 
     def world(self, trial: int, first: int, tracks: list) -> None:
         """World view and readings of one trial (steps counted from ``first``),

@@ -1037,3 +1037,13 @@ def test_every_view_of_the_stored_layout_shows_entities_the_recording_has(tmp_pa
                 assert target in paths, (view.name, expression)
             checked += 1
     assert checked >= 8
+
+
+def test_a_file_of_another_name_that_is_not_a_recording_is_refused_not_set_aside(tmp_path: Path, capsys) -> None:
+    config = tmp_path / "config.toml"
+    config.write_text("[learner]\n")
+    assert main(["train", "--trials", "3", "--no-progress", "--out", str(tmp_path / "run"),
+                 "--record", str(config)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is a file that is not a recording: give an .rrd file name" in err
+    assert config.read_text() == "[learner]\n" and not list(tmp_path.glob("config.toml.*"))
