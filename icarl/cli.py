@@ -109,31 +109,43 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as done:  # --help, --version, a usage error
         raise SystemExit(_flushed(done.code if isinstance(done.code, int) else 2 if done.code else 0)) from None
     except KeyboardInterrupt:  # before anything was done
-        print(f"icarl{' ' + _command(argv) if _command(argv) else ''}: interrupted", file=sys.stderr)
+        _say(f"icarl{' ' + _command(argv) if _command(argv) else ''}: interrupted")
         return 130
     try:
         with stops_as_ctrl_c():  # a scheduler's stop saves what is done, as Ctrl-C does
             return _flushed(int(ns.handler(ns) or 0))
     except (UserError, ConfigError) as err:
-        print(f"icarl {ns.command}: error: {err}", file=sys.stderr)
+        _say(f"icarl {ns.command}: error: {err}")
         return 2
     except BrokenPipeError as err:
         if _stdout_closed():  # its reader is gone (`icarl budget | head`): stop quietly, as `cat` does
             return 1
-        print(f"icarl {ns.command}: error: {err}", file=sys.stderr)
+        _say(f"icarl {ns.command}: error: {err}")
         return 1
     except OSError as err:  # the machine's, not the input's: a full disk, a file system gone read-only
-        print(f"icarl {ns.command}: error: {err}", file=sys.stderr)
+        if stop_signal() is not None:  # a terminal that hung up fails what is written to it: the stop's doing
+            _say(f"icarl {ns.command}: stopped by {signal.Signals(stop_signal()).name}: {err}")
+            return 128 + stop_signal()
+        _say(f"icarl {ns.command}: error: {err}")
         return 1
     except MemoryError:  # the machine's too: what was asked for does not fit
-        print(f"icarl {ns.command}: error: out of memory: ask for fewer runs or trials, or a smaller size",
-              file=sys.stderr)
+        _say(f"icarl {ns.command}: error: out of memory: ask for fewer runs or trials, or a smaller size")
         return 1
     except KeyboardInterrupt as err:  # its message, if any, says what was kept
         number = stop_signal()
-        how = "interrupted" if number == signal.SIGINT else f"stopped by {signal.Signals(number).name}"
-        print(f"icarl {ns.command}: {how}" + (f": {err}" if err.args else ""), file=sys.stderr)
-        return 128 + number
+        how = "interrupted" if number is None else f"stopped by {signal.Signals(number).name}"
+        _say(f"icarl {ns.command}: {how}" + (f": {err}" if err.args else ""))
+        return 128 + (number or signal.SIGINT)
+
+
+def _say(message: str) -> None:
+    """The command's last line, on standard error: not at all where that
+    cannot be written (a terminal that hung up), so that the exit status
+    still says how the command ended."""
+    try:
+        print(message, file=sys.stderr)
+    except OSError:
+        pass
 
 
 if __name__ == "__main__":

@@ -4,58 +4,79 @@ Every ``icarl`` command runs inside :func:`stops_as_ctrl_c` (``icarl.cli``):
 SIGTERM and SIGHUP (a batch scheduler's stop, ``timeout``, a closed
 terminal) raise ``KeyboardInterrupt`` as Ctrl-C does, so that a command
 saves what it has finished (a run's checkpoint, a sweep's cells) before it
-exits, with status 128 + the signal's number (:func:`stop_signal`): 130
-for Ctrl-C, 143 for SIGTERM, 129 for SIGHUP. By default they would end the
-process at once, losing what was not yet saved. They stop a command even
-where Ctrl-C is ignored: a background job of a non-interactive shell
-inherits SIGINT ignored.
+exits, with status 128 + the signal's number (:func:`stop_signal`, 130
+for Ctrl-C, 143 for SIGTERM, 129 for SIGHUP). By default they would end the
+process at once, losing what was not yet saved. A signal the command was
+started with ignored stays ignored: ``nohup`` (SIGHUP), and Ctrl-C in a
+background job of a non-interactive shell (SIGINT); SIGTERM still stops
+such a job. Only the first SIGTERM or SIGHUP counts: a shell that closes
+sends its jobs SIGHUP again, which must not cut the saving short.
 
 :func:`ctrl_c_deferred` holds any of them back to the end of a block.
+
+One handler serves all three signals for the whole command, and the blocks
+only count up and down, so that no signal arriving between two statements
+can leave a handler of a block that has ended.
 """
 
 from __future__ import annotations
 
 import contextlib
 import signal
+import threading
 from collections.abc import Iterator
 
 STOPS = tuple(s for s in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)) if s is not None)
 """The signals :func:`stops_as_ctrl_c` takes as Ctrl-C."""
 
-_stopped_by: int | None = None
-_held: list[int] | None = None  # inside ctrl_c_deferred: the stop signals it holds back
+_active = False  # inside stops_as_ctrl_c: its handler is set
+_stopped_by: int | None = None  # the first SIGTERM or SIGHUP of the command
+_deferring = 0  # how many ctrl_c_deferred blocks are open
+_pending = False  # a signal came while one was: raise when the last closes
 
 
-def stop_signal() -> int:
-    """The signal that stopped the command: the last SIGTERM or SIGHUP
-    since :func:`stops_as_ctrl_c` began, else SIGINT (Ctrl-C)."""
-    return signal.SIGINT if _stopped_by is None else _stopped_by
+def stop_signal() -> int | None:
+    """The first SIGTERM or SIGHUP since :func:`stops_as_ctrl_c` began, or
+    ``None``: a ``KeyboardInterrupt`` without one was Ctrl-C."""
+    return _stopped_by
 
 
-def _as_ctrl_c(number: int, frame: object) -> None:
-    global _stopped_by
-    _stopped_by = number
-    if _held is not None:
-        _held.append(number)
+def _on_signal(number: int, frame: object) -> None:
+    global _stopped_by, _pending
+    if number != signal.SIGINT:
+        if _stopped_by is not None:
+            return  # the command is stopping already
+        _stopped_by = number
+    if _deferring:
+        _pending = True
         return
+    _pending = False
     raise KeyboardInterrupt
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
 
 
 @contextlib.contextmanager
 def stops_as_ctrl_c() -> Iterator[None]:
-    """SIGTERM and SIGHUP raise ``KeyboardInterrupt`` while the block runs
-    (in the main thread; elsewhere, where no signal handler can be set,
-    nothing changes)."""
-    global _stopped_by
-    _stopped_by = None
-    try:
-        previous = {s: signal.signal(s, _as_ctrl_c) for s in STOPS}
-    except ValueError:  # not the main thread
+    """While the block runs, SIGTERM and SIGHUP raise ``KeyboardInterrupt``
+    as Ctrl-C does, each unless it was ignored (in the main thread;
+    elsewhere, where no signal handler can be set, nothing changes)."""
+    global _active, _stopped_by, _pending
+    if _active or not _main_thread():
         yield
         return
+    _stopped_by, _pending = None, False
+    previous = {}
     try:
+        for number in (signal.SIGINT, *STOPS):
+            if signal.getsignal(number) is not signal.SIG_IGN:
+                previous[number] = signal.signal(number, _on_signal)
+        _active = True
         yield
     finally:
+        _active = False
         for number, handler in previous.items():
             # None: a handler not set from Python, which cannot be put back as it was
             signal.signal(number, signal.SIG_DFL if handler is None else handler)
@@ -64,29 +85,24 @@ def stops_as_ctrl_c() -> Iterator[None]:
 @contextlib.contextmanager
 def ctrl_c_deferred() -> Iterator[None]:
     """A Ctrl-C, SIGTERM or SIGHUP inside the block takes effect when the
-    block ends, so that what it does (a trial's booking, a message to the
-    recording's writer, a checkpoint) is not cut in half. A Ctrl-C then goes
-    to the SIGINT handler the block found (and so is ignored where SIGINT
-    is); a SIGTERM or SIGHUP raises ``KeyboardInterrupt``. Outside the main
-    thread, where no signal arrives, it does nothing."""
-    global _held
-    caught: list[int] = []
-    try:
-        previous = signal.signal(signal.SIGINT, lambda number, frame: caught.append(number))
-    except ValueError:  # not the main thread
+    block ends (the outermost, if they nest), so that what it does (a
+    trial's booking, a message to the recording's writer, a cell's file) is
+    not cut in half. An error leaving the block is what is reported
+    instead. Outside :func:`stops_as_ctrl_c` the block sets its handler
+    for its own length. Outside the main thread, where no signal arrives,
+    it does nothing."""
+    global _deferring, _pending
+    if not _main_thread():
         yield
         return
-    outer, _held = _held, []
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
-        held, _held = _held, outer
-    # (an error leaving the block is what is reported, and stops the run anyway)
-    if held:
-        if outer is not None:
-            outer.extend(held)
-        else:
+    with contextlib.nullcontext() if _active else stops_as_ctrl_c():
+        _deferring += 1
+        stop = False
+        try:
+            yield
+        finally:
+            _deferring -= 1
+            if not _deferring:
+                stop, _pending = _pending, False
+        if stop:
             raise KeyboardInterrupt
-    if caught:
-        signal.raise_signal(signal.SIGINT)  # now, to the handler it was meant for

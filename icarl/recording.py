@@ -135,8 +135,9 @@ def check_record_path(path: str | Path, recording_id: str | None = None, keep_un
     the run is recomputed, identically). With ``keep_unreadable`` (a fresh
     recording is about to overwrite it), a file there that cannot be read
     back (cut inside a message when a run and its writer were killed) is
-    kept as ``PATH.unreadable``, with a one-line warning, if its name ends
-    in ``.rrd``; any other such file is refused, as a name given by mistake. ``earlier_id`` is
+    kept as ``PATH.unreadable``, with a one-line warning, if it begins as a
+    recording does or its name ends in ``.rrd``; any other such file is
+    refused, as a name given by mistake. ``earlier_id`` is
     the id an earlier version of icarl gave this run (without the identity
     digest, so it cannot tell this run from others of other trials or
     config): such a file is neither refused nor carried over, but kept as
@@ -173,12 +174,28 @@ def check_record_path(path: str | Path, recording_id: str | None = None, keep_un
         raise UserError(f"--record {path} holds another recording ({', '.join(held) or 'none'}): "
                         "give another path, or delete it")
     if keep_unreadable and held is None and path.stat().st_size > 0:
-        if path.suffix != ".rrd":  # a slip of the pen (another flag's file), not a recording a kill cut short
+        if not _looks_like_a_recording(path):  # a slip of the pen (another flag's file), not one a kill cut short
             raise UserError(f"--record {path}: is a file that is not a recording: give an .rrd file name, "
                             "or delete it")
         kept = _keep_aside(path, ".unreadable", "cannot be read back as a recording")
         print(f"icarl: warning: {path} cannot be read back as a recording; kept as {kept}", file=sys.stderr)
     return path
+
+
+RRD_MAGIC = b"RRF"
+"""How a Rerun file begins (``RRF2`` in rerun-sdk 0.41), cut short or not."""
+
+
+def _looks_like_a_recording(path: Path) -> bool:
+    """Whether ``path``, which cannot be read back as a recording, may still
+    be one (cut short by a kill): its name says so, or its first bytes."""
+    if path.suffix.lower() == ".rrd":
+        return True
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(len(RRD_MAGIC)) == RRD_MAGIC
+    except OSError:
+        return False
 
 
 def _keep_aside(path: Path, suffix: str, what: str) -> Path:

@@ -191,6 +191,8 @@ def test_ctrl_c_deferred_takes_effect_at_the_end_of_the_block_unless_an_error_le
                     os.kill(os.getpid(), signal.SIGTERM)
                     done.append("held back")
             assert stop_signal() == signal.SIGTERM
+            os.kill(os.getpid(), signal.SIGHUP)  # the command is stopping already: a second stop is no news
+            assert stop_signal() == signal.SIGTERM
     finally:
         signal.signal(signal.SIGINT, previous)
     assert done[-1] == "held back" and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL

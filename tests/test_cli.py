@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -204,15 +205,15 @@ def _started_with_ctrl_c_ignored() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a background job of a non-interactive shell starts
 
 
-def _wait_for(proc, text: str) -> str:
+def _wait_for(proc, unit: str) -> None:
+    """Until the progress bar on the command's standard error shows a rate in ``unit``."""
     deadline, seen = time.monotonic() + 120, ""
-    while time.monotonic() < deadline and text not in seen:
+    while time.monotonic() < deadline and not re.search(rf"\d{re.escape(unit)}", seen):
         chunk = proc.stderr.read(200)
         if not chunk:
             break
         seen += chunk
-    assert text in seen, seen
-    return seen
+    assert re.search(rf"\d{re.escape(unit)}", seen), seen
 
 
 def test_sigterm_stops_a_run_that_ignores_ctrl_c(tmp_path):
@@ -348,3 +349,45 @@ def test_a_failed_write_of_numbas_cache_names_the_cache(tmp_path):
     assert r.returncode == 1 and r.stderr.count("\n") == 1, r.stderr
     assert r.stderr.startswith("icarl train: error: [Errno 27] File too large (writing numba's kernel cache in "
                                f"{tmp_path / 'cache' / 'icarl-testbed'}/")
+
+
+def _ignoring_hangups() -> None:
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)  # as nohup starts a command
+
+
+def test_a_run_started_under_nohup_goes_on_after_a_hangup(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "train", "--trials", "1000000", "--out", str(out)],
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_ignoring_hangups)
+    _wait_for(proc, "trial/s")
+    proc.send_signal(signal.SIGHUP)
+    _wait_for(proc, "trial/s")  # the progress bar moves on
+    assert proc.poll() is None
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    assert json.loads((out / "checkpoint.json").read_text())["trials_done"] > 0
+
+
+def test_a_terminal_that_hangs_up_stops_the_run_with_its_status_and_a_checkpoint(tmp_path):
+    # The run's standard error is a terminal that then goes away: what the
+    # run writes there fails (EIO), and a shell sends its jobs SIGHUP, twice.
+    import fcntl
+    import pty
+    import struct
+    import termios
+
+    out = tmp_path / "run"
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))  # a size: a bar to show
+    proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "train", "--trials", "1000000", "--out", str(out)],
+                            stderr=slave, stdout=slave)
+    os.close(slave)
+    seen, deadline = b"", time.monotonic() + 120
+    while not re.search(rb"\dtrial/s", seen) and time.monotonic() < deadline:
+        seen += os.read(master, 1024)
+    os.close(master)
+    proc.send_signal(signal.SIGHUP)
+    proc.send_signal(signal.SIGHUP)
+    assert proc.wait(timeout=60) == 128 + signal.SIGHUP
+    assert not (out / "summary.json").exists()
+    assert json.loads((out / "checkpoint.json").read_text())["trials_done"] > 0

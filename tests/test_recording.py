@@ -1047,3 +1047,19 @@ def test_a_file_of_another_name_that_is_not_a_recording_is_refused_not_set_aside
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "is a file that is not a recording: give an .rrd file name" in err
     assert config.read_text() == "[learner]\n" and not list(tmp_path.glob("config.toml.*"))
+
+
+def test_a_recording_of_another_name_cut_short_is_still_set_aside(tmp_path: Path, capsys) -> None:
+    # as a kill leaves it: the start of a recording, cut inside a message
+    rrd, out = tmp_path / "demo.rec", tmp_path / "run"
+    assert main(["train", "--trials", "3", "--no-progress", "--out", str(out), "--record", str(rrd)]) == 0
+    data = rrd.read_bytes()
+    cut = 100
+    rrd.write_bytes(data[:-cut])
+    while recording_ids(rrd) is not None:  # unless the cut fell on a message boundary
+        cut += 1
+        rrd.write_bytes(data[:-cut])
+    assert main(["train", "--trials", "3", "--no-progress", "--out", str(tmp_path / "again"),
+                 "--record", str(rrd)]) == 0
+    assert "kept as" in capsys.readouterr().err
+    assert (tmp_path / "demo.rec.unreadable").read_bytes() == data[:-cut]
