@@ -123,9 +123,10 @@ def main(argv: list[str] | None = None) -> int:
         _say(f"icarl {ns.command}: error: {err}")
         return 1
     except OSError as err:  # the machine's, not the input's: a full disk, a file system gone read-only
-        if stop_signal() is not None:  # a terminal that hung up fails what is written to it: the stop's doing
-            _say(f"icarl {ns.command}: stopped by {signal.Signals(stop_signal()).name}: {err}")
-            return 128 + stop_signal()
+        number = stop_signal()
+        if number is not None:  # a terminal that hung up fails what is written to it: the stop's doing
+            _say(f"icarl {ns.command}: stopped by {signal.Signals(number).name}: {err}")
+            return 128 + number
         _say(f"icarl {ns.command}: error: {err}")
         return 1
     except MemoryError:  # the machine's too: what was asked for does not fit

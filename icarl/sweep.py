@@ -180,8 +180,9 @@ class _pool:
             return lambda jobs: map(_job, jobs)
         # A worker starts with the signal mask of the thread that forked it:
         # with SIGINT, SIGTERM and SIGHUP blocked here, none can take one
-        # before its initializer has set what they do. (This process still can: another of its
-        # threads takes the signal, or it waits for the unblock.)
+        # before its initializer has set what they do. (This process still
+        # can: another of its threads takes the signal, or it waits for the
+        # unblock.)
         signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCKED)
         try:
             self.pool = multiprocessing.get_context("fork").Pool(self.workers, initializer=_ignore_ctrl_c)
