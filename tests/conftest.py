@@ -1,0 +1,10 @@
+"""The test session's setup."""
+
+import signal
+
+# Tests of Ctrl-C send SIGINT to this process and to the commands it starts.
+# A suite started as a background job of a non-interactive shell (a CI
+# runner's script) inherits SIGINT ignored, which the commands honour, as a
+# user asked: take Ctrl-C back, so that they meet it as a terminal sends it.
+# (The commands it starts get the default, which an exec resets a handler to.)
+signal.signal(signal.SIGINT, signal.default_int_handler)
