@@ -184,11 +184,7 @@ def test_interrupted_run_leaves_no_summary(tmp_path, stop):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "train", "--trials", "1000000",
                              "--out", str(out)], stderr=subprocess.PIPE, text=True)
-    # Wait until trials are running (the progress bar has counted some).
-    deadline = time.monotonic() + 120
-    seen = ""
-    while time.monotonic() < deadline and "trial/s" not in seen:
-        seen += proc.stderr.read(200)
+    _wait_for(proc, "trial/s")  # trials are running: the progress bar shows their rate
     proc.send_signal(stop)
     proc.wait(timeout=60)
     assert proc.returncode == 128 + stop
