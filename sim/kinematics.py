@@ -64,7 +64,14 @@ _INV_TWO_PI = 1.0 / TWO_PI
 def wrap(angle: float) -> float:
     """Wrap to (-pi, pi]: pi stays pi and -pi becomes pi."""
     shifted = math.pi - angle
-    return math.pi - (shifted - TWO_PI * math.floor(shifted * _INV_TWO_PI))
+    wrapped = math.pi - (shifted - TWO_PI * math.floor(shifted * _INV_TWO_PI))
+    # Rounding can land a few ulps outside (angles near an odd multiple of
+    # pi, or hundreds of radians): fold those back in.
+    if wrapped > math.pi:
+        wrapped -= TWO_PI
+    if wrapped <= -math.pi:
+        wrapped = math.pi
+    return wrapped
 
 
 @step_kernel

@@ -148,6 +148,23 @@ def test_wrap_at_plus_minus_180():
         assert math.cos(w) == pytest.approx(math.cos(a)) and math.sin(w) == pytest.approx(math.sin(a))
 
 
+def test_wrap_stays_in_range_at_the_last_ulps():
+    """Rounding put some angles a few ulps past pi (-pi + 2 pi k just above
+    or below, hundreds of radians) out of (-pi, pi]."""
+    pi, outside = math.pi, []
+    for k in range(-200, 201):
+        for base in (pi + k * kinematics.TWO_PI, k * pi):
+            for direction in (np.inf, -np.inf):
+                a = base
+                for _ in range(40):
+                    w = kinematics.wrap(float(a))
+                    if not -pi < w <= pi:
+                        outside.append((float(a), w))
+                    a = np.nextafter(a, direction)
+    assert outside == []
+    assert kinematics.wrap(float(np.nextafter(pi, 4.0))) == pi  # was -pi
+
+
 def test_goal_angle_wraps_behind_the_trailer():
     """Case 2 draws goal angles up to +-180 deg: +180 and -180 are the same place."""
     rig = KinematicRig(Task.for_case(2))
