@@ -19,7 +19,9 @@ ranges (:meth:`icarl.task.Task.sample_initial`, fed from the task's
 **Termination.** The case rules (:meth:`icarl.task.Task.judge`, from ground
 truth): success, a failure bound, or the step cap; the discount is then 0.
 No extra time limit unless ``environment_kwargs`` set one (:func:`backing`),
-so the step cap ends an episode as the failure it is.
+so the step cap ends an episode as the failure it is. A step whose physics
+diverges raises ``dm_control.rl.control.PhysicsError``, and so does every
+step after it until ``reset()``.
 
 Example::
 
@@ -71,6 +73,7 @@ class Backing(base.Task):
         self.steps = 0
         self.outcome = Outcome.RUNNING
         self._reading = (0.0, 0.0)  # until the first episode (spec inference reads it)
+        self._stepping = False  # between before_step and after_step
 
     def initialize_episode(self, physics: Physics) -> None:
         draws = np.random.default_rng(self.random.randint(2**32, dtype=np.uint64))
@@ -78,6 +81,7 @@ class Backing(base.Task):
                       self.task.config.speed)
         self.noise.reset()
         self.steps = 0
+        self._stepping = False
         self._judge(physics)
         # base.Task.initialize_episode would call our after_step, counting a
         # step and reading the noise twice; run only the base's own part.
@@ -102,6 +106,13 @@ class Backing(base.Task):
         return specs.BoundedArray((1,), np.float64, -limit, limit, name="steering")
 
     def before_step(self, action: np.ndarray, physics: Physics) -> None:
+        if self._stepping:
+            # The last step raised PhysicsError between here and after_step:
+            # MuJoCo has reset the data to the model's rest pose, with no
+            # drive, and stepping on would end the episode as a failure the
+            # truck never had.
+            raise control.PhysicsError("the physics diverged at the last step: call reset() "
+                                       "to start a new episode")
         action = np.asarray(action, dtype=np.float64)
         if action.size != 1:  # (dm_control's set_control would refuse it too)
             raise ValueError(f"steering action must hold one value (shape (1,)), got shape {action.shape}")
@@ -109,8 +120,10 @@ class Backing(base.Task):
         if not math.isfinite(steering):
             raise ValueError(f"steering action is not finite: {steering}")
         physics.set_steering(steering)
+        self._stepping = True
 
     def after_step(self, physics: Physics) -> None:
+        self._stepping = False
         self.steps += 1
         self._judge(physics)
         super().after_step(physics)

@@ -8,6 +8,8 @@ import unittest
 
 import dm_env
 import numpy as np
+import pytest
+from dm_control.rl.control import PhysicsError
 from dm_env import test_utils
 
 from icarl.robot import Outcome
@@ -181,3 +183,25 @@ def test_environment_kwargs_may_not_change_the_control_period():
             assert key in str(err) and "control_period" in str(err)
         else:
             raise AssertionError(f"{key} was accepted")
+
+
+def test_after_a_physics_error_every_step_raises_until_reset():
+    """MuJoCo resets diverged data to the model's rest pose with no drive:
+    the next step went on from there, and the episode ran to the step cap
+    as an ordinary failure."""
+    env = backing(random=0)
+    first = env.reset()
+    env.step([0.0])
+    env.physics.data.qvel[:] = 1e12
+    with pytest.raises(PhysicsError):
+        env.step([0.0])
+    for _ in range(2):
+        with pytest.raises(PhysicsError, match=r"diverged at the last step: call reset\(\)"):
+            env.step([0.0])
+    again = backing(random=0)
+    again.reset()
+    second = env.reset()  # the environment's second episode: the same as another's second
+    assert second.first() and not env.step([0.0]).first()
+    again_second = again.reset()
+    np.testing.assert_array_equal(second.observation["goal_angle"], again_second.observation["goal_angle"])
+    assert first.observation["goal_angle"][0] != second.observation["goal_angle"][0]
