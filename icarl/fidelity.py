@@ -285,6 +285,23 @@ def validate(args: FidelityArgs) -> None:
         check_record_path(args.record)  # whose recording it holds is checked once the config is read
 
 
+def check_geometry(config: Config) -> None:
+    """The comparison is of one truck on two rigs: refuse a ``[kinematic]``
+    wheelbase or trailer length other than the MuJoCo model's."""
+    from sim.truck_physics import TruckPhysics
+
+    physics = TruckPhysics.load(config.mujoco.model, config.mujoco.timestep)
+    try:
+        for name, model_value in (("wheelbase", physics.wheelbase()), ("trailer_length", physics.trailer_length())):
+            value = getattr(config.kinematic, name)
+            if not math.isclose(value, model_value, rel_tol=1e-4):
+                raise UserError(f"kinematic.{name} is {value:g} in but the MuJoCo model's is {model_value:.6g} in: "
+                                f"the comparison needs one truck on both rigs (set kinematic.{name} = "
+                                f"{model_value:.6g}, or give a model of that size)")
+    finally:
+        physics.free()
+
+
 def recording_id(args: FidelityArgs, config: Config) -> str:
     """The recording id of this comparison: what makes its closed-loop
     trials what they are, digested (:func:`icarl.recording.recording_id_for`)."""
@@ -299,6 +316,7 @@ def fidelity(args: FidelityArgs) -> dict:
     validate(args)
     config = Config.load(args.config, args.system)
     check_model("mujoco", config)
+    check_geometry(config)
     if args.record is not None:  # before the open-loop maneuvers: refused now, not minutes later
         earlier = f"fidelity-{args.system}-size{args.size}-case{args.case}-seed{args.seed}"  # before the digest
         check_record_path(args.record, recording_id(args, config), earlier_id=earlier)

@@ -42,7 +42,7 @@ from icarl.errors import UserError
 from icarl.io import atomic_path, check_output_file, ensure_writable_dir, path_arg, read_json_object
 from icarl.learner import Learner
 from icarl.outline import BodyGeometry, outlines
-from icarl.rigs import make_rig
+from icarl.rigs import drawn_geometry, make_rig
 from icarl.robot import Observation, Outcome, Pose
 from icarl.run import LEARNER_STATE, SUMMARY, check_seed
 from icarl.task import CASES, Task
@@ -254,7 +254,7 @@ def render(args: RenderArgs) -> list[TrialResult]:
         raise UserError(f"{what} cannot be filmed: a serial robot reports no pose (protocol v1); "
                         "give --rig kinematic or --rig mujoco")
     rig = make_rig(name, task, config)
-    view = TopDownView(args.width, args.height, BodyGeometry(wheelbase=config.kinematic.wheelbase),
+    view = TopDownView(args.width, args.height, drawn_geometry(name, rig, config),
                        task.config.goal_radius)
     rng = np.random.default_rng(args.seed)
     out = args.out_path()

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from icarl.config import Config
 from icarl.errors import UserError
+from icarl.outline import BodyGeometry
 from icarl.robot import Rig
 from icarl.task import Task
 
@@ -74,3 +75,10 @@ def make_rig(name: str, task: Task, config: Config) -> Rig:
 
     port, options = parse_rig_name(name)
     return SerialRig(task, port, options)
+
+
+def drawn_geometry(name: str, rig: Rig, config: Config) -> BodyGeometry:
+    """How to draw ``rig``, made by :func:`make_rig` from ``name``: the MuJoCo
+    rig's wheelbase is its model's (a model of its own may differ from
+    ``[kinematic]``); every other rig draws the kinematic one's."""
+    return BodyGeometry(wheelbase=rig.physics.wheelbase() if name == "mujoco" else config.kinematic.wheelbase)

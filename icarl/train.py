@@ -47,11 +47,10 @@ from icarl.interrupts import ctrl_c_deferred
 from icarl.io import LOCK_NAME, locked_output_dir, path_arg, read_json_object, write_json
 from icarl.learner import Learner
 from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success_rate
-from icarl.outline import BodyGeometry
 from icarl.plots import learning_curve
 from icarl.recording import (Recorder, Resume, check_record_every, check_record_not_among, check_record_path,
                              recording_id_for)
-from icarl.rigs import check_rig, make_rig, rig_difference, rig_identity
+from icarl.rigs import check_rig, drawn_geometry, make_rig, rig_difference, rig_identity
 from icarl.robot import InitialConditions, Outcome, RigDisconnected
 from icarl.run import LEARNER_STATE, LEARNING_CURVE, SUMMARY, check_run, setup
 from icarl.task import Task
@@ -210,7 +209,7 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
         recorder = Recorder(args.record, task, learner=learner, record_every=args.record_every or 1,
                             # the world view is ground truth, which a serial robot (protocol v1) does not report
                             world=not args.rig.startswith("serial:"),
-                            geometry=BodyGeometry(wheelbase=config.kinematic.wheelbase),
+                            geometry=drawn_geometry(args.rig, rig, config),
                             recording_id=recording_id_for("train", identity),
                             resume=resume)
     started = time.perf_counter() - progress.elapsed_s

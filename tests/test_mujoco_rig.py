@@ -289,3 +289,23 @@ def test_a_timestep_the_control_period_does_not_divide_is_named_as_such(tmp_path
     err = capsys.readouterr().err
     assert err == (f"icarl train: error: the control period (0.05 s) must be a whole number of mujoco.timestep "
                    f"({timestep} s)\n")
+
+
+def test_a_model_of_its_own_is_drawn_at_its_own_wheelbase(tmp_path):
+    """The recording and the video drew the MuJoCo truck at the kinematic
+    wheelbase whatever the model's."""
+    from icarl.config import Config
+    from icarl.rigs import drawn_geometry, make_rig
+
+    text = MODEL.read_text()
+    old = '<body name="steering_link" pos="0.1778 0 0">'
+    assert text.count(old) == 1
+    longer = tmp_path / "longer.xml"
+    longer.write_text(text.replace(old, '<body name="steering_link" pos="0.2032 0 0">'))  # 8 in
+    config = Config.defaults("indexed")
+    config.mujoco.model = str(longer)
+    task = Task.for_case(1)
+    with make_rig("mujoco", task, config) as rig:
+        assert drawn_geometry("mujoco", rig, config).wheelbase == pytest.approx(8.0)
+    with make_rig("kinematic", task, config) as rig:
+        assert drawn_geometry("kinematic", rig, config).wheelbase == config.kinematic.wheelbase == 7.0
