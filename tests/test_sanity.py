@@ -51,7 +51,7 @@ def grid_rate(case, size, trials=250):
     # (case 1 at 4 x 4: h = 22.5, g = -22.5); such a tie steers toward the goal.
     # It is an exact tie because the centres are exactly antisymmetric. The
     # spec gives no rule for sign(0); the learner's own (output >= 0 steers
-    # +45 deg) fails case 1 at 4 x 4 (a review measured 3%), so the spec's
+    # +45 deg) gets 4% on case 1 at 4 x 4 and 78% at 6 x 6 here, so the spec's
     # ~100% cannot have meant it.
     u = np.where(u == 0.0, np.sign(goal_c)[None, :] + 0.0 * u, u)
     learner.v[:] = np.where(u >= 0, 1.0, -1.0).ravel()
