@@ -186,6 +186,12 @@ class SerialRig(Rig):
             raise RigDisconnected(f"robot on {self.port_name} answered PING with the wrong nonce")
         return reply.timestamp_ms
 
+    def confirm_alive(self) -> None:
+        """A robot that aborted the last trials (short of ``abort_limit``)
+        and no longer answers PING is lost."""
+        if self._aborts_in_a_row:
+            self.ping()
+
     def close(self) -> None:
         if not self._port.is_open:
             return

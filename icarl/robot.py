@@ -44,6 +44,11 @@ first observation (step 0).
 turns the truck's heading counter-clockwise when driving forward) for one
 control period at the task's constant speed, and returns the next observation.
 Calling ``step`` after the trial has ended is an error.
+
+**A lost rig.** A rig that cannot go on (a serial link lost, a robot that no
+longer answers) raises :class:`RigDisconnected`; the run is saved to resume.
+After a run's last trial, if trials just before it were aborted,
+:meth:`Rig.confirm_alive` lets the rig say whether that was an outage.
 """
 
 from __future__ import annotations
@@ -154,6 +159,13 @@ class Rig(abc.ABC):
     def set_random_state(self, state: dict) -> None:
         """Put back a state from :meth:`random_state`."""
         raise ValueError(f"{type(self).__name__} has no random generator")
+
+    def confirm_alive(self) -> None:
+        """Called after a run's last trial when the trials just before it were
+        aborted: raise :class:`RigDisconnected` if the rig is lost, so that
+        those trials are the outage, undone and run again on resume, as they
+        are when the rig is lost mid-run. A rig that cannot be lost does
+        nothing."""
 
     def close(self) -> None:
         """Release whatever the rig holds (a port, a physics context)."""

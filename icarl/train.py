@@ -303,6 +303,8 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
                             rate = ultimate_success_rate(np.array(completed[-ULTIMATE_WINDOW:]))
                             bar.set_postfix_str(f"success(last {ULTIMATE_WINDOW})={rate:.2f}", refresh=False)
                         bar.update()
+                if streak is not None:
+                    rig.confirm_alive()  # aborted last trials: lost, or final
             except BaseException as err:
                 # Ctrl-C, a lost robot, a failed recording: keep the run for
                 # a resume. A trial under way is undone (even one the
@@ -344,7 +346,8 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
         raise KeyboardInterrupt(f"{len(outcomes)} finished trials and the learner saved in {out}; "
                                 "rerun the same command to resume") from None
     except RigDisconnected as err:
-        again = f" ({undone} aborted trials before it will be run again)" if undone else ""
+        again = (f" ({undone} aborted trial{'s' if undone > 1 else ''} before it will be run again)"
+                 if undone else "")
         raise UserError(f"{err}; {len(outcomes)} finished trials and the learner saved in {out}{again}; "
                         "rerun the same command to resume") from None
     elapsed = time.perf_counter() - started

@@ -376,6 +376,43 @@ def test_a_robot_that_goes_quiet_is_resumed_as_if_it_never_had(tmp_path):
     assert all(np.array_equal(a[k], b[k]) for k in a.files if k != "meta")
 
 
+def test_a_robot_that_goes_quiet_in_the_last_trial_is_resumed_too(tmp_path):
+    """A robot that went quiet in the run's last trials, short of the abort
+    limit, had them booked as final, and the run ended with status 0."""
+    want = train(TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=4, seed=SEED, progress=False,
+                           out=tmp_path / "direct"))
+    lengths = want["lengths"]
+    quiet_at = 1 + sum(n + 1 for n in lengths[:3]) + 1 + 10  # 10 steps into trial 3, the last
+    link = tmp_path / "robot"
+    args = TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=4, seed=SEED, progress=False,
+                     rig=f"serial:{link}?timeout=0.05&reset_timeout=0.05&retries=1&abort_limit=3",
+                     out=tmp_path / "run")
+    with emulator(Faults(drop=1.0, faults_after=quiet_at)) as em:
+        em.emulator.link(link)
+        with pytest.raises(UserError, match="does not answer PING") as err:
+            train(args)
+    assert "3 finished trials and the learner saved" in str(err.value)
+    assert "(1 aborted trial before it will be run again)" in str(err.value)
+    assert not (tmp_path / "run" / "summary.json").exists()
+    with emulator() as em:
+        em.emulator.link(link)
+        summary = train(args)
+    assert summary["outcomes"] == want["outcomes"] and summary["lengths"] == want["lengths"]
+    assert summary["aborted"] == 0
+
+
+def test_a_robot_that_answers_after_aborting_a_trial_is_alive():
+    """A fault the robot reports is a trial of the run, not an outage."""
+    from icarl.robot import InitialConditions
+
+    with emulator() as em, serial_rig(em.device, timeout=0.5) as rig:
+        rig.confirm_alive()  # nothing aborted: not even asked
+        assert rig.reset(InitialConditions(float("nan"), 0.0)).outcome is Outcome.ABORTED
+        pings = em.emulator.stats.requests
+        rig.confirm_alive()
+        assert em.emulator.stats.requests == pings + 1
+
+
 def _hand_built_robot(reply_for):
     """A robot on a real pty that answers every frame it gets with
     ``reply_for(frame)``; returns (device, stop)."""
