@@ -289,7 +289,8 @@ class Emulator:
                 out += reply
         if f.latency and rng.random() < f.latency_prob:
             self.stats.replies_delayed += 1
-            time.sleep(f.latency)
+            if self._stop.wait(f.latency):
+                return  # stopped while holding the reply back: a stop is not held up by it
         if out:
             try:
                 os.write(self.master, bytes(out))
@@ -312,6 +313,8 @@ class EmulatorThread:
     def close(self) -> None:
         self.emulator.stop()
         self._thread.join(timeout=5)
+        if self._thread.is_alive():  # closing its fds would leave it on numbers a new fd may take
+            raise RuntimeError("the emulator thread did not stop within 5 s")
         self.emulator.close()
 
     def __enter__(self) -> "EmulatorThread":
@@ -327,6 +330,8 @@ def build(rig_name: str, case: int, config_path: Path | None, system: str = "ind
 
     if rig_name.startswith("serial:"):
         raise UserError("the emulator serves a simulated rig; a serial rig cannot be emulated")
+    if rig_name not in ("kinematic", "mujoco"):
+        raise UserError(f"unknown rig {rig_name!r}: the emulator serves kinematic or mujoco")
     if case not in (1, 2):
         raise UserError(f"unknown case {case}: choose 1 or 2")
     config = Config.load(config_path, system)
@@ -367,6 +372,8 @@ def run_command(ns: argparse.Namespace) -> int:
                     seed=ns.fault_seed)
     faults.validate()
     check_seed(ns.seed)
+    if not 0 <= ns.protocol_version <= 255:  # one byte on the line
+        raise UserError(f"--protocol-version must be in 0..255, got {ns.protocol_version}")
     rig, task = build(ns.rig, ns.case, ns.config)
     emulator = Emulator(rig, task, faults, seed=ns.seed, version=ns.protocol_version, realtime=ns.realtime)
     name = emulator.device

@@ -58,6 +58,11 @@ MAX_ANGLE = float(np.float32(math.pi))
 up (firmware may compute in float; an AVR board's double is a float)."""
 MAX_BAUD = 2**31 - 1
 """The fastest baud rate a port is asked for (the termios call takes a C int)."""
+MAX_TIMEOUT = 3600.0
+"""The longest timeout of a link option, seconds: past it a silent robot
+holds a run up for good."""
+MAX_RETRIES = 1000
+"""The most retransmissions of a request."""
 
 
 @dataclass
@@ -93,9 +98,9 @@ class LinkStats:
 
 def parse_rig_name(name: str) -> tuple[str, SerialOptions]:
     """Split ``serial:PORT?key=value`` into the port and the options."""
-    if not name.startswith("serial:") or len(name) <= len("serial:"):
-        raise UserError(f"serial rig must be named serial:PORT (e.g. serial:/dev/ttyUSB0), got {name!r}")
     port, _, query = name[len("serial:"):].partition("?")
+    if not name.startswith("serial:") or not port:
+        raise UserError(f"serial rig must be named serial:PORT (e.g. serial:/dev/ttyUSB0), got {name!r}")
     options = SerialOptions()
     try:
         fields = urllib.parse.parse_qs(query, keep_blank_values=True, strict_parsing=bool(query))
@@ -118,10 +123,12 @@ def parse_rig_name(name: str) -> tuple[str, SerialOptions]:
                 raise UserError(f"serial option {key} must be 0 or 1, got {values[-1]!r}")
             value = bool(value)
         setattr(options, key, value)
-    if not (0 < options.timeout < math.inf and 0 < options.reset_timeout < math.inf):
-        raise UserError("serial timeouts must be positive and finite")
-    if options.retries < 0 or options.abort_limit < 1:
-        raise UserError("serial retries must be >= 0 and abort_limit >= 1")
+    if not (0 < options.timeout <= MAX_TIMEOUT and 0 < options.reset_timeout <= MAX_TIMEOUT):
+        raise UserError(f"serial timeouts must be positive and at most {MAX_TIMEOUT:.0f} s")
+    if not 0 <= options.retries <= MAX_RETRIES:
+        raise UserError(f"serial option retries must be in 0..{MAX_RETRIES}, got {options.retries}")
+    if options.abort_limit < 1:
+        raise UserError(f"serial option abort_limit must be at least 1, got {options.abort_limit}")
     if not 1 <= options.baud <= MAX_BAUD:
         raise UserError(f"serial option baud must be in 1..{MAX_BAUD}, got {options.baud}")
     return port, options

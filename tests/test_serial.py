@@ -315,6 +315,42 @@ def test_each_negative_emulator_count_names_its_flag(capsys, flag, value):
     assert capsys.readouterr().err == f"icarl emulate: error: {flag} must be non-negative, got {value}\n"
 
 
+@pytest.mark.parametrize("flags,message", [
+    (["--protocol-version", "256"], "--protocol-version must be in 0..255, got 256"),
+    (["--rig", "warp"], "unknown rig 'warp': the emulator serves kinematic or mujoco"),
+])
+def test_emulator_flags_out_of_reach_are_named(capsys, flags, message):
+    assert main(["emulate", *flags]) == 2
+    assert capsys.readouterr().err == f"icarl emulate: error: {message}\n"
+
+
+def test_a_stop_is_not_held_up_by_a_reply_held_back():
+    """``icarl emulate``'s SIGTERM sets the stop, which the serve loop saw
+    only once a held-back reply's latency (up to 60 s) had passed."""
+    import threading
+
+    rig, task = build("kinematic", CASE, None)
+    emulator = Emulator(rig, task, Faults(latency=30.0))
+    serving = threading.Thread(target=emulator.serve, daemon=True)
+    serving.start()
+    host = os.open(emulator.device, os.O_RDWR | os.O_NOCTTY)
+    try:
+        os.write(host, P.Hello(P.VERSION).encode(1))
+        for _ in range(500):  # until the reply is being held back
+            if emulator.stats.replies_delayed:
+                break
+            serving.join(0.01)
+        assert emulator.stats.replies_delayed == 1
+        emulator.stop()
+        serving.join(5)
+        assert not serving.is_alive()
+    finally:
+        emulator.stop()
+        serving.join(60)
+        os.close(host)
+        emulator.close()
+
+
 @pytest.mark.parametrize("value", ["inf", "1e9"])
 def test_an_endless_emulator_latency_is_named(capsys, value):
     assert main(["emulate", "--latency", value]) == 2
