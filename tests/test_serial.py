@@ -449,6 +449,90 @@ def test_a_robot_that_answers_after_aborting_a_trial_is_alive():
         assert em.emulator.stats.requests == pings + 1
 
 
+class FaultingProxy:
+    """A pty between the host and an emulator that answers the RESETs
+    numbered in ``faulted`` (1-based) itself, with STATUS(FAULT,
+    POSITIONING_FAILED), and passes every other frame through: a robot that
+    fails to position itself for those trials and is otherwise healthy."""
+
+    def __init__(self, device: str, faulted) -> None:
+        import threading
+        import tty
+
+        self.faulted, self.resets = set(faulted), 0
+        self.master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        self.device = os.ttyname(self._slave)
+        self._upstream = os.open(device, os.O_RDWR | os.O_NOCTTY)
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
+
+    def _serve(self) -> None:
+        import select
+
+        decoder = P.FrameDecoder()
+        while not self._done.is_set():
+            ready, _, _ = select.select([self.master, self._upstream], [], [], 0.05)
+            if self._upstream in ready:
+                os.write(self.master, os.read(self._upstream, 4096))
+            if self.master in ready:
+                try:
+                    data = os.read(self.master, 4096)
+                except OSError:  # no host has the port open right now
+                    continue
+                for frame in decoder.feed(data):
+                    if frame.type == P.MessageType.RESET:
+                        self.resets += 1
+                        if self.resets in self.faulted:
+                            os.write(self.master, P.Status(P.TrialStatus.FAULT, P.FaultCode.POSITIONING_FAILED,
+                                                           0).encode(frame.seq))
+                            continue
+                    os.write(self._upstream, P.encode_frame(frame.seq, frame.type, frame.payload))
+
+    def __enter__(self) -> "FaultingProxy":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._done.set()
+        self._thread.join()
+        for fd in (self.master, self._slave, self._upstream):
+            os.close(fd)
+
+
+def test_a_finished_run_with_an_aborted_trial_rates_its_completed_trials(tmp_path):
+    """The README: the ultimate success rate is over completed trials, an
+    aborted trial's success is 0, the aborted ones are counted, and the
+    learner learns nothing from them (the trial after one starts from the
+    next draw, with the learner as it was)."""
+    system, trials, faulted = "baseline", 80, 71  # the 71st RESET: trial 70, inside the last 50
+    with emulator() as em, FaultingProxy(em.device, [faulted]) as proxy:
+        summary = train(TrainArgs(system=system, size=SIZE, case=CASE, trials=trials, seed=SEED, progress=False,
+                                  rig=f"serial:{proxy.device}", out=tmp_path / "run"))
+    task, learner, rng = setup(system, SIZE, CASE, Config.defaults(system), SEED)
+    rig, want = KinematicRig(task), []
+    for k in range(trials):
+        initial = task.sample_initial(rng)
+        if k != faulted - 1:
+            want.append(run_trial(rig, learner, task, initial).outcome.name.lower())
+    outcomes = summary["outcomes"]
+    assert outcomes[faulted - 1] == "aborted" and outcomes[:faulted - 1] + outcomes[faulted:] == want
+    assert summary["aborted"] == 1 and summary["successes"][faulted - 1] == 0
+    completed = [o == "success" for o in want]
+    assert summary["ultimate_success_rate"] == np.mean(completed[-50:])
+    assert summary["ultimate_success_rate"] != np.mean(summary["successes"][-50:])  # the two readings differ here
+
+
+def test_a_run_whose_every_trial_aborted_has_no_rate(tmp_path):
+    with emulator() as em, FaultingProxy(em.device, [1, 2]) as proxy:
+        summary = train(TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=2, seed=SEED, progress=False,
+                                  rig=f"serial:{proxy.device}", out=tmp_path / "run"))
+    assert summary["outcomes"] == ["aborted", "aborted"] and summary["aborted"] == 2
+    assert summary["ultimate_success_rate"] is None and summary["successes"] == [0, 0]
+    saved = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert saved["ultimate_success_rate"] is None
+
+
 def _hand_built_robot(reply_for):
     """A robot on a real pty that answers every frame it gets with
     ``reply_for(frame)``; returns (device, stop)."""
