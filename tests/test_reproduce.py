@@ -79,6 +79,20 @@ def test_results_do_not_depend_on_workers(tmp_path):
     assert not np.array_equal(one[0].lengths[0], one[0].lengths[1])
 
 
+def test_the_committed_results_are_what_the_sweep_computes(tmp_path, capsys):
+    """Size 2 of case 1, every system, at the full default 100 runs of 500
+    trials: the rows of docs/results/results.csv, to the last digit. This
+    ties the published tables to the code and to each run's seed, which
+    depends on its case, system, size and index (a seed of the run index
+    alone passed every other test)."""
+    committed = Path(__file__).resolve().parents[1] / "docs" / "results" / "results.csv"
+    want = [line for line in committed.read_text().splitlines() if line.startswith("1,") and ",2,100," in line]
+    assert len(want) == 3
+    out = tmp_path / "sweep"
+    assert main(["reproduce", "--cases", "1", "--sizes", "2", "--out", str(out), "--no-progress"]) == 0
+    assert (out / "results.csv").read_text().splitlines()[1:] == want
+
+
 def test_killed_sweep_resumes_to_identical_results(tmp_path):
     args = ["--cases", "1,2", "--systems", "baseline,direct,indexed", "--sizes", "2-3", "--runs", "20",
             "--trials", "150", "--workers", "1", "--no-progress"]
