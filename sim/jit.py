@@ -22,10 +22,12 @@ from numba import njit
 _ROOT = Path(__file__).resolve().parent.parent
 
 
-def _source_hash() -> str:
+def _source_hash(root: Path = _ROOT) -> str:
+    """The cache folder's name: numba's version and every module of the
+    ``sim`` and ``icarl`` packages under ``root``, names and contents."""
     digest = hashlib.sha256(numba.__version__.encode())
     for package in ("sim", "icarl"):
-        for path in sorted((_ROOT / package).glob("*.py")):
+        for path in sorted((root / package).glob("*.py")):
             digest.update(path.name.encode())
             digest.update(path.read_bytes())
     return digest.hexdigest()[:16]

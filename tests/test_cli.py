@@ -3,6 +3,7 @@
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -13,6 +14,7 @@ import pytest
 
 from icarl.cli import main
 from icarl.learner import Learner
+from sim.jit import _ROOT, _source_hash
 
 
 def icarl(*args, cwd=None, **kw):
@@ -305,7 +307,25 @@ def test_a_first_run_says_it_compiles_before_its_progress_bar(tmp_path):
     # inside the folder given, a folder named by the sources' hash: an edit to
     # any kernel compiles afresh, not only an edit to a cached caller's own file
     (named,) = (tmp_path / "cache" / "icarl-testbed").iterdir()
-    assert len(named.name) == 16 and any(named.rglob("*.nbi"))
+    assert named.name == _source_hash() and any(named.rglob("*.nbi"))
+
+
+def test_the_cache_folder_changes_with_any_kernel_module(tmp_path):
+    """numba's own cache notices an edit to a kernel's file only; the folder's
+    name covers the modules of the kernels it calls, too."""
+    root = _ROOT
+    for package in ("sim", "icarl"):
+        shutil.copytree(root / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__"))
+    before = _source_hash(tmp_path)
+    assert before == _source_hash(root)
+    for edited in ("icarl/network.py", "sim/kinematics.py"):
+        with (tmp_path / edited).open("a") as f:
+            f.write("\n# an edit\n")
+        after = _source_hash(tmp_path)
+        assert after != before
+        before = after
+    (tmp_path / "icarl" / "network.py").rename(tmp_path / "icarl" / "net.py")  # a module renamed
+    assert _source_hash(tmp_path) != before
 
 
 @pytest.mark.parametrize("argv", [
