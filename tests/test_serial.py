@@ -245,6 +245,25 @@ def test_cli_emulate_and_train(tmp_path):
                      r"\(0 dropped, 0 corrupted, 0 duplicated\)$", err, re.M), err
 
 
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGHUP])
+def test_emulate_stops_serving_on_sigterm_and_sighup_and_exits_0(tmp_path, stop):
+    """As the README says: a server's stop, its link removed."""
+    link = tmp_path / "robot"
+    proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "emulate", "--link", str(link)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().startswith("icarl emulate: kinematic robot, case 1, on ")
+        with serial_rig(str(link), timeout=0.5) as rig:  # serving
+            assert rig.ping(7) >= 0
+        proc.send_signal(stop)
+        _, err = proc.communicate(timeout=10)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 0 and not link.exists()
+    assert err.startswith("icarl emulate: stopped; "), err
+
+
 def test_pulled_line_while_writing_is_a_lost_link():
     em = emulator()
     rig = serial_rig(em.device, timeout=0.2)
