@@ -138,11 +138,13 @@ def test_record_overlays_both_rigs_per_closed_loop_trial(tmp_path):
     assert not (tmp_path / "out2" / "fidelity.json").exists()
 
 
-def test_unwritable_record_path(tmp_path):
+def test_unwritable_record_path(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("")
     r = main(["fidelity", "--out", str(tmp_path / "o"), "--record", str(blocker / "x.rrd"), "--trials", "1"])
     assert r == 2
+    assert capsys.readouterr().err == f"icarl fidelity: error: --record {blocker / 'x.rrd'}: {blocker} is not a folder\n"
+    assert not (tmp_path / "o").exists()
 
 
 def test_a_reset_that_diverges_stops_the_comparison_by_name():

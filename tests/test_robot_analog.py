@@ -112,7 +112,7 @@ def test_nearly_constant_blocks_give_scipys_t_without_its_warning(recwarn):
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
 
 
-def test_short_experiment_runs_and_resumes(tmp_path):
+def test_short_experiment_runs_and_resumes(tmp_path, capsys):
     args = AnalogArgs(out=tmp_path, runs=2, trials=10, progress=False)
     first = robot_analog(args)
     assert set(first["successes"]) == {"baseline", "indexed"}
@@ -123,12 +123,17 @@ def test_short_experiment_runs_and_resumes(tmp_path):
     assert robot_analog(args)["successes"] == first["successes"]  # reused, not rerun
     assert summary.stat().st_mtime_ns == stamp
     assert (tmp_path / "robot_analog.png").stat().st_size > 5_000
-    assert main(["robot-analog", "--out", str(tmp_path), "--runs", "2", "--trials", "20", "--no-progress"]) == 2
+    capsys.readouterr()
+    err = one_line_error(capsys, ["robot-analog", "--out", str(tmp_path), "--runs", "2", "--trials", "20",
+                                  "--no-progress"])
+    assert f"{tmp_path / 'baseline' / 'run-0'} holds a finished run of another experiment (trials differs)" in err
     other = tmp_path / "other.toml"
     other.write_text("[mujoco.noise]\nenabled = false\n")
-    assert main(["robot-analog", "--out", str(tmp_path), "--runs", "2", "--trials", "10", "--no-progress",
-                 "--config", str(other)]) == 2
-    assert main(["robot-analog", "--out", str(tmp_path / "x"), "--runs", "1"]) == 2
+    err = one_line_error(capsys, ["robot-analog", "--out", str(tmp_path), "--runs", "2", "--trials", "10",
+                                  "--no-progress", "--config", str(other)])
+    assert "holds a finished run of another experiment (config differs)" in err
+    err = one_line_error(capsys, ["robot-analog", "--out", str(tmp_path / "x"), "--runs", "1"])
+    assert err == "icarl robot-analog: error: --runs must be at least 2 for a t test, got 1\n"
 
 
 def test_a_run_made_with_another_model_file_is_not_reused(tmp_path, capsys):

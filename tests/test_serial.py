@@ -98,7 +98,8 @@ def test_silent_robot_aborts_after_bounded_retries_without_learning():
     # the line goes dead 30 requests in (mid-trial): 1 + 2 retries, then the
     # trial is aborted and the learner is left as it was
     faults = Faults(drop=1.0, faults_after=30)
-    with emulator(faults) as em, serial_rig(em.device, timeout=0.03, reset_timeout=0.03, retries=2, abort_limit=2) as rig:
+    # timeouts well past a loaded machine's reply time: a late reply would be a retransmission, and miscount
+    with emulator(faults) as em, serial_rig(em.device, timeout=0.2, reset_timeout=0.2, retries=2, abort_limit=2) as rig:
         task, learner, rng = setup(SYSTEM, SIZE, CASE, Config.defaults(SYSTEM), SEED)
         before = [a.copy() for a in learner.arrays()]
         result = run_trial(rig, learner, task, task.sample_initial(rng))
