@@ -656,7 +656,7 @@ def test_ctrl_c_after_the_writer_died_reports_both(tmp_path: Path, monkeypatch, 
         if len(calls) == 30:
             # this run's writer (an earlier test's may still be finishing its file)
             os.kill(recorders[0]._writer.pid, signal.SIGKILL)
-            time.sleep(0.5)  # the run goes on only once the writer is gone
+            recorders[0]._writer.wait(timeout=30)  # the run goes on only once the writer is gone
             raise KeyboardInterrupt
         return real_run_trial(*args, **kwargs)
 
@@ -787,15 +787,19 @@ def test_a_run_waits_for_an_earlier_writer_still_finishing_its_file(tmp_path: Pa
         fcntl.flock(held, fcntl.LOCK_EX)
         proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", *base, "--out", str(tmp_path / "second")],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        time.sleep(3.0)
-        assert proc.poll() is None  # still waiting
+        said = ""
+        while "waiting for an earlier run's writer to finish" not in said:
+            line = proc.stderr.readline()
+            assert line, said  # it said so before it ended
+            said += line
+        assert proc.poll() is None  # and it waits
         monkeypatch.setattr(icarl.recording, "WRITER_WAIT_S", 0.3)
         capsys.readouterr()
         assert main(base + ["--out", str(tmp_path / "third")]) == 2
         assert "is still being written by an earlier run's writer" in capsys.readouterr().err
+        assert proc.poll() is None  # still waiting
     _, err = proc.communicate(timeout=120)  # released: it goes on
-    assert proc.returncode == 0, err
-    assert "waiting for an earlier run's writer to finish" in err
+    assert proc.returncode == 0, said + err
 
 
 def test_sim_time_is_rounded_to_the_nanosecond() -> None:
