@@ -12,7 +12,9 @@ import time
 import numpy as np
 import pytest
 
+import icarl as icarl_package
 from icarl.cli import main
+from icarl.config import Config
 from icarl.learner import Learner
 from sim.jit import _ROOT, _source_hash
 
@@ -34,6 +36,11 @@ def test_train_writes_a_complete_run_directory(tmp_path, capsys):
     assert len(summary["outcomes"]) == len(summary["lengths"]) == 30 and summary["aborted"] == 0
     assert summary["ultimate_success_rate"] == pytest.approx(np.mean(summary["successes"][-50:]))
     assert set(summary["outcomes"]) <= {"success", "failure"}
+    assert summary["successes"] == [int(o == "success") for o in summary["outcomes"]]
+    assert summary["rig"] == "kinematic" and "model_sha256" not in summary and "resumes" not in summary
+    assert summary["version"] == icarl_package.__version__ and summary["numerics"] == icarl_package.NUMERICS
+    assert summary["config"] == Config.defaults("baseline").to_dict()
+    assert summary["elapsed_s"] > 0
     learner = Learner.load(out / "learner.npz")
     assert learner.trial == 30 and learner.system == "baseline"
     assert (out / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

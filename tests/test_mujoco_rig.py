@@ -5,6 +5,8 @@ determinism, physics divergence as ABORTED, and ``icarl train --rig mujoco``."""
 from __future__ import annotations
 
 import copy
+import hashlib
+import json
 import math
 
 import mujoco
@@ -243,7 +245,14 @@ def test_a_task_beyond_the_model_is_refused_not_capped():
 
 def test_icarl_train_runs_on_the_mujoco_rig(tmp_path, capsys):
     assert main(["train", "--rig", "mujoco", "--trials", "2", "--no-progress", "--out", str(tmp_path / "run")]) == 0
-    assert (tmp_path / "run" / "summary.json").exists()
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["rig"] == "mujoco" and summary["config"]["mujoco"]["slew_rate_deg_s"] == 400.0
+    assert summary["model_sha256"] == hashlib.sha256(MODEL.read_bytes()).hexdigest()
+    physics = MujocoRig(Task.for_case(1)).physics  # the default servo: 400 deg/s, in the model's command range too
+    assert physics.slew_rate == pytest.approx(math.radians(400.0))
+    np.testing.assert_allclose(physics.model.actuator_ctrlrange[physics._steer_act], [-math.radians(400.0),
+                                                                                       math.radians(400.0)])
+    physics.free()
     for toml, text in [("[mujoco.noise]\ngoal_std_deg = -1.0\n", "goal_std_deg"),
                        ("[mujoco]\nslew_rate_deg_s = 0.0\n", "slew_rate_deg_s"),
                        ("[mujoco]\ntimestep = -0.005\n", "timestep"),
