@@ -116,6 +116,27 @@ def encode_frame(seq: int, type_: int, payload: bytes) -> bytes:
     return body + TRAILER.pack(crc16(body[2:]))
 
 
+_SHORT, _TOO_LONG, _BAD_CRC = -1, -2, -3
+"""What :func:`_frame_end` finds where no frame is."""
+
+
+def _frame_end(buf: bytearray, i: int) -> int:
+    """Where the frame whose start marker is at ``buf[i]`` ends (past its
+    CRC), or why none does: :data:`_SHORT` (``buf`` ends first),
+    :data:`_TOO_LONG` (it announces more than ``MAX_PAYLOAD`` bytes) or
+    :data:`_BAD_CRC`."""
+    if len(buf) - i < HEADER.size:
+        return _SHORT
+    length = buf[i + 2]
+    if length > MAX_PAYLOAD:
+        return _TOO_LONG
+    end = i + HEADER.size + length
+    if len(buf) < end + TRAILER.size:
+        return _SHORT
+    (check,) = TRAILER.unpack_from(buf, end)
+    return end + TRAILER.size if crc16(buf[i + 2:end]) == check else _BAD_CRC
+
+
 class FrameDecoder:
     """Incremental frame finder with counters of what it rejected."""
 
@@ -147,15 +168,12 @@ class FrameDecoder:
             if i:
                 self.skipped_bytes += i
                 del buf[:i]
-            if len(buf) < HEADER.size:
-                break
-            _, length, seq, type_ = HEADER.unpack_from(buf)
-            if length > MAX_PAYLOAD:
+            end = _frame_end(buf, 0)
+            if end == _TOO_LONG:
                 self.too_long += 1
                 self._drop_marker()
                 continue
-            end = HEADER.size + length
-            if len(buf) < end + TRAILER.size:
+            if end == _SHORT:
                 later = self._whole_frame_after_start(buf)
                 if later is None:
                     break
@@ -164,14 +182,14 @@ class FrameDecoder:
                 self.skipped_bytes += later
                 del buf[:later]
                 continue
-            (check,) = TRAILER.unpack_from(buf, end)
-            if crc16(buf[2:end]) != check:
+            if end == _BAD_CRC:
                 self.crc_errors += 1
                 self._drop_marker()
                 continue
-            out.append(Frame(seq, type_, bytes(buf[HEADER.size:end])))
+            _, _, seq, type_ = HEADER.unpack_from(buf)
+            out.append(Frame(seq, type_, bytes(buf[HEADER.size:end - TRAILER.size])))
             self.frames += 1
-            del buf[: end + TRAILER.size]
+            del buf[:end]
         return out
 
     @staticmethod
@@ -181,15 +199,9 @@ class FrameDecoder:
         arriving would take a CRC match by chance, odds of 1 in 65536, on
         bytes that hold a start marker where a payload is.)"""
         i = buf.find(START, 1)
-        while i >= 0:
-            if len(buf) - i < HEADER.size + TRAILER.size:
-                return None
-            length = buf[i + 2]
-            end = i + HEADER.size + length
-            if length <= MAX_PAYLOAD and end + TRAILER.size <= len(buf):
-                (check,) = TRAILER.unpack_from(buf, end)
-                if crc16(buf[i + 2:end]) == check:
-                    return i
+        while i >= 0 and len(buf) - i >= HEADER.size + TRAILER.size:  # (later markers have fewer bytes still)
+            if _frame_end(buf, i) > 0:
+                return i
             i = buf.find(START, i + 1)
         return None
 
