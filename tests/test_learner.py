@@ -1,12 +1,15 @@
 """The learners as wholes: which updates run when, persistence, determinism."""
 
+import math
+
 import numpy as np
 import pytest
 
-from icarl.config import Config, ConfigError
+from icarl.config import Config, ConfigError, Schedule
 from icarl.learner import Learner
+from icarl.robot import InitialConditions, Outcome
 from icarl.run import setup
-from icarl.task import Task
+from icarl.task import Task, TaskConfig
 from icarl.trial import run_trial
 from sim.kinematic import KinematicRig
 
@@ -175,19 +178,34 @@ def test_setup_is_deterministic_and_seed_dependent():
     assert setup("indexed", 6, 1, config, 11)[2].uniform() == r_base.uniform()
 
 
-@pytest.mark.parametrize("log_every,steps", [(1, 10), (1, 100), (5, 7)])
-def test_a_failure_moves_the_partition_by_alpha_gamma_over_the_logged_count(log_every, steps):
-    """A constant input x for ``steps`` steps, then failure: its n =
-    ceil(steps / log_every) logged states replay at rate alpha gamma / n, so
-    every unit within W of the winner ends at x + (w0 - x)(1 - alpha gamma / n)^n
-    and every other unit is where it was."""
-    import math
+def _schedule(schedule, trial):
+    """The spec's schedule of trials, end + (start - end) exp(-T / tau)
+    (``network.schedule``, written again here)."""
+    return schedule.end + (schedule.start - schedule.end) * math.exp(-trial / schedule.tau)
 
+
+def _width(schedule, trial):
+    """A neighborhood width W(T): the schedule rounded half up (``network.width_schedule``)."""
+    return int(math.floor(_schedule(schedule, trial) + 0.5))
+
+
+# Trials 60 and 150 of the indexed and direct defaults (this test and the
+# next): alpha(T) well below alpha(0), and W(60) = 1, W(150) = 0 for both
+# (W(0) is 1 for indexed, 2 for direct); at T // 3 alpha is larger, and W(20)
+# is 1 (indexed) or 2 (direct), W(50) is 1.
+@pytest.mark.parametrize("trial", [0, 60, 150])
+@pytest.mark.parametrize("log_every,steps", [(1, 10), (1, 100), (5, 7)])
+def test_a_failure_moves_the_partition_by_alpha_gamma_over_the_logged_count(log_every, steps, trial):
+    """A constant input x for ``steps`` steps, then failure on trial T: its n =
+    ceil(steps / log_every) logged states replay at rate alpha(T) gamma / n, so
+    every unit within W(T) of the winner ends at x + (w0 - x)(1 - alpha(T) gamma / n)^n
+    and every other unit is where it was."""
     task = Task.for_case(1)
     config = Config.defaults("indexed")
     config.learner.log_every = log_every
     lc = config.learner
     learner = Learner("indexed", 6, task.case.input_bounds, config, np.random.default_rng(0))
+    learner.trial = trial
     x = 0.3
     w0 = learner.w_hitch.copy()
     winner = int(np.argmin(np.abs(w0 - x)))
@@ -195,11 +213,173 @@ def test_a_failure_moves_the_partition_by_alpha_gamma_over_the_logged_count(log_
         learner.act(x * task.case.input_bounds[0], 0.0)
     learner.end_trial(False)
     n = -(-steps // log_every)
-    width = int(math.floor(lc.input_neighborhood.start + 0.5))
-    factor = (1 - lc.alpha.start * lc.gamma / n) ** n
+    width = _width(lc.input_neighborhood, trial)
+    factor = (1 - _schedule(lc.alpha, trial) * lc.gamma / n) ** n
     for u in range(6):
         want = x + (w0[u] - x) * factor if abs(u - winner) <= width else w0[u]
         assert learner.w_hitch[u] == pytest.approx(want, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("trial", [0, 60, 150])
+@pytest.mark.parametrize("log_every,steps", [(1, 10), (1, 100), (5, 7)])
+def test_a_failure_moves_the_direct_map_by_alpha_gamma_over_the_logged_count(log_every, steps, trial):
+    """The direct analogue: a constant input x (a 2-vector) for ``steps``
+    steps, then failure on trial T: every unit within Chebyshev distance
+    W(T) of the winner on the grid ends at x + (w0 - x)(1 - alpha(T) gamma / n)^n,
+    every other unit is where it was."""
+    task = Task.for_case(1)
+    config = Config.defaults("direct")
+    config.learner.log_every = log_every
+    lc = config.learner
+    size = 6
+    learner = Learner("direct", size, task.case.input_bounds, config, np.random.default_rng(0))
+    learner.trial = trial
+    x = np.array([0.3, -0.2])
+    w0 = learner.w_grid.copy()
+    winner = int(np.argmin(((w0 - x) ** 2).sum(axis=1)))
+    for _ in range(steps):
+        learner.act(x[0] * task.case.input_bounds[0], x[1] * task.case.input_bounds[1])
+    learner.end_trial(False)
+    n = -(-steps // log_every)
+    width = _width(lc.input_neighborhood, trial)
+    factor = (1 - _schedule(lc.alpha, trial) * lc.gamma / n) ** n
+    rows, cols = np.divmod(np.arange(size * size), size)
+    near = np.maximum(np.abs(rows - winner // size), np.abs(cols - winner % size)) <= width
+    assert near.sum() >= (4 if width else 1)  # (a corner's neighborhood of width 1 has 4 units)
+    want = np.where(near[:, None], x + (w0 - x) * factor, w0)
+    np.testing.assert_allclose(learner.w_grid, want, rtol=1e-9, atol=1e-12)
+
+
+_T = 90
+"""The trial of the schedules test, with :func:`_moving_schedules`: every
+schedule there is far from its value at 0, and the widths there differ
+from those at 0 and at T // 3."""
+
+
+def _moving_schedules(system):
+    """``system``'s defaults with every schedule moving, each with its own
+    time constant (so that one read in place of another shows). At T = 90:
+    sigma 0.041 (0.2 at T = 0), alpha 0.32 (0.9), beta 0.14 (0.9), input
+    width 2 (8; 5 at T = 30), output width 1 (3; 2 at T = 30)."""
+    config = Config.defaults(system)
+    lc = config.learner
+    lc.sigma = Schedule(0.2, 0.01, 50.0)
+    lc.alpha = Schedule(0.9, 0.1, 70.0)
+    lc.beta = Schedule(0.9, 0.05, 40.0)
+    lc.input_neighborhood = Schedule(8.0, 0.0, 60.0)
+    lc.output_neighborhood = Schedule(3.0, 0.5, 80.0)
+    return config
+
+
+def _chebyshev_box(size, index, width):
+    """Flat indices within Chebyshev distance ``width`` of ``index`` on a size x size grid."""
+    rows, cols = np.divmod(np.arange(size * size), size)
+    return np.flatnonzero(np.maximum(np.abs(rows - index // size), np.abs(cols - index % size)) <= width)
+
+
+def _expected_end_of_trial(system, size, config, trial, v, e, e_time, steps, success, log, w_hitch, w_goal,
+                           w_grid):
+    """What the spec (section 2) says the end of trial ``trial`` after
+    ``steps`` steps does, computed here from its formulas: decay of the
+    eligibilities to the last step, v <- sign(v)(|v| + e sigma(T) f), then for
+    ICARL cooperation v_i <- (1 - beta(T)) v_i + beta(T) mean_{N_i(T)} v_n
+    and, after a failure only, partition learning: the log replayed, each
+    input moving its winner's neighborhood by alpha(T) gamma / n (x - w)."""
+    lc = config.learner
+    f = 1.0 if success else -1.0
+    e = e * lc.eligibility_decay ** (steps - e_time).astype(float)
+    v = np.where(e != 0.0, np.sign(v) * (np.abs(v) + e * _schedule(lc.sigma, trial) * f), v)
+    w_hitch, w_goal, w_grid = w_hitch.copy(), w_goal.copy(), w_grid.copy()
+    if system == "baseline":
+        return v, w_hitch, w_goal, w_grid
+    beta, width = _schedule(lc.beta, trial), _width(lc.output_neighborhood, trial)
+    v = np.array([(1 - beta) * v[i] + beta * v[_chebyshev_box(size, i, width)].mean() for i in range(v.size)])
+    if not success:
+        rate = _schedule(lc.alpha, trial) * lc.gamma / len(log)
+        width = _width(lc.input_neighborhood, trial)
+        for x in log:
+            if system == "direct":
+                near = _chebyshev_box(size, int(np.argmin(((w_grid - x) ** 2).sum(axis=1))), width)
+                w_grid[near] += rate * (x - w_grid[near])
+            else:
+                for w, xi in ((w_hitch, x[0]), (w_goal, x[1])):
+                    winner = int(np.argmin(np.abs(w - xi)))
+                    near = slice(max(winner - width, 0), winner + width + 1)
+                    w[near] += rate * (xi - w[near])
+    return v, w_hitch, w_goal, w_grid
+
+
+@pytest.mark.parametrize("trial", [0, _T])
+@pytest.mark.parametrize("success", [False, True])
+@pytest.mark.parametrize("system", ["baseline", "direct", "indexed"])
+def test_the_end_of_a_trial_uses_the_schedules_at_its_trial(system, success, trial):
+    """Known eligibilities (some decayed, some zero) and a known state log in
+    place, trial counter T: the end of the trial changes the output weights
+    and the input maps as the spec's formulas with sigma(T), alpha(T),
+    beta(T) and the widths W(T) say (baseline: the output update alone;
+    indexed: 1-D partition updates and cooperation; direct: the 2-D update
+    with the Chebyshev neighborhood on the grid, and cooperation)."""
+    config = _moving_schedules(system)
+    lc = config.learner
+    assert lc.log_every == 1  # n = steps
+    if trial:
+        for schedule in (lc.sigma, lc.alpha, lc.beta):
+            assert _schedule(schedule, trial) < 0.4 * _schedule(schedule, 0)
+        for schedule in (lc.input_neighborhood, lc.output_neighborhood):
+            assert 1 <= _width(schedule, trial) != _width(schedule, 0)
+            assert _width(schedule, trial) != _width(schedule, trial // 3)
+    size, steps = 6, 25
+    learner = Learner(system, size, Task.for_case(1).case.input_bounds, config, np.random.default_rng(3))
+    rng = np.random.default_rng(8)
+    n = size * size
+    learner.v[:] = rng.choice([-1.0, 1.0], n) * rng.uniform(0.01, 0.3, n)  # e sigma f takes some past zero
+    learner.e[:] = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(0.1, 3.0, n))  # some never fired
+    learner.e_time[:] = rng.integers(0, steps + 1, n)  # last fired at these steps: decayed since
+    log = rng.uniform(-1.0, 1.0, (steps, 2))
+    if system != "baseline":
+        learner.log[:steps] = log
+    learner.t, learner.trial = steps, trial
+    want = _expected_end_of_trial(system, size, config, trial, learner.v.copy(), learner.e.copy(),
+                                  learner.e_time.copy(), steps, success, log, learner.w_hitch, learner.w_goal,
+                                  learner.w_grid)
+    before = [x.copy() for x in (learner.v, learner.w_hitch, learner.w_goal, learner.w_grid)]
+    learner.end_trial(success)
+    assert learner.trial == trial + 1 and not learner.e.any()
+    for name, got, expected, old in zip(("v", "w_hitch", "w_goal", "w_grid"),
+                                        (learner.v, learner.w_hitch, learner.w_goal, learner.w_grid), want, before):
+        np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12, err_msg=name)
+        moves = name == "v" or (not success and system != "baseline" and old.size > 0)
+        assert moves == (not np.array_equal(got, old)), name
+
+
+# The ultimate success rates of docs/results/results.csv, case 1, size 8 (100
+# runs each: 0.899 direct, 0.940 indexed), less 3 standard deviations of a mean of
+# 20 runs. Measured with seeds 0-399 (run_fast, 500 trials, the defaults): overall
+# means 0.902 and 0.933 (as the CSV's); per-run standard deviations 0.17 and 0.21;
+# the 20 disjoint groups of 20 seeds gave means of 0.80-0.97 and 0.80-0.99, with
+# standard deviations 0.043 and 0.055, the figures used (a little above 0.17 / sqrt(20)
+# and 0.21 / sqrt(20)). Seeds 0-19, the test's, give 0.868 and 0.893. (Means of five
+# seeds spread with standard deviations 0.075 and 0.098, lowest 0.71 and 0.59: a
+# threshold they allow would guard little.) The analytic tests above catch the
+# subtler mistakes; this one, gross ones (schedules at a third of their speed: 0.68
+# for direct; no output update after failures: 0.18 and 0.01).
+_LEARNS = {"direct": 0.8992 - 3 * 0.043, "indexed": 0.9402 - 3 * 0.055}
+
+
+@pytest.mark.parametrize("system", ["direct", "indexed"])
+def test_direct_and_indexed_icarl_learn_case_1_at_size_8(system):
+    """500 trials of case 1 at size 8 (20 runs, under a second): the mean
+    ultimate success rate (last 50 trials) is near the documented one."""
+    from icarl.fast import run_fast
+    from icarl.metrics import ultimate_success_rate
+
+    config = Config.defaults(system)
+    rates = []
+    for seed in range(20):
+        task, learner, rng = setup(system, 8, 1, config, seed)
+        outcomes, _ = run_fast(learner, task, task.sample_initials(rng, 500))
+        rates.append(ultimate_success_rate(outcomes == Outcome.SUCCESS))
+    assert np.mean(rates) >= _LEARNS[system], rates
 
 
 def _assert_cache_matches_weights(learner):
@@ -217,19 +397,57 @@ def _assert_cache_matches_weights(learner):
     return len(built)
 
 
+_SURE = TaskConfig(goal_radius=TaskConfig().start_distance - 0.08)
+"""Case 1 with a success radius 0.08 in short of the start distance, for
+trials of one step whose outcome the kinematics decide, however the learner
+steers (one step, so its two steerings cover every learner): from |hitch|, |goal| <= 45
+deg the first step brings the trailer at least 0.12 in nearer (measured on a
+61 x 61 grid of them, both steerings), a success; from hitch 0 and goal
++-89.99 deg (:data:`_SURE_FAILURES`) it takes the goal angle to 90.17-90.21
+deg, past its limit, and the trailer no nearer, a failure."""
+_SURE_FAILURES = np.radians([[0.0, 89.99], [0.0, -89.99]])
+
+
+def _sure_successes(count, first=0):
+    """Initial (hitch, goal) angles at the centres of ``count`` distinct
+    squares of the winner cache's grid (of the 8 x 8 within +-45 deg, row by
+    row from square ``first``): each a trial of :data:`_SURE` that succeeds
+    after one step, having built that square."""
+    from icarl import network
+
+    centres = -1.0 + (np.arange(network.CELLS) + 0.5) * 2.0 / network.CELLS
+    inner = centres[np.abs(centres) <= 0.5]
+    squares = np.array([(a, b) for a in inner for b in inner])[first:first + count]
+    assert len(squares) == count
+    return squares * Task.for_case(1).case.input_bounds
+
+
 def test_the_winner_cache_follows_every_change_of_the_weights(tmp_path):
     """learn() after a failure, restore_state and load all leave a cache
     that matches the weights; and the cache is not saved with the state."""
     from icarl.fast import run_fast
 
     task, learner, rng = setup("direct", 8, 1, Config.defaults("direct"), 2)
+    sure = Task.for_case(1, _SURE)
     built = failures = 0
-    for _ in range(40):
+    for k in range(40):
         before = learner.w_grid.copy()
         outcomes, _ = run_fast(learner, task, task.sample_initials(rng, 1))
         failures += int(not np.array_equal(before, learner.w_grid))
         built += _assert_cache_matches_weights(learner)
-    assert failures > 5 and built > 50  # both paths were exercised
+        if k % 2:
+            # 8 squares built that learn() after a success leaves standing; then
+            # (every other time) a failure that moves the weights under them
+            before = learner.w_grid.copy()
+            initials = _sure_successes(8, first=8 * (k // 2 % 8))
+            if k % 4 == 3:
+                initials = np.concatenate([initials, _SURE_FAILURES[k // 4 % 2:][:1]])
+            outcomes, lengths = run_fast(learner, sure, initials)
+            assert outcomes.tolist() == [Outcome.SUCCESS] * 8 + [Outcome.FAILURE] * (k % 4 == 3)
+            assert lengths.tolist() == [1] * len(initials)
+            failures += int(not np.array_equal(before, learner.w_grid))
+            built += _assert_cache_matches_weights(learner)
+    assert failures > 5 and built > 50  # both paths were exercised (by construction: 10 and 80 at least)
     saved = learner.copy_state()
     drive(learner, steps=50)
     learner.end_trial(False)  # moves the weights and rebuilds squares from them
@@ -286,17 +504,29 @@ def test_weights_changed_between_trials_outside_learn_clear_the_cache(tmp_path):
 def test_weights_set_back_to_those_of_an_earlier_trial_get_their_own_cache():
     """The fast path's trials move the weights and build squares for the
     moved ones; weights then set back to those at its start are checked
-    against the weights the cache stands for, not those it saw at the start."""
+    against the weights the cache stands for, not those it saw at the start.
+    (After 30 trials of training, trials whose outcomes the kinematics
+    decide: failures move the weights, and the successes after the last of
+    them build squares that no learn() clears.)"""
     from icarl.fast import run_fast
 
+    sure = Task.for_case(1, _SURE)
+    initials = np.concatenate([_SURE_FAILURES[:1], _sure_successes(8), _SURE_FAILURES[1:], _sure_successes(16, 8)])
     for trained in ("fast", "interface"):
         task, learner, rng = setup("direct", 8, 1, Config.defaults("direct"), 0)
-        start = learner.w_grid.copy()
         if trained == "fast":
             run_fast(learner, task, task.sample_initials(rng, 30))
+            start = learner.w_grid.copy()
+            outcomes, lengths = run_fast(learner, sure, initials)
         else:
             for _ in range(30):
                 run_trial(KinematicRig(task), learner, task, task.sample_initial(rng))
+            start = learner.w_grid.copy()
+            results = [run_trial(KinematicRig(sure), learner, sure, InitialConditions(*initial))
+                       for initial in initials]
+            outcomes, lengths = [r.outcome for r in results], [r.steps for r in results]
+        assert list(outcomes) == [Outcome.FAILURE] + [Outcome.SUCCESS] * 8 + [Outcome.FAILURE] + [Outcome.SUCCESS] * 16
+        assert list(lengths) == [1] * len(initials)
         assert not np.array_equal(learner.w_grid, start) and np.any(learner.counts >= 0)
         learner.w_grid[...] = start
         inputs = np.random.default_rng(1).uniform(-1.0, 1.0, (500, 2)) * learner.input_bounds
