@@ -403,58 +403,53 @@ def test_a_negative_emulator_seed_is_named(capsys, flag):
     assert capsys.readouterr().err == f"icarl emulate: error: {flag} must be non-negative, got -1\n"
 
 
-def test_a_robot_that_goes_quiet_is_resumed_as_if_it_never_had(tmp_path):
-    # The robot stops answering (its device stays open) 10 steps into trial 2:
-    # trials 2 and 3 abort, trial 4's RESET trips the abort limit. The aborted
-    # trials are that outage, so they are undone with the one under way and
-    # the resumed run is the uninterrupted one.
-    want = train(TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=6, seed=SEED, progress=False,
+def _gone_quiet(tmp_path, trials, quiet_trial, stop):
+    """A run of ``trials`` trials whose robot stops answering (its device
+    stays open) 10 steps into trial ``quiet_trial``, stopped by the error
+    that matches ``stop``; then the same command, against a robot that
+    answers. Returns the uninterrupted run's summary, that error, the
+    checkpoint it left and the resumed run's summary."""
+    want = train(TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=trials, seed=SEED, progress=False,
                            out=tmp_path / "direct"))
-    lengths = want["lengths"]
-    quiet_at = 1 + (lengths[0] + 1) + (lengths[1] + 1) + 1 + 10
+    quiet_at = 1 + sum(n + 1 for n in want["lengths"][:quiet_trial]) + 1 + 10  # HELLO, trials, RESET, STEERs
     link = tmp_path / "robot"
-    args = TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=6, seed=SEED, progress=False,
+    args = TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=trials, seed=SEED, progress=False,
                      rig=f"serial:{link}?timeout=0.05&reset_timeout=0.05&retries=1&abort_limit=3",
                      out=tmp_path / "run")
     with emulator(Faults(drop=1.0, faults_after=quiet_at)) as em:
         em.emulator.link(link)
-        with pytest.raises(UserError, match="3 trials in a row aborted") as err:
+        with pytest.raises(UserError, match=stop) as err:
             train(args)
-    assert "2 finished trials and the learner saved" in str(err.value)
-    assert "(2 aborted trials before it will be run again)" in str(err.value)
+    assert not (tmp_path / "run" / "summary.json").exists()
     saved = json.loads((tmp_path / "run" / "checkpoint.json").read_text())
-    assert saved["outcomes"] == want["outcomes"][:2]
     with emulator() as em:
         em.emulator.link(link)
-        summary = train(args)
-    assert summary["outcomes"] == want["outcomes"] and summary["lengths"] == want["lengths"]
+        resumed = train(args)
     a, b = np.load(tmp_path / "run" / "learner.npz"), np.load(tmp_path / "direct" / "learner.npz")
     assert all(np.array_equal(a[k], b[k]) for k in a.files if k != "meta")
+    return want, str(err.value), saved, resumed
+
+
+def test_a_robot_that_goes_quiet_is_resumed_as_if_it_never_had(tmp_path):
+    # Quiet 10 steps into trial 2: trials 2 and 3 abort, trial 4's RESET
+    # trips the abort limit. The aborted trials are that outage, so they are
+    # undone with the one under way and the resumed run is the uninterrupted one.
+    want, err, saved, resumed = _gone_quiet(tmp_path, 6, 2, "3 trials in a row aborted")
+    assert "2 finished trials and the learner saved" in err
+    assert "(2 aborted trials before it will be run again)" in err
+    assert saved["outcomes"] == want["outcomes"][:2]
+    assert resumed["outcomes"] == want["outcomes"] and resumed["lengths"] == want["lengths"]
 
 
 def test_a_robot_that_goes_quiet_in_the_last_trial_is_resumed_too(tmp_path):
     """A robot that went quiet in the run's last trials, short of the abort
     limit, had them booked as final, and the run ended with status 0."""
-    want = train(TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=4, seed=SEED, progress=False,
-                           out=tmp_path / "direct"))
-    lengths = want["lengths"]
-    quiet_at = 1 + sum(n + 1 for n in lengths[:3]) + 1 + 10  # 10 steps into trial 3, the last
-    link = tmp_path / "robot"
-    args = TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=4, seed=SEED, progress=False,
-                     rig=f"serial:{link}?timeout=0.05&reset_timeout=0.05&retries=1&abort_limit=3",
-                     out=tmp_path / "run")
-    with emulator(Faults(drop=1.0, faults_after=quiet_at)) as em:
-        em.emulator.link(link)
-        with pytest.raises(UserError, match="does not answer PING") as err:
-            train(args)
-    assert "3 finished trials and the learner saved" in str(err.value)
-    assert "(1 aborted trial before it will be run again)" in str(err.value)
-    assert not (tmp_path / "run" / "summary.json").exists()
-    with emulator() as em:
-        em.emulator.link(link)
-        summary = train(args)
-    assert summary["outcomes"] == want["outcomes"] and summary["lengths"] == want["lengths"]
-    assert summary["aborted"] == 0
+    want, err, saved, resumed = _gone_quiet(tmp_path, 4, 3, "does not answer PING")
+    assert "3 finished trials and the learner saved" in err
+    assert "(1 aborted trial before it will be run again)" in err
+    assert saved["outcomes"] == want["outcomes"][:3]
+    assert resumed["outcomes"] == want["outcomes"] and resumed["lengths"] == want["lengths"]
+    assert resumed["aborted"] == 0
 
 
 def test_a_robot_that_answers_after_aborting_a_trial_is_alive():
