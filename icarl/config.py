@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -157,8 +156,6 @@ class Config:
             apply_overrides(config, data)
         except ConfigError as err:
             raise ConfigError(f"{path}: {err}") from None
-        if config.mujoco.model:  # a file the config names is found from the config, wherever icarl runs
-            config.mujoco.model = os.path.abspath(path.parent / os.path.expanduser(config.mujoco.model))
         validate(config)
         return config
 

@@ -46,9 +46,7 @@ class MujocoConfig:
     """Physics and actuators of the MuJoCo rig (SI units unless named)."""
 
     model: str = ""
-    """Path of an MJCF file; empty: the packaged ``sim.models/truck_trailer.xml``.
-    A config file's relative path is taken from the file's own directory
-    (``icarl.config.Config.load`` makes it absolute)."""
+    """Path of an MJCF file; empty: the packaged ``sim.models/truck_trailer.xml``."""
     timestep: float = 0.005
     """Physics timestep, seconds; the control period must be a whole number of them."""
     slew_rate_deg_s: float = 400.0

@@ -101,16 +101,3 @@ def test_a_config_file_with_a_byte_order_mark_reads(tmp_path):
     path = tmp_path / "bom.toml"
     path.write_bytes("\ufeff[learner]\nlog_every = 5\n".encode("utf-8"))
     assert Config.load(path, "indexed").learner.log_every == 5
-
-
-def test_a_relative_model_path_is_found_from_the_config_file(tmp_path, monkeypatch):
-    """It was taken from the working directory: the same config found its
-    model, or not, by where icarl ran."""
-    sub = tmp_path / "configs"
-    sub.mkdir()
-    (sub / "c.toml").write_text('[mujoco]\nmodel = "models/m.xml"\n')
-    monkeypatch.chdir(tmp_path)
-    assert Config.load("configs/c.toml", "indexed").mujoco.model == str(sub / "models" / "m.xml")
-    (sub / "abs.toml").write_text(f'[mujoco]\nmodel = "{tmp_path / "m.xml"}"\n')
-    assert Config.load(sub / "abs.toml", "indexed").mujoco.model == str(tmp_path / "m.xml")
-    assert Config.load(None, "indexed").mujoco.model == ""  # the packaged model
