@@ -433,7 +433,9 @@ def check_model(rig: str, config: Config) -> None:
     """On the MuJoCo rig, a model file that cannot be read is reported as
     such before a run or its comparison with earlier runs begins."""
     if rig == "mujoco" and rig_model_digest(rig, config) is None:
-        raise UserError(f"MuJoCo model not found: {config.mujoco.model}")
+        from sim.truck_physics import missing_model
+
+        raise UserError(f"MuJoCo model not found: {missing_model(config.mujoco.model)}")
 
 
 def rig_model_digest(rig: str, config: Config) -> str | None:

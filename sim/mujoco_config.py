@@ -46,7 +46,9 @@ class MujocoConfig:
     """Physics and actuators of the MuJoCo rig (SI units unless named)."""
 
     model: str = ""
-    """Path of an MJCF file; empty: the packaged ``sim.models/truck_trailer.xml``."""
+    """Path of an MJCF file; empty: the packaged ``sim.models/truck_trailer.xml``.
+    A relative path is taken from the current directory, not the config
+    file's: runs record it as written, with the file's SHA-256."""
     timestep: float = 0.005
     """Physics timestep, seconds; the control period must be a whole number of them."""
     slew_rate_deg_s: float = 400.0

@@ -100,11 +100,18 @@ def missing_names(model: mujoco.MjModel) -> list[str]:
     return out
 
 
+def missing_model(path: str | Path) -> str:
+    """``path`` as a message names a model file not found: a relative path
+    with the place looked in (the current directory, not the config file's)."""
+    path = Path(path)
+    return str(path) if path.is_absolute() else f"{path} (looked for {Path.cwd() / path})"
+
+
 def load_model(path: str | Path = "", timestep: float | None = None) -> mujoco.MjModel:
     """Load and check an MJCF model (default: the packaged one)."""
     path = Path(path) if path else packaged_model()
     if not path.is_file():
-        raise ModelError(f"MuJoCo model not found: {path}")
+        raise ModelError(f"MuJoCo model not found: {missing_model(path)}")
     try:
         model = mujoco.MjModel.from_xml_path(str(path))
     except ValueError as err:

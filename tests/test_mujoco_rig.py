@@ -318,3 +318,20 @@ def test_a_model_of_its_own_is_drawn_at_its_own_wheelbase(tmp_path):
         assert drawn_geometry("mujoco", rig, config).wheelbase == pytest.approx(8.0)
     with make_rig("kinematic", task, config) as rig:
         assert drawn_geometry("kinematic", rig, config).wheelbase == config.kinematic.wheelbase == 7.0
+
+
+def test_a_relative_model_path_is_taken_from_the_working_directory(tmp_path, monkeypatch, capsys):
+    """As written, in the run's identity too (its SHA-256 covers the file's
+    contents): moving a run and its files keeps it the same run. A missing
+    one is named with the place looked in."""
+    configs = tmp_path / "configs"
+    configs.mkdir()
+    (configs / "c.toml").write_text('[mujoco]\nmodel = "m.xml"\n')
+    (configs / "m.xml").write_text(MODEL.read_text())  # beside the config, which is not where it is looked for
+    monkeypatch.chdir(tmp_path)
+    argv = ["train", "--rig", "mujoco", "--trials", "1", "--no-progress", "--out", str(tmp_path / "run")]
+    assert main([*argv, "--config", "configs/c.toml"]) == 2
+    assert capsys.readouterr().err == f"icarl train: error: MuJoCo model not found: m.xml (looked for {tmp_path / 'm.xml'})\n"
+    monkeypatch.chdir(configs)
+    assert main([*argv, "--config", "c.toml"]) == 0
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["config"]["mujoco"]["model"] == "m.xml"
