@@ -8,8 +8,10 @@ then leaves the learner untouched). Replies are accepted only with the SEQ of
 the request awaited, so stale and duplicate frames are dropped; frames with a
 bad CRC or length never get past :class:`hardware.protocol.FrameDecoder`.
 
-An I/O error on the port, or ``abort_limit`` aborted trials in a row, raises
-:class:`icarl.robot.RigDisconnected`: the run is saved and can be resumed.
+An I/O error on the port, ``abort_limit`` aborted trials in a row, or a run's
+last trials aborted and no answer to a PING after them
+(:meth:`SerialRig.confirm_alive`) raises :class:`icarl.robot.RigDisconnected`:
+the run is saved and can be resumed.
 
 The rig name is ``serial:PORT[?key=value&...]`` with keys ``timeout``
 (seconds, default 0.25), ``reset_timeout`` (10), ``retries`` (3), ``baud``
@@ -58,11 +60,12 @@ MAX_ANGLE = float(np.float32(math.pi))
 up (firmware may compute in float; an AVR board's double is a float)."""
 MAX_BAUD = 2**31 - 1
 """The fastest baud rate a port is asked for (the termios call takes a C int)."""
-MAX_TIMEOUT = 3600.0
-"""The longest timeout of a link option, seconds: past it a silent robot
-holds a run up for good."""
-MAX_RETRIES = 1000
-"""The most retransmissions of a request."""
+MAX_WAIT = 3600.0
+"""The longest a request may wait for its reply, seconds, over all its
+tries ((``retries`` + 1) x its timeout): past it a silent robot holds a run
+up for good."""
+MAX_ABORT_LIMIT = 100
+"""The most aborted trials in a row before a robot counts as lost."""
 
 
 @dataclass
@@ -123,12 +126,16 @@ def parse_rig_name(name: str) -> tuple[str, SerialOptions]:
                 raise UserError(f"serial option {key} must be 0 or 1, got {values[-1]!r}")
             value = bool(value)
         setattr(options, key, value)
-    if not (0 < options.timeout <= MAX_TIMEOUT and 0 < options.reset_timeout <= MAX_TIMEOUT):
-        raise UserError(f"serial timeouts must be positive and at most {MAX_TIMEOUT:.0f} s")
-    if not 0 <= options.retries <= MAX_RETRIES:
-        raise UserError(f"serial option retries must be in 0..{MAX_RETRIES}, got {options.retries}")
-    if options.abort_limit < 1:
-        raise UserError(f"serial option abort_limit must be at least 1, got {options.abort_limit}")
+    if not (0 < options.timeout < math.inf and 0 < options.reset_timeout < math.inf):
+        raise UserError("serial timeouts must be positive and finite")
+    if options.retries < 0:
+        raise UserError(f"serial option retries must be at least 0, got {options.retries}")
+    longest = (options.retries + 1) * max(options.timeout, options.reset_timeout)
+    if longest > MAX_WAIT:
+        raise UserError(f"serial options let one request wait {longest:g} s for its reply ((retries + 1) x "
+                        f"reset_timeout or timeout): at most {MAX_WAIT:.0f} s")
+    if not 1 <= options.abort_limit <= MAX_ABORT_LIMIT:
+        raise UserError(f"serial option abort_limit must be in 1..{MAX_ABORT_LIMIT}, got {options.abort_limit}")
     if not 1 <= options.baud <= MAX_BAUD:
         raise UserError(f"serial option baud must be in 1..{MAX_BAUD}, got {options.baud}")
     return port, options
@@ -184,9 +191,10 @@ class SerialRig(Rig):
     def pose(self) -> Pose:
         raise NotImplementedError("the serial robot reports no ground-truth pose (protocol v1)")
 
-    def ping(self, nonce: int = 0) -> int:
-        """Round trip a PING; return the robot's timestamp (ms)."""
-        reply = self._request(P.Ping(nonce), (P.Pong,), self.options.timeout)
+    def ping(self, nonce: int = 0, timeout: float | None = None) -> int:
+        """Round trip a PING (each try waiting ``timeout``, by default the
+        link's); return the robot's timestamp (ms)."""
+        reply = self._request(P.Ping(nonce), (P.Pong,), self.options.timeout if timeout is None else timeout)
         if reply is None:
             raise RigDisconnected(f"robot on {self.port_name} does not answer PING")
         if reply.nonce != nonce:
@@ -195,9 +203,11 @@ class SerialRig(Rig):
 
     def confirm_alive(self) -> None:
         """A robot that aborted the last trials (short of ``abort_limit``)
-        and no longer answers PING is lost."""
+        and no longer answers PING is lost. The PING waits as long as a
+        RESET does: the last abort may be a positioning that overran, still
+        going on."""
         if self._aborts_in_a_row:
-            self.ping()
+            self.ping(timeout=max(self.options.timeout, self.options.reset_timeout))
 
     def close(self) -> None:
         if not self._port.is_open:

@@ -457,11 +457,13 @@ def test_a_robot_that_answers_after_aborting_a_trial_is_alive():
     from icarl.robot import InitialConditions
 
     with emulator() as em, serial_rig(em.device, timeout=0.5) as rig:
+        asked = em.emulator.stats.requests
         rig.confirm_alive()  # nothing aborted: not even asked
+        assert em.emulator.stats.requests == asked
         assert rig.reset(InitialConditions(float("nan"), 0.0)).outcome is Outcome.ABORTED
-        pings = em.emulator.stats.requests
-        rig.confirm_alive()
-        assert em.emulator.stats.requests == pings + 1
+        asked = em.emulator.stats.requests
+        rig.confirm_alive()  # one PING, answered
+        assert em.emulator.stats.requests == asked + 1
 
 
 class FaultingProxy:
@@ -734,6 +736,13 @@ def test_a_hello_reply_the_host_cannot_read_is_named_not_taken_for_silence():
 def test_serial_option_values_out_of_reach_are_named(query, message):
     with pytest.raises(UserError, match=re.escape(message)):
         parse_rig_name(f"serial:/dev/ttyUSB0?{query}")
+
+
+def test_a_request_may_wait_an_hour_over_its_tries_and_no_more():
+    _, options = parse_rig_name("serial:/dev/ttyUSB0?retries=359&timeout=10&reset_timeout=10&abort_limit=100")
+    assert (options.retries, options.reset_timeout, options.abort_limit) == (359, 10.0, 100)
+    with pytest.raises(UserError, match=r"wait 3610 s for its reply"):
+        parse_rig_name("serial:/dev/ttyUSB0?retries=360&timeout=0.25&reset_timeout=10")
 
 
 def test_the_emulator_ends_the_trial_after_a_fault():
