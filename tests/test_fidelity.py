@@ -163,15 +163,16 @@ def test_a_reset_that_diverges_stops_the_comparison_by_name():
             trace(rig, InitialConditions(0.0, 0.0), np.zeros(5))
 
 
-def test_a_kinematic_truck_of_another_size_is_refused(tmp_path, capsys):
+@pytest.mark.parametrize("name,value,model", [("wheelbase", "9.0", "7"), ("trailer_length", "12.0", "11")])
+def test_a_kinematic_truck_of_another_size_is_refused(tmp_path, capsys, name, value, model):
     """It compared a 9 in truck with the model's 7 in one and reported the
     difference as the MuJoCo rig's fidelity."""
     config = tmp_path / "config.toml"
-    config.write_text("[kinematic]\nwheelbase = 9.0\n")
+    config.write_text(f"[kinematic]\n{name} = {value}\n")
     assert main(["fidelity", "--trials", "0", "--no-figure", "--no-progress", "--config", str(config),
                  "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
-    assert err == ("icarl fidelity: error: kinematic.wheelbase is 9 in but the MuJoCo model's is 7 in: the "
-                   "comparison needs one truck on both rigs (set kinematic.wheelbase = 7, or give a model of "
-                   "that size)\n")
+    assert err == (f"icarl fidelity: error: kinematic.{name} is {float(value):g} in but the MuJoCo model's is {model} "
+                   f"in: the comparison needs one truck on both rigs (set kinematic.{name} = {model}, or give a "
+                   "model of that size)\n")
     assert not (tmp_path / "out").exists()

@@ -303,8 +303,9 @@ def test_a_timestep_the_control_period_does_not_divide_is_named_as_such(tmp_path
 def test_a_model_of_its_own_is_drawn_at_its_own_wheelbase(tmp_path):
     """The recording and the video drew the MuJoCo truck at the kinematic
     wheelbase whatever the model's."""
-    from icarl.config import Config
-    from icarl.rigs import drawn_geometry, make_rig
+    from icarl.outline import BodyGeometry
+    from icarl.recording import read_entity
+    from icarl.rigs import drawn_geometry
 
     text = MODEL.read_text()
     old = '<body name="steering_link" pos="0.1778 0 0">'
@@ -318,6 +319,15 @@ def test_a_model_of_its_own_is_drawn_at_its_own_wheelbase(tmp_path):
         assert drawn_geometry("mujoco", rig, config).wheelbase == pytest.approx(8.0)
     with make_rig("kinematic", task, config) as rig:
         assert drawn_geometry("kinematic", rig, config).wheelbase == config.kinematic.wheelbase == 7.0
+    # as `icarl train --record` draws it: from behind the rear axle to past the front one
+    toml = tmp_path / "longer.toml"
+    toml.write_text(f"[mujoco]\nmodel = '{longer}'\n")
+    rrd = tmp_path / "run.rrd"
+    assert main(["train", "--rig", "mujoco", "--trials", "1", "--no-progress", "--config", str(toml),
+                 "--out", str(tmp_path / "run"), "--record", str(rrd)]) == 0
+    strip = np.array(read_entity(rrd, "/world/rig/truck")[0]["LineStrips2D:strips"][0])
+    sides = np.hypot(*np.diff(strip, axis=0).T)
+    assert max(sides) == pytest.approx(8.0 + 2 * BodyGeometry().overhang, rel=1e-5)
 
 
 def test_a_relative_model_path_is_taken_from_the_working_directory(tmp_path, monkeypatch, capsys):
