@@ -62,7 +62,11 @@ _INV_TWO_PI = 1.0 / TWO_PI
 
 @step_kernel
 def wrap(angle: float) -> float:
-    """Wrap to (-pi, pi]: pi stays pi and -pi becomes pi."""
+    """Wrap to (-pi, pi]: pi stays pi and -pi becomes pi. Checked for angles
+    up to 1e6 rad in size (400,000 random ones), and ulp by ulp around the
+    multiples of pi up to 400 pi (``tests/test_kinematics.py``); the rigs'
+    angles stay within a few turns. Far past that, rounding loses the count
+    of turns."""
     shifted = math.pi - angle
     wrapped = math.pi - (shifted - TWO_PI * math.floor(shifted * _INV_TWO_PI))
     # Rounding can land a few ulps outside (angles near an odd multiple of

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -788,10 +789,13 @@ def test_a_run_waits_for_an_earlier_writer_still_finishing_its_file(tmp_path: Pa
         proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", *base, "--out", str(tmp_path / "second")],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         said = ""
+        deadline = time.monotonic() + 120  # (a run that waits without saying so fails here, not hangs)
         while "waiting for an earlier run's writer to finish" not in said:
-            line = proc.stderr.readline()
-            assert line, said  # it said so before it ended
-            said += line
+            assert time.monotonic() < deadline, said
+            if select.select([proc.stderr], [], [], 1.0)[0]:
+                chunk = os.read(proc.stderr.fileno(), 4096).decode()
+                assert chunk, said  # it said so before it ended
+                said += chunk
         assert proc.poll() is None  # and it waits
         monkeypatch.setattr(icarl.recording, "WRITER_WAIT_S", 0.3)
         capsys.readouterr()
