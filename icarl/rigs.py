@@ -59,8 +59,9 @@ def rig_difference(theirs: object, mine: object) -> str:
     return ""
 
 
-def make_rig(name: str, task: Task, config: Config) -> Rig:
-    """The rig called ``name`` running ``task``."""
+def make_rig(name: str, task: Task, config: Config, seed: int | None = None) -> Rig:
+    """The rig called ``name`` running ``task``; ``seed``, a run's, seeds the
+    MuJoCo rig's sensor noise together with ``mujoco.noise.seed``."""
     if name == "kinematic":
         from sim.kinematic import KinematicRig
 
@@ -68,7 +69,7 @@ def make_rig(name: str, task: Task, config: Config) -> Rig:
     if name == "mujoco":
         from sim.mujoco_rig import MujocoRig
 
-        return MujocoRig(task, config.mujoco)
+        return MujocoRig(task, config.mujoco, seed)
     if not name.startswith("serial:"):
         raise _unknown(name)
     from hardware.serial_rig import SerialRig, parse_rig_name

@@ -3,8 +3,9 @@
 Case-1 ranges, baseline and indexed ICARL of size 8, ``--runs`` runs (7) of
 ``--trials`` trials (150) each, on the MuJoCo rig with sensor noise (the
 ``[mujoco.noise]`` table; on by default). Run k of either system uses seed
-``--seed + k``, so both systems see the same initial conditions; the noise
-generator is seeded from ``mujoco.noise.seed`` in every run.
+``--seed + k``, so both systems see the same initial conditions and the same
+sensor noise stream (seeded from ``mujoco.noise.seed`` and the run's seed),
+and the runs of one system draw independent noise.
 
 Each run is an ``icarl train`` run written to ``OUT/SYSTEM/run-K/``; a run
 whose ``summary.json`` exists is reused, so an interrupted experiment resumes

@@ -193,7 +193,7 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
     # before the rig and the recording writer exist: a Ctrl-C in a first run's
     # compile leaves nothing open (no robot, no writer) to wind down
     load_kernels(task, learner, config, args.progress)
-    rig = make_rig(args.rig, task, config)
+    rig = make_rig(args.rig, task, config, seed=args.seed)
     if resumed is not None and progress.rig_rng_state is not None and rig.random_state() is not None:
         rig.set_random_state(progress.rig_rng_state)  # the sensor noise goes on where it stopped
     recorder = None
@@ -377,8 +377,9 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
         "numerics": NUMERICS,
         "config": config.to_dict(),
     }
-    if "model_sha256" in identity:
-        summary["model_sha256"] = identity["model_sha256"]
+    for key in ("model_sha256", "noise_seed"):
+        if key in identity:
+            summary[key] = identity[key]
     if progress.resumes:
         summary["resumes"] = progress.resumes
     write_json(out / SUMMARY, summary)
@@ -396,7 +397,14 @@ def run_identity(args: TrainArgs, config: Config) -> dict:
                 "numerics": NUMERICS}
     if args.rig == "mujoco":
         identity["model_sha256"] = rig_model_digest(args.rig, config)
+        identity["noise_seed"] = NOISE_SEED
     return identity
+
+
+NOISE_SEED = "mujoco.noise.seed and the run's seed"
+"""What seeds a MuJoCo run's sensor noise, in its identity: runs made when
+``mujoco.noise.seed`` alone did (every run drew the same noise) lack it, and
+are not resumed or reused as runs of this one."""
 
 
 def read_finished_run(out: Path, identity: dict) -> dict | None:
@@ -425,7 +433,8 @@ def read_finished_run(out: Path, identity: dict) -> dict | None:
     return summary
 
 
-IDENTITY_NAMES = {"rig": "rig kind", "numerics": "numerics version", "model_sha256": "model file"}
+IDENTITY_NAMES = {"rig": "rig kind", "numerics": "numerics version", "model_sha256": "model file",
+                  "noise_seed": "seeding of the sensor noise"}
 """How the keys of :func:`run_identity` are named in messages."""
 
 

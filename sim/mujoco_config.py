@@ -38,7 +38,8 @@ class NoiseConfig:
     latency_periods: int = 0
     """Each reading is this many control periods old."""
     seed: int = 0
-    """Seed of the noise generator (one stream per rig)."""
+    """Seed of the noise generator (one stream per rig; a run's rig mixes in
+    the run's own seed, :class:`sim.sensor_noise.SensorNoise`)."""
 
 
 @dataclass

@@ -35,13 +35,15 @@ from sim.truck_physics import TruckPhysics
 class MujocoRig(Rig):
     """The MuJoCo truck and trailer (``models/truck_trailer.xml``)."""
 
-    def __init__(self, task: Task, config: MujocoConfig | None = None) -> None:
+    def __init__(self, task: Task, config: MujocoConfig | None = None, seed: int | None = None) -> None:
+        """``seed``: the run's, mixed into the sensor noise's seed
+        (:class:`sim.sensor_noise.SensorNoise`); ``None``: that alone."""
         self.task = task
         self.config = config or MujocoConfig()
         self.physics = TruckPhysics.for_task(self.config, task.config.speed, task.steering_angle,
                                              task.config.start_distance, task.config.control_period)
         self.substeps = round(task.config.control_period / self.physics.timestep())  # whole: for_task checked
-        self.noise = SensorNoise(self.config.noise)
+        self.noise = SensorNoise(self.config.noise, seed)
         self._camera = None
         self._steps = 0
         self._outcome = Outcome.ABORTED  # no trial yet: stepping is an error

@@ -37,9 +37,12 @@ def quantize(value: float, span: float, bits: int) -> float:
 class SensorNoise:
     """Corrupts (hitch_angle, goal_angle) readings; radians in and out."""
 
-    def __init__(self, config: NoiseConfig) -> None:
+    def __init__(self, config: NoiseConfig, run_seed: int | None = None) -> None:
+        """The generator is seeded from ``config.seed`` and, for the rig of
+        a run, that run's seed: runs of other seeds draw independent noise,
+        as runs on a physical robot would."""
         self.config = config
-        self.rng = np.random.default_rng(config.seed)
+        self.rng = np.random.default_rng(config.seed if run_seed is None else [config.seed, run_seed])
         self._history: collections.deque[tuple[float, float]] = collections.deque(
             maxlen=config.latency_periods + 1
         )

@@ -345,3 +345,30 @@ def test_a_relative_model_path_is_taken_from_the_working_directory(tmp_path, mon
     monkeypatch.chdir(configs)
     assert main([*argv, "--config", "c.toml"]) == 0
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["config"]["mujoco"]["model"] == "m.xml"
+
+
+def test_runs_of_other_seeds_draw_independent_noise(tmp_path, capsys):
+    """Every run's rig drew the one noise stream of mujoco.noise.seed, so the
+    robot analog's runs shared their noise. A run's seed now goes into it:
+    the same start read through the rigs of two runs differs by noise alone."""
+    task, start = Task.for_case(1), InitialConditions(0.2, -0.3)
+    readings = {}
+    for seed in (None, 1, 1, 2):
+        with MujocoRig(task, MujocoConfig(), seed=seed) as rig:
+            obs = [rig.reset(start)] + [rig.step(0.0) for _ in range(3)]
+        readings.setdefault(seed, []).append([(o.hitch_angle, o.goal_angle) for o in obs])
+    assert readings[1][0] == readings[1][1]  # the same run's noise, bit for bit
+    assert readings[1][0] != readings[2][0] and readings[None][0] not in (readings[1][0], readings[2][0])
+    with MujocoRig(task, MujocoConfig()) as rig:  # no run: the noise seed alone, as the environment's
+        assert rig.noise.rng.bit_generator.state == np.random.default_rng(0).bit_generator.state
+    # a run made when the noise seed alone seeded it is another experiment
+    argv = ["train", "--rig", "mujoco", "--trials", "1", "--no-progress", "--out", str(tmp_path / "run")]
+    assert main(argv) == 0
+    summary = tmp_path / "run" / "summary.json"
+    data = json.loads(summary.read_text())
+    assert data["noise_seed"] == "mujoco.noise.seed and the run's seed"
+    del data["noise_seed"]
+    summary.write_text(json.dumps(data))
+    capsys.readouterr()
+    assert main(argv) == 2
+    assert "holds a finished run of another experiment (seeding of the sensor noise differs)" in capsys.readouterr().err
