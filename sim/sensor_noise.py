@@ -40,7 +40,8 @@ class SensorNoise:
     def __init__(self, config: NoiseConfig, run_seed: int | None = None) -> None:
         """The generator is seeded from ``config.seed`` and, for the rig of
         a run, that run's seed: runs of other seeds draw independent noise,
-        as runs on a physical robot would."""
+        as runs on a physical robot would. (numpy's ``SeedSequence`` takes
+        [s, 0] as s, so a run of seed 0 draws what a rig of no run does.)"""
         self.config = config
         self.rng = np.random.default_rng(config.seed if run_seed is None else [config.seed, run_seed])
         self._history: collections.deque[tuple[float, float]] = collections.deque(
