@@ -78,6 +78,11 @@ def _free_slot(run_dir: Path) -> str:
     return SLOTS[1] if current == SLOTS[0] else SLOTS[0]
 
 
+IDENTITY_NAMES = {"rig": "rig kind", "numerics": "numerics version", "model_sha256": "model file",
+                  "noise_seed": "seeding of the sensor noise"}
+"""How the keys of a run's identity (``icarl.train.run_identity``) are named in messages."""
+
+
 def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | None:
     """The checkpoint in ``run_dir``, or ``None`` if there is none. Raises
     ``ValueError`` naming the problem if it is damaged or of another run."""
@@ -91,6 +96,13 @@ def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | 
     try:
         if data["identity"] != identity:
             theirs = data["identity"] if isinstance(data["identity"], dict) else {}
+            unrecorded = [IDENTITY_NAMES.get(k, k) for k in identity if theirs and k not in theirs]
+            if unrecorded:
+                done = data.get("outcomes")
+                lost = f" (its {len(done)} finished trials are lost)" if isinstance(done, list) else ""
+                raise ValueError(f"{path} was written by an earlier icarl, which did not record the "
+                                 f"{', '.join(unrecorded)}: it cannot be resumed; delete it{lost}, or choose "
+                                 "another --out")
             diff = sorted(k for k in set(identity) | set(theirs) if identity.get(k) != theirs.get(k))
             raise ValueError(f"{path} belongs to another run (differs in {', '.join(diff)}"
                              f"{rig_difference(theirs.get('rig'), identity.get('rig'))}); "

@@ -9,8 +9,9 @@ and the runs of one system draw independent noise.
 
 Each run is an ``icarl train`` run written to ``OUT/SYSTEM/run-K/``; a run
 whose ``summary.json`` exists is reused, so an interrupted experiment resumes
-where it stopped (a run made with other settings, another config or another
-model file, by its contents, is an error, not reused; so is a summary that
+where it stopped (a run made with other settings, another config, another
+model file, by its contents, or another seeding of the sensor noise, is an
+error, not reused; so is a summary that
 cannot be read; every run already in ``--out`` is checked before any is
 trained). Then the success rate is averaged over each block of 10
 trials and over the runs, and per block a two-tailed two-sample t test
@@ -78,7 +79,15 @@ def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
                                    seed=args.seed + k, rig=args.rig, config=args.config,
                                    out=Path(args.out) / system / f"run-{k}", progress=args.progress)
             for system in SYSTEMS for k in range(args.runs)}
-    finished = {key: earlier_run(run, args.trials) for key, run in runs.items()}
+    finished, unusable = {}, []
+    for key, run in runs.items():
+        try:
+            finished[key] = earlier_run(run, args.trials)
+        except UserError as err:
+            unusable.append(str(err))
+    if unusable:  # all said at once: not found one by one, a deletion and a rerun each
+        more = f" ({len(unusable) - 1} more of the runs in {args.out} cannot be used either)" if len(unusable) > 1 else ""
+        raise UserError(unusable[0] + more)
     out = {system: np.empty((args.runs, args.trials)) for system in SYSTEMS}
     for (system, k), run in runs.items():
         summary = finished[system, k] or train(run)

@@ -41,6 +41,7 @@ import numpy as np
 from tqdm import tqdm
 
 from icarl import NUMERICS, __version__, checkpoint
+from icarl.checkpoint import IDENTITY_NAMES
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
 from icarl.interrupts import ctrl_c_deferred
@@ -397,7 +398,8 @@ def run_identity(args: TrainArgs, config: Config) -> dict:
                 "numerics": NUMERICS}
     if args.rig == "mujoco":
         identity["model_sha256"] = rig_model_digest(args.rig, config)
-        identity["noise_seed"] = NOISE_SEED
+        if config.mujoco.noise.enabled:
+            identity["noise_seed"] = NOISE_SEED
     return identity
 
 
@@ -425,17 +427,16 @@ def read_finished_run(out: Path, identity: dict) -> dict | None:
     if isinstance(theirs.get("rig"), str):
         theirs["rig"] = rig_identity(theirs["rig"])
     differ = [IDENTITY_NAMES.get(key, key) for key in identity if theirs[key] != identity[key]]
+    unrecorded = [IDENTITY_NAMES.get(key, key) for key in identity if key not in summary]
+    if unrecorded:
+        raise UserError(f"{out} holds a run made by an earlier icarl, which did not record the "
+                        f"{', '.join(unrecorded)}: it cannot be reused; give another --out, or delete {path}")
     if differ:
         verb = "differs" if len(differ) == 1 else "differ"
         raise UserError(f"{out} holds a finished run of another experiment ({', '.join(differ)} {verb}"
                         f"{rig_difference(theirs.get('rig'), identity.get('rig'))}): "
                         f"give another --out, or delete {path}")
     return summary
-
-
-IDENTITY_NAMES = {"rig": "rig kind", "numerics": "numerics version", "model_sha256": "model file",
-                  "noise_seed": "seeding of the sensor noise"}
-"""How the keys of :func:`run_identity` are named in messages."""
 
 
 def check_model(rig: str, config: Config) -> None:

@@ -92,6 +92,6 @@ def problems(config: MujocoConfig) -> list[str]:
             out.append(f"mujoco.noise.{name} must be positive and finite, got {getattr(n, name)}")
     if not 0 <= n.latency_periods <= MAX_LATENCY_PERIODS:
         out.append(f"mujoco.noise.latency_periods must be in [0, {MAX_LATENCY_PERIODS}], got {n.latency_periods}")
-    if n.seed < 0:
-        out.append(f"mujoco.noise.seed must be non-negative, got {n.seed}")
+    if not 0 <= n.seed < 2**32:  # one 32-bit word: a run's seed follows it in the generator's seed
+        out.append(f"mujoco.noise.seed must be in [0, {2**32 - 1}], got {n.seed}")
     return out

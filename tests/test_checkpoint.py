@@ -385,3 +385,28 @@ def test_ctrl_c_again_while_the_checkpoint_is_written_claims_no_save(tmp_path, m
     assert main(["train", "--trials", "100", "--out", str(out), "--no-progress"]) == 130
     assert capsys.readouterr().err == "icarl train: interrupted\n"
     assert json.loads((out / "checkpoint.json").read_text())["trials_done"] == 50
+
+
+def test_a_checkpoint_of_an_earlier_icarl_is_named_as_such(tmp_path):
+    """A MuJoCo run's checkpoint written before runs recorded how their noise
+    was seeded was refused as 'another run (differs in noise_seed); rerun
+    with the same options', which is what fails."""
+    a = TrainArgs(rig="mujoco", trials=10, out=tmp_path / "run", progress=False)
+    config = Config.defaults(a.system)
+    identity = run_identity(a, config)
+    assert identity["noise_seed"] == "mujoco.noise.seed and the run's seed"
+    earlier = {k: v for k, v in identity.items() if k != "noise_seed"}
+    task, learner, rng = setup(a.system, a.size, a.case, config, a.seed)
+    run = a.run_dir()
+    run.mkdir(parents=True)
+    progress = checkpoint.Progress(outcomes=[checkpoint.Outcome.FAILURE] * 3, lengths=[10] * 3,
+                                   rng_state=rng.bit_generator.state)
+    checkpoint.save(run, earlier, learner, progress)
+    with pytest.raises(ValueError) as err:
+        checkpoint.load(run, identity)
+    assert str(err.value) == (f"{run / checkpoint.PROGRESS} was written by an earlier icarl, which did not record "
+                              "the seeding of the sensor noise: it cannot be resumed; delete it (its 3 finished "
+                              "trials are lost), or choose another --out")
+    # with the noise off the seeding makes no difference, and is not part of the run
+    config.mujoco.noise.enabled = False
+    assert "noise_seed" not in run_identity(a, config)

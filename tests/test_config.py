@@ -79,7 +79,9 @@ def test_round_trip_through_dict():
     ("[learner.alpha]\nstart = 1.5\n", "learner.alpha must be in [0, 1]"),
     ("[learner.beta]\nend = 2.0\n", "learner.beta must be in [0, 1]"),
     ("[learner.input_neighborhood]\nstart = 1e300\n", "learner.input_neighborhood must be at most 1000"),
-    ("[mujoco.noise]\nseed = -1\n", "mujoco.noise.seed must be non-negative"),
+    ("[mujoco.noise]\nseed = -1\n", "mujoco.noise.seed must be in [0, 4294967295], got -1"),
+    # past one 32-bit word it would meet a run's seed: [2**32, 0] seeds numpy as [0, 1] does
+    ("[mujoco.noise]\nseed = 4294967296\n", "mujoco.noise.seed must be in [0, 4294967295], got 4294967296"),
 ])
 def test_bad_files_are_rejected_with_the_key_named(tmp_path, text, match):
     with pytest.raises(ConfigError, match=re.escape(match)):

@@ -371,4 +371,17 @@ def test_runs_of_other_seeds_draw_independent_noise(tmp_path, capsys):
     summary.write_text(json.dumps(data))
     capsys.readouterr()
     assert main(argv) == 2
-    assert "holds a finished run of another experiment (seeding of the sensor noise differs)" in capsys.readouterr().err
+    assert capsys.readouterr().err == (f"icarl train: error: {tmp_path / 'run'} holds a run made by an earlier icarl, "
+                                       "which did not record the seeding of the sensor noise: it cannot be reused; "
+                                       f"give another --out, or delete {summary}\n")
+    # train gives the rig its --seed: its trials are those of a rig of that run seed
+    assert main(["train", "--rig", "mujoco", "--trials", "2", "--seed", "4", "--no-progress",
+                 "--out", str(tmp_path / "seed4")]) == 0
+    lengths = json.loads((tmp_path / "seed4" / "summary.json").read_text())["lengths"]
+    by_rig = {}
+    for rig_seed in (4, None):
+        config = Config.defaults("indexed")
+        task, learner, rng = setup("indexed", 8, 1, config, 4)
+        with MujocoRig(task, config.mujoco, seed=rig_seed) as rig:
+            by_rig[rig_seed] = [run_trial(rig, learner, task, task.sample_initial(rng)).steps for _ in range(2)]
+    assert lengths == by_rig[4] != by_rig[None]

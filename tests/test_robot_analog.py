@@ -127,6 +127,7 @@ def test_short_experiment_runs_and_resumes(tmp_path, capsys):
     err = one_line_error(capsys, ["robot-analog", "--out", str(tmp_path), "--runs", "2", "--trials", "20",
                                   "--no-progress"])
     assert f"{tmp_path / 'baseline' / 'run-0'} holds a finished run of another experiment (trials differs)" in err
+    assert err.endswith(f" (3 more of the runs in {tmp_path} cannot be used either)\n")  # all found at once
     other = tmp_path / "other.toml"
     other.write_text("[mujoco.noise]\nenabled = false\n")
     err = one_line_error(capsys, ["robot-analog", "--out", str(tmp_path), "--runs", "2", "--trials", "10",
