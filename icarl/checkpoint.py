@@ -96,13 +96,14 @@ def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | 
     try:
         if data["identity"] != identity:
             theirs = data["identity"] if isinstance(data["identity"], dict) else {}
-            unrecorded = [IDENTITY_NAMES.get(k, k) for k in identity if theirs and k not in theirs]
-            if unrecorded:
+            unrecorded = [k for k in identity if k not in theirs]
+            if theirs and unrecorded and theirs == {k: v for k, v in identity.items() if k in theirs}:
+                # the same run but for what icarl did not record then
                 done = data.get("outcomes")
                 lost = f" (its {len(done)} finished trials are lost)" if isinstance(done, list) else ""
                 raise ValueError(f"{path} was written by an earlier icarl, which did not record the "
-                                 f"{', '.join(unrecorded)}: it cannot be resumed; delete it{lost}, or choose "
-                                 "another --out")
+                                 f"{', '.join(IDENTITY_NAMES.get(k, k) for k in unrecorded)}: it cannot be "
+                                 f"resumed; delete it{lost}, or choose another --out")
             diff = sorted(k for k in set(identity) | set(theirs) if identity.get(k) != theirs.get(k))
             raise ValueError(f"{path} belongs to another run (differs in {', '.join(diff)}"
                              f"{rig_difference(theirs.get('rig'), identity.get('rig'))}); "

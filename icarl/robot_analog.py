@@ -86,8 +86,8 @@ def run_all(args: AnalogArgs) -> dict[str, np.ndarray]:
         except UserError as err:
             unusable.append(str(err))
     if unusable:  # all said at once: not found one by one, a deletion and a rerun each
-        more = f" ({len(unusable) - 1} more of the runs in {args.out} cannot be used either)" if len(unusable) > 1 else ""
-        raise UserError(unusable[0] + more)
+        more = f" ({len(unusable) - 1} more of the runs in {args.out} cannot be used either)"
+        raise UserError(unusable[0] + (more if len(unusable) > 1 else ""))
     out = {system: np.empty((args.runs, args.trials)) for system in SYSTEMS}
     for (system, k), run in runs.items():
         summary = finished[system, k] or train(run)

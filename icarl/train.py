@@ -428,7 +428,7 @@ def read_finished_run(out: Path, identity: dict) -> dict | None:
         theirs["rig"] = rig_identity(theirs["rig"])
     differ = [IDENTITY_NAMES.get(key, key) for key in identity if theirs[key] != identity[key]]
     unrecorded = [IDENTITY_NAMES.get(key, key) for key in identity if key not in summary]
-    if unrecorded:
+    if unrecorded and unrecorded == differ:  # the same run but for what icarl did not record then
         raise UserError(f"{out} holds a run made by an earlier icarl, which did not record the "
                         f"{', '.join(unrecorded)}: it cannot be reused; give another --out, or delete {path}")
     if differ:

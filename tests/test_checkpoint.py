@@ -407,6 +407,10 @@ def test_a_checkpoint_of_an_earlier_icarl_is_named_as_such(tmp_path):
     assert str(err.value) == (f"{run / checkpoint.PROGRESS} was written by an earlier icarl, which did not record "
                               "the seeding of the sensor noise: it cannot be resumed; delete it (its 3 finished "
                               "trials are lost), or choose another --out")
+    # one that differs in more than what was not recorded then is of another run, as before
+    checkpoint.save(run, {**earlier, "seed": 99}, learner, progress)
+    with pytest.raises(ValueError, match=r"belongs to another run \(differs in noise_seed, seed\)"):
+        checkpoint.load(run, identity)
     # with the noise off the seeding makes no difference, and is not part of the run
     config.mujoco.noise.enabled = False
     assert "noise_seed" not in run_identity(a, config)

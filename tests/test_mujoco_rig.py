@@ -374,6 +374,12 @@ def test_runs_of_other_seeds_draw_independent_noise(tmp_path, capsys):
     assert capsys.readouterr().err == (f"icarl train: error: {tmp_path / 'run'} holds a run made by an earlier icarl, "
                                        "which did not record the seeding of the sensor noise: it cannot be reused; "
                                        f"give another --out, or delete {summary}\n")
+    # one that differs in more than that is of another experiment, as before
+    data["seed"] = 7
+    summary.write_text(json.dumps(data))
+    assert main(argv) == 2
+    assert "holds a finished run of another experiment (seed, seeding of the sensor noise differ)" in \
+        capsys.readouterr().err
     # train gives the rig its --seed: its trials are those of a rig of that run seed
     assert main(["train", "--rig", "mujoco", "--trials", "2", "--seed", "4", "--no-progress",
                  "--out", str(tmp_path / "seed4")]) == 0
