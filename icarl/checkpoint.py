@@ -83,6 +83,17 @@ IDENTITY_NAMES = {"rig": "rig kind", "numerics": "numerics version", "model_sha2
 """How the keys of a run's identity (``icarl.train.run_identity``) are named in messages."""
 
 
+def unrecorded(theirs: dict[str, Any], identity: dict[str, Any]) -> list[str]:
+    """The names (:data:`IDENTITY_NAMES`) of the keys of ``identity`` that
+    ``theirs``, the identity a file holds, lacks, where it agrees on all it
+    has: the same run, made by an earlier icarl that did not record those.
+    Empty otherwise."""
+    missing = [k for k in identity if k not in theirs]
+    if missing and theirs == {k: v for k, v in identity.items() if k in theirs}:
+        return [IDENTITY_NAMES.get(k, k) for k in missing]
+    return []
+
+
 def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | None:
     """The checkpoint in ``run_dir``, or ``None`` if there is none. Raises
     ``ValueError`` naming the problem if it is damaged or of another run."""
@@ -96,14 +107,13 @@ def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | 
     try:
         if data["identity"] != identity:
             theirs = data["identity"] if isinstance(data["identity"], dict) else {}
-            unrecorded = [k for k in identity if k not in theirs]
-            if theirs and unrecorded and theirs == {k: v for k, v in identity.items() if k in theirs}:
-                # the same run but for what icarl did not record then
+            earlier = unrecorded(theirs, identity) if theirs else []
+            if earlier:
                 done = data.get("outcomes")
                 lost = f" (its {len(done)} finished trials are lost)" if isinstance(done, list) else ""
                 raise ValueError(f"{path} was written by an earlier icarl, which did not record the "
-                                 f"{', '.join(IDENTITY_NAMES.get(k, k) for k in unrecorded)}: it cannot be "
-                                 f"resumed; delete it{lost}, or choose another --out")
+                                 f"{', '.join(earlier)}: it cannot be resumed; delete it{lost}, or choose "
+                                 "another --out")
             diff = sorted(k for k in set(identity) | set(theirs) if identity.get(k) != theirs.get(k))
             raise ValueError(f"{path} belongs to another run (differs in {', '.join(diff)}"
                              f"{rig_difference(theirs.get('rig'), identity.get('rig'))}); "

@@ -426,11 +426,11 @@ def read_finished_run(out: Path, identity: dict) -> dict | None:
     theirs = {key: summary.get(key) for key in identity}
     if isinstance(theirs.get("rig"), str):
         theirs["rig"] = rig_identity(theirs["rig"])
-    differ = [IDENTITY_NAMES.get(key, key) for key in identity if theirs[key] != identity[key]]
-    unrecorded = [IDENTITY_NAMES.get(key, key) for key in identity if key not in summary]
-    if unrecorded and unrecorded == differ:  # the same run but for what icarl did not record then
+    earlier = checkpoint.unrecorded({key: theirs[key] for key in identity if key in summary}, identity)
+    if earlier:
         raise UserError(f"{out} holds a run made by an earlier icarl, which did not record the "
-                        f"{', '.join(unrecorded)}: it cannot be reused; give another --out, or delete {path}")
+                        f"{', '.join(earlier)}: it cannot be reused; give another --out, or delete {path}")
+    differ = [IDENTITY_NAMES.get(key, key) for key in identity if theirs[key] != identity[key]]
     if differ:
         verb = "differs" if len(differ) == 1 else "differ"
         raise UserError(f"{out} holds a finished run of another experiment ({', '.join(differ)} {verb}"
