@@ -60,8 +60,9 @@ trial (:meth:`Recorder.request_sync`), so the recording holds every trial
 of the checkpoint. Only when the recording cannot keep up (its writer failed;
 Ctrl-C a second time while the run waits for it) is the checkpoint written
 without it; a resume then names the trials the earlier file lacks, in a
-one-line warning. An earlier file that cannot be read back is kept as
-``PATH.unreadable`` (see :meth:`icarl.recording_writer.Writer._carry`).
+one-line warning. An earlier file cut off inside a message is carried over
+as far as it reads; it, and one that cannot be read back at all, is kept
+as ``PATH.unreadable`` (see :meth:`icarl.recording_writer.Writer._carry`).
 """
 
 from __future__ import annotations
@@ -74,6 +75,7 @@ import os
 import stat
 import subprocess
 import sys
+import tempfile
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -88,7 +90,7 @@ from icarl.errors import UserError
 from icarl.io import check_output_file, unused_name
 from icarl.learner import Learner
 from icarl.outline import BodyGeometry
-from icarl.recording_writer import Resume, WriterSetup
+from icarl.recording_writer import Resume, WriterSetup, salvage
 from icarl.robot import Observation, Outcome, Rig
 from icarl.task import Task
 from icarl.trial import StepHook, TrialResult
@@ -617,12 +619,31 @@ def read_entity(path: str | Path, entity: str, static: bool = False) -> list[dic
     timelines (``trial``, ``step``; ``sim_time`` in seconds) and the component
     columns by name (``"LineStrips2D:strips"``, ...), as Python lists. With
     ``static`` the static rows instead (no timelines). A file that a killed
-    run left without its footer reads in full; one cut inside a message (its
-    writer killed mid-write) does not read at all: rerun's reader raises."""
+    run left without its footer reads in full; one cut off inside a message
+    (its writer killed mid-write), which rerun's reader refuses as a whole,
+    reads up to the cut, from a copy of what decodes
+    (:func:`icarl.recording_writer.salvage`)."""
+    try:
+        return _read_entity(path, entity, static)
+    except RuntimeError as err:  # rerun's reader, on a frame it cannot decode
+        with tempfile.TemporaryDirectory() as folder:
+            copy = Path(folder) / "salvaged.rrd"
+            if salvage(Path(path), copy):
+                try:
+                    return _read_entity(copy, entity, static)
+                except Exception:  # nothing of it decodes as a recording: the reader's own error says more
+                    pass
+        raise err
+
+
+def _read_entity(path: str | Path, entity: str, static: bool) -> list[dict]:
     from rerun.chunk import RrdReader
 
     rows: list[dict] = []
-    for chunk in RrdReader(path).stream():
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="RRD file has no footer")  # a killed run's file
+        reader = RrdReader(path)
+    for chunk in reader.stream():
         if chunk.entity_path != entity or chunk.is_static != static:
             continue
         batch = chunk.to_record_batch()

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import fcntl
 import math
+import subprocess
 import sys
 import warnings
 from dataclasses import dataclass
@@ -212,17 +213,19 @@ class Writer:
     def _carry(self, previous: Path, trials: int) -> None:
         """Copy the temporal data of trials ``0..trials-1`` from an earlier
         recording of this run (its static data is logged afresh), flush, and
-        remove the earlier file: the copy now holds it. An earlier file that
-        cannot be read (cut off inside a message when both processes were
-        killed mid-write) or that holds another run's recording is kept,
-        renamed ``.unreadable``, and the new recording starts at the resumed
-        trial, with a one-line warning."""
+        remove the earlier file: the copy now holds it. An earlier file cut
+        off inside a message (both processes killed mid-write), which rerun's
+        reader refuses as a whole, is carried over as far as it reads
+        (:func:`salvage`). One that still cannot be read, or holds another
+        run's recording, is kept, renamed ``.unreadable``, with a one-line
+        warning saying which trials the new recording holds; so is a cut one
+        once its readable part is carried."""
         import pyarrow.compute as pc  # only a resume needs it
 
         carried: set[int] = set()  # the trials whose scalars (logged every trial) are carried
         sent = [0]  # chunks sent before an error, if one comes
 
-        def kept_chunks():  # chunk by chunk: an earlier recording can be large
+        def kept_chunks(reader):  # chunk by chunk: an earlier recording can be large
             for chunk in reader.stream():
                 if chunk.is_static or "trial" not in chunk.timeline_names:
                     continue
@@ -237,23 +240,42 @@ class Writer:
                 elif kept.num_rows:
                     yield from rr.chunk.Chunk.from_record_batch(kept, entity_path=chunk.entity_path)
 
-        try:
-            # a killed run's file lacks its footer index, which is expected here
-            warnings.filterwarnings("ignore", message="RRD file has no footer")
-            reader = rr.chunk.RrdReader(previous)
+        def carry_from(path: Path) -> None:
+            reader = rr.chunk.RrdReader(path)
             ids = sorted(entry.recording_id for entry in reader.recordings())
             if ids != [self.setup.recording_id]:
                 raise ValueError(f"it holds recording {', '.join(ids) or '(none)'}, not {self.setup.recording_id}")
-            self.stream.send_chunks(kept_chunks())
+            self.stream.send_chunks(kept_chunks(reader))
+
+        # a killed run's file lacks its footer index, which is expected here
+        warnings.filterwarnings("ignore", message="RRD file has no footer")
+        try:
+            carry_from(previous)
         except Exception as err:  # rerun reports a bad file in several exception types
+            detail = str(err).splitlines()[0] if str(err) else type(err).__name__
+            salvaged = False
+            if not sent[0]:  # nothing of it is in the new recording yet: carry what reads of it
+                copy = previous.with_name(previous.name + ".salvage")
+                try:
+                    if salvage(previous, copy):
+                        carried.clear()
+                        carry_from(copy)
+                        salvaged = True
+                except Exception:  # the copy is no recording of this run either
+                    salvaged = False
+                finally:
+                    copy.unlink(missing_ok=True)
             kept = unused_name(previous.with_name(previous.name.replace(".before-resume", ".unreadable")))
             try:
                 previous.replace(kept)
             except OSError:  # (a folder that takes no renames) it stays where it is, under its aside name
                 kept = previous
-            detail = str(err).splitlines()[0] if str(err) else type(err).__name__
-            if sent[0]:  # a file damaged inside, past its index: read until the damage
-                held = f"{_spans(sorted(carried)) if carried else 'part'} of the earlier one and "
+            held = f"{_spans(sorted(carried)) if carried else 'part'} of the earlier one and "
+            if salvaged:
+                print(f"icarl train: warning: the earlier recording is cut off inside a message ({detail}); "
+                      f"carried it over as far as it reads; kept as {kept}; {self.setup.path} holds "
+                      f"{held if carried else ''}every trial from {trials}", file=sys.stderr)
+            elif sent[0]:  # a file damaged inside, past its index: read until the damage
                 print(f"icarl train: warning: cannot carry all of the earlier recording over ({detail}); kept as "
                       f"{kept}; {self.setup.path} holds {held}every trial from {trials}", file=sys.stderr)
             else:
@@ -505,6 +527,21 @@ def _wrap_offsets(points: np.ndarray) -> np.ndarray:
     goal angle wraps across +-180 deg, so the line does not cross the whole map."""
     jumps = np.flatnonzero(np.abs(np.diff(points[:, 1])) > 180.0) + 1
     return np.r_[0, jumps, points.shape[0]]
+
+
+def salvage(path: Path, into: Path) -> bool:
+    """Write to ``into`` the messages of the ``.rrd`` file at ``path`` that
+    decode, by rerun's own ``rerun rrd filter --continue-on-error``: a file
+    cut off inside a message (its writer killed mid-write), which rerun's
+    reader refuses as a whole, then reads up to the cut. Whether it ran and
+    wrote something; the caller reads the copy to learn what it holds."""
+    try:
+        with open(into, "wb") as out:
+            done = subprocess.run([sys.executable, "-m", "rerun_cli", "rrd", "filter", "--continue-on-error",
+                                   str(path)], stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.DEVNULL)
+    except OSError:
+        return False
+    return done.returncode == 0 and into.stat().st_size > 0
 
 
 def _spans(numbers: list[int]) -> str:

@@ -366,24 +366,68 @@ def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
     assert (summary["outcomes"], summary["lengths"]) == (uninterrupted["outcomes"], uninterrupted["lengths"])
 
 
-def test_resume_over_an_unreadable_recording_warns_and_keeps_it(tmp_path: Path) -> None:
-    """A file cut inside a message cannot be read back: the resume says so in
-    one line, keeps the file, and records from the checkpoint on."""
+def _cut_inside_a_message(data: bytes, at: int) -> bytes:
+    """``data`` cut off at ``at`` bytes, or a little before: the first cut
+    from there down that rerun's reader refuses (one on a message boundary
+    reads)."""
+    path = Path(os.environ.get("TMPDIR", "/tmp")) / f"icarl-cut-{os.getpid()}.rrd"
+    try:
+        while True:
+            path.write_bytes(data[:at])
+            if recording_ids(path) is None:
+                return data[:at]
+            at -= 1
+    finally:
+        path.unlink(missing_ok=True)
+
+
+def test_resume_over_a_recording_cut_inside_a_message_carries_what_reads(tmp_path: Path) -> None:
+    """A file cut inside its last message cannot be read back as a whole:
+    the resume carries it over as far as it reads, says so in one line,
+    keeps the file, and records from the checkpoint on."""
     cmd, rrd, trials_done = _killed_after_first_checkpoint(tmp_path)
     data = rrd.read_bytes()
-    cut = 100
-    rrd.write_bytes(data[:-cut])  # cut inside the last message...
-    while recording_ids(rrd) is not None:  # ...unless that fell on a message boundary (about 1 in 600)
-        cut += 1
-        rrd.write_bytes(data[:-cut])
+    before = sorted({row["trial"] for row in read_entity(rrd, "/scalars/success")})
+    cut = _cut_inside_a_message(data, len(data) - 100)
+    rrd.write_bytes(cut)
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     warning = [line for line in done.stderr.splitlines() if "warning" in line]
-    assert len(warning) == 1 and "cannot carry the earlier recording over" in warning[0]
-    assert f"starts at trial {trials_done}" in warning[0]
-    assert (tmp_path / "run.rrd.unreadable").read_bytes() == data[:-cut]
-    assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(trials_done, 300))
+    assert len(warning) == 1 and "cut off inside a message" in warning[0], done.stderr
+    assert "carried it over as far as it reads" in warning[0] and f"every trial from {trials_done}" in warning[0]
+    assert (tmp_path / "run.rrd.unreadable").read_bytes() == cut
+    assert not list(tmp_path.glob("*.salvage"))
+    held = [row["trial"] for row in read_entity(rrd, "/scalars/success")]
+    carried = [trial for trial in held if trial < trials_done]
+    # the cut loses no more than the last trial's messages
+    assert carried == [trial for trial in before if trial < trials_done][:len(carried)]
+    assert len(carried) >= min(len(before), trials_done) - 1
+    assert f"holds trials 0-{carried[-1]} of the earlier one" in warning[0]
+    assert held == carried + list(range(trials_done, 300))
 
+
+def test_a_recording_cut_inside_a_message_reads_up_to_the_cut(tmp_path: Path) -> None:
+    """What a writer killed mid-write leaves: rerun's reader refuses the
+    file as a whole; read_entity reads every message before the cut, as the
+    uncut file holds them."""
+    rrd = tmp_path / "run.rrd"
+    train(TrainArgs(trials=10, out=tmp_path / "run", record=rrd, progress=False))
+    data = rrd.read_bytes()
+    whole = {entity: read_entity(rrd, entity) for entity in ("/scalars/success", "/world/rig/trailer_path")}
+    for fraction in (0.3, 0.6, 0.9):
+        cut = _cut_inside_a_message(data, int(len(data) * fraction))
+        rrd.write_bytes(cut)
+        with pytest.raises(RuntimeError, match="decode"):
+            list(RrdReader(rrd).stream())
+        success = read_entity(rrd, "/scalars/success")
+        assert 0 < len(success) <= (9 if fraction < 0.5 else 10)
+        assert success == whole["/scalars/success"][:len(success)]
+        path = read_entity(rrd, "/world/rig/trailer_path")
+        assert len(success) - 1 <= len({row["trial"] for row in path})
+        assert path == whole["/world/rig/trailer_path"][:len(path)]
+    rrd.write_bytes(b"RRF2" + bytes(100))  # nothing in it decodes: rerun's own error
+    with pytest.raises(RuntimeError):
+        read_entity(rrd, "/scalars/success")
 
 
 def test_unwritable_record_path_is_a_one_line_error(tmp_path: Path, capsys) -> None:
