@@ -622,7 +622,10 @@ def read_entity(path: str | Path, entity: str, static: bool = False) -> list[dic
     run left without its footer reads in full; one cut off inside a message
     (its writer killed mid-write), which rerun's reader refuses as a whole,
     reads up to the cut, from a copy of what decodes
-    (:func:`icarl.recording_writer.salvage`)."""
+    (:func:`icarl.recording_writer.salvage`). The leading ``/`` of
+    ``entity`` may be left out, as the entity tables of docs/recording.md
+    write the names."""
+    entity = entity if entity.startswith("/") else "/" + entity
     try:
         return _read_entity(path, entity, static)
     except RuntimeError as err:  # rerun's reader, on a frame it cannot decode

@@ -12,7 +12,8 @@ for half a second.
 image of shape (height, width, 3), and ``aim(centre, half)`` to frame a
 ground rectangle (:class:`CameraRig`): the MuJoCo rig films from straight
 above under ``MUJOCO_GL=egl``, aimed at each episode's start and goal as the
-drawing below is. For any other rig, the
+drawing below is, and widened whenever the rig comes within a foot of the
+frame's edge (:meth:`TopDownView.follow`). For any other rig, the
 kinematic one included, the frame is a top-down OpenCV drawing of :meth:`Rig.pose`:
 grid every foot, goal and success circle, trailer path, trailer and truck
 outlines (``icarl.outline``), hitch point. x to the right, y up.
@@ -20,8 +21,10 @@ outlines (``icarl.outline``), hitch point. x to the right, y up.
 **Overlay.** Burned into every frame: the trial number, the step, the hitch
 and goal angle readings (degrees) and the outcome so far.
 
-The video is written to a temporary file beside ``--out`` and renamed over
-it when complete.
+The video (MP4: ``--out`` must end in ``.mp4``) is written to a temporary
+file beside ``--out`` and renamed over it when complete; an ``--out`` that is
+a symbolic link has the file it names replaced, and one that is a device, a
+pipe or a socket is refused.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -37,6 +41,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from icarl.checkpoint import PROGRESS
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.io import atomic_path, check_output_file, ensure_writable_dir, path_arg, read_json_object
@@ -47,6 +52,7 @@ from icarl.robot import Observation, Outcome, Pose
 from icarl.run import LEARNER_STATE, SUMMARY, check_seed
 from icarl.task import CASES, Task
 from icarl.trial import TrialResult, run_trial
+from sim.headless import require_mujoco
 
 HOLD_SECONDS = 0.5
 """How long each episode's last frame is held."""
@@ -56,6 +62,11 @@ MIN_FPS, MAX_FPS = 0.01, 1000.0
 MAX_SIDE = 4096
 """The largest --width and --height, pixels (the MP4 writer takes 4096 x
 4096, and not 8192 x 8192)."""
+
+FOOT = 12.0
+"""Inches: the grid's spacing, and how near the frame's edge the rig may come."""
+MARGIN = 24.0
+"""Inches of ground the frame keeps around the start, the goal and the rig."""
 
 _BG = (250, 250, 250)  # BGR
 _GRID = (225, 225, 225)
@@ -117,6 +128,9 @@ def load_run(run: Path) -> tuple[Learner, dict]:
     run = check_run_dir(run)
     state = run / LEARNER_STATE
     if not state.is_file():
+        if (run / PROGRESS).exists():
+            raise UserError(f"{run} has no learner state ({state.name}): its run was interrupted; resume it "
+                            "with the icarl train command that started it")
         raise UserError(f"{run} has no learner state ({state.name}): train one with icarl train --out {run}")
     try:
         learner = Learner.load(state)
@@ -136,7 +150,21 @@ def load_run(run: Path) -> tuple[Learner, dict]:
         raise UserError(f"{path} is not a run summary: it has no {err}") from None
     except ValueError as err:
         raise UserError(f"{path} is not a run summary: {err}") from None
+    check_same_run(learner, summary, state, path)
     return learner, {"case": case, "rig": rig}
+
+
+def check_same_run(learner: Learner, summary: dict, state: Path, path: Path) -> None:
+    """A :class:`UserError` when the learner state and the summary of a run
+    directory are not of one run: another system or size, or the input
+    ranges of another case (a file copied in from elsewhere)."""
+    for what, have in (("system", learner.system), ("size", learner.size)):
+        if what in summary and summary[what] != have:
+            raise UserError(f"{state} is not the learner of {path}: its {what} is {have!r}, "
+                            f"the summary's {summary[what]!r}")
+    if learner.input_bounds != CASES[summary["case"]].input_bounds:
+        raise UserError(f"{state} is not the learner of {path}: its input ranges are not those of case "
+                        f"{summary['case']}")
 
 
 def check_run_dir(run: Path) -> Path:
@@ -163,10 +191,24 @@ def validate(args: RenderArgs) -> None:
     check_run_dir(args.run)  # before --out, whose default lies inside it
     out = args.out_path()
     check_output_file(out, "--out", str(out / "episodes.mp4"))
+    if out.suffix.lower() != ".mp4":  # OpenCV picks its writer by the name: .gif or .png write other things
+        raise UserError(f"--out {out}: the video is an MP4: give a file name ending in .mp4")
+    if out.is_symlink() and not out.exists():
+        raise UserError(f"--out {out}: is a symbolic link to nothing ({os.readlink(out)}): give the file itself")
+    if out.exists() and not out.is_file():  # the rename would put the video in place of a device or pipe
+        raise UserError(f"--out {out}: is not a regular file (a device, a pipe or a socket): "
+                        "give a file name such as episodes.mp4")
+    target = video_path(out)
     try:
-        ensure_writable_dir(out.parent)  # atomic_path writes its temporary file there
+        ensure_writable_dir(target.parent)  # atomic_path writes its temporary file there
     except OSError as err:
-        raise UserError(f"--out {out}: cannot write in {out.parent}: {err.strerror or err}") from None
+        raise UserError(f"--out {out}: cannot write in {target.parent}: {err.strerror or err}") from None
+
+
+def video_path(out: Path) -> Path:
+    """Where the video goes: ``out``, or the file it links to (so that the
+    rename replaces the file, not the link)."""
+    return out.resolve() if out.is_symlink() else out
 
 
 class TopDownView:
@@ -186,8 +228,27 @@ class TopDownView:
         the ground rectangle ``centre`` +- ``half`` (inches)."""
         a = np.array([start.trailer_x, start.trailer_y])
         b = np.array([start.goal_x, start.goal_y])
-        self.centre = (a + b) / 2.0
-        self.half = np.abs(b - a) / 2.0 + 24.0  # inches of margin around both
+        self._frame((a + b) / 2.0, np.abs(b - a) / 2.0 + MARGIN)
+
+    def follow(self, pose: Pose) -> bool:
+        """Widen the frame, if the rig's outlines come within a foot of its
+        edge, to take them in with the margin of :meth:`fit`: an episode
+        can wander far from its start and goal. Whether it changed."""
+        corners = np.concatenate([body[0, :4] for body in outlines(np.array([pose]), self.geometry)])
+        lo, hi = self.visible()
+        if np.all(corners.min(axis=0) - FOOT >= lo) and np.all(corners.max(axis=0) + FOOT <= hi):
+            return False
+        lo, hi = np.minimum(lo, corners.min(axis=0) - MARGIN), np.maximum(hi, corners.max(axis=0) + MARGIN)
+        self._frame((lo + hi) / 2.0, (hi - lo) / 2.0)
+        return True
+
+    def visible(self) -> tuple[np.ndarray, np.ndarray]:
+        """The corners (inches) of the ground the frame shows."""
+        half = np.array([self.width, self.height]) / (2 * self.scale)
+        return self.centre - half, self.centre + half
+
+    def _frame(self, centre: np.ndarray, half: np.ndarray) -> None:
+        self.centre, self.half = centre, half
         self.scale = min(self.width / (2 * self.half[0]), self.height / (2 * self.half[1]))
 
     def pixels(self, points: np.ndarray) -> np.ndarray:
@@ -197,13 +258,11 @@ class TopDownView:
 
     def draw(self, pose: Pose, path: np.ndarray) -> np.ndarray:
         image = np.full((self.height, self.width, 3), _BG, dtype=np.uint8)
-        foot = 12.0
-        lo = self.centre - np.array([self.width, self.height]) / (2 * self.scale)
-        hi = self.centre + np.array([self.width, self.height]) / (2 * self.scale)
-        for x in np.arange(math.ceil(lo[0] / foot), math.floor(hi[0] / foot) + 1) * foot:
+        lo, hi = self.visible()
+        for x in np.arange(math.ceil(lo[0] / FOOT), math.floor(hi[0] / FOOT) + 1) * FOOT:
             (px, _), = self.pixels([[x, 0.0]])
             cv2.line(image, (int(px), 0), (int(px), self.height), _GRID, 1)
-        for y in np.arange(math.ceil(lo[1] / foot), math.floor(hi[1] / foot) + 1) * foot:
+        for y in np.arange(math.ceil(lo[1] / FOOT), math.floor(hi[1] / FOOT) + 1) * FOOT:
             (_, py), = self.pixels([[0.0, y]])
             cv2.line(image, (0, int(py)), (self.width, int(py)), _GRID, 1)
         goal = tuple(int(v) for v in self.pixels([pose.goal_x, pose.goal_y]))
@@ -253,13 +312,15 @@ def render(args: RenderArgs) -> list[TrialResult]:
         what = f"--rig {name}" if args.rig else f"{args.run} was trained on {name}, which"
         raise UserError(f"{what} cannot be filmed: a serial robot reports no pose (protocol v1); "
                         "give --rig kinematic or --rig mujoco")
+    if name == "mujoco":
+        require_mujoco(rendering=True)  # its advice, should the backend fail, is not to turn rendering off
     rig = make_rig(name, task, config)
     view = TopDownView(args.width, args.height, drawn_geometry(name, rig, config),
                        task.config.goal_radius)
     rng = np.random.default_rng(args.seed)
     out = args.out_path()
     results: list[TrialResult] = []
-    with atomic_path(out, suffix=out.suffix or ".mp4") as tmp:
+    with atomic_path(video_path(out), suffix=".mp4") as tmp:
         writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), args.fps, (args.width, args.height))
         try:
             if not writer.isOpened():
@@ -276,8 +337,8 @@ def render(args: RenderArgs) -> list[TrialResult]:
                         pose = rig.pose()
                         if obs.step == 0:
                             view.fit(pose)
-                            if isinstance(rig, CameraRig):
-                                rig.aim(tuple(view.centre), tuple(view.half))
+                        if (view.follow(pose) or obs.step == 0) and isinstance(rig, CameraRig):
+                            rig.aim(tuple(view.centre), tuple(view.half))
                         path.append((pose.trailer_x, pose.trailer_y))
                         if isinstance(rig, CameraRig):
                             image = cv2.cvtColor(rig.render_frame(args.width, args.height), cv2.COLOR_RGB2BGR)

@@ -9,14 +9,15 @@ _CHOSEN_BY_USER = "MUJOCO_GL" in os.environ
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-def require_mujoco() -> None:
+def require_mujoco(rendering: bool = False) -> None:
     """Import MuJoCo and dm_control's renderer, which start the rendering
     backend ``MUJOCO_GL`` names as they load; call it before the first
     ``import mujoco`` or dm_control. A backend either cannot use (an unknown
     name, or one MuJoCo takes and dm_control does not, such as ``EGL``;
     osmesa without libOSMesa, egl without libEGL) fails deep inside that
     import, with a traceback; here it is a :class:`~icarl.errors.UserError`
-    that names the variable."""
+    that names the variable (``rendering``: for a command that must render,
+    whose advice is not to turn rendering off)."""
     try:
         with warnings.catch_warnings():  # glfw's warning of no display: the rig needs none, and render says so
             warnings.filterwarnings("ignore", module="glfw")
@@ -26,7 +27,7 @@ def require_mujoco() -> None:
         from icarl.errors import UserError
 
         raise UserError(f"MuJoCo cannot start its rendering backend MUJOCO_GL={os.environ['MUJOCO_GL']!r} "
-                        f"({type(err).__name__}: {err}); {backend_advice()}") from None
+                        f"({type(err).__name__}: {err}); {backend_advice(rendering)}") from None
 
 
 def backend_advice(rendering: bool = False) -> str:

@@ -107,6 +107,7 @@ class MujocoRig(Rig):
         if self._camera is None:
             from sim.render import Camera
 
+            self.physics.show_goal_radius(self.task.config.goal_radius)
             self._camera = Camera(self.physics, "top")
         return self._camera
 

@@ -358,6 +358,14 @@ class TruckPhysics(dm_mujoco.Physics):
         """Put the goal marker at (x, y) inches on the ground."""
         self.data.mocap_pos[self._goal_mocap] = (x * METRE_PER_INCH, y * METRE_PER_INCH, 0.0)
 
+    def show_goal_radius(self, radius: float) -> None:
+        """Draw the goal marker (geom ``goal_marker``, if the model has one: it
+        is visual only) as a disc of ``radius`` inches, the task's success
+        circle; the packaged model's is 3 in, the default goal radius."""
+        marker = mujoco.mj_name2id(self.model.ptr, mujoco.mjtObj.mjOBJ_GEOM, "goal_marker")
+        if marker >= 0:
+            self.model.ptr.geom_size[marker, 0] = radius * METRE_PER_INCH
+
     def set_speed(self, speed: float) -> None:
         """Drive at ``speed`` in/s (negative backs) through the differential,
         using the loaded rolling radius (the axle height found at rest, as

@@ -3,6 +3,7 @@ the top and chase cameras show the rig."""
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -47,6 +48,35 @@ def test_frames_render_headless_and_show_the_rig(tmp_path):
     assert 20 < changed.sum() < 0.2 * changed.size  # the rig, and only the rig, moved
 
 
+def goal_pixels(frame: np.ndarray) -> np.ndarray:
+    """(row, col) of the goal marker's green in a frame."""
+    f = frame.astype(int)
+    return np.argwhere((f[..., 1] - f[..., 0] > 80) & (f[..., 1] - f[..., 2] > 60))
+
+
+def test_the_rig_films_its_goal_marker_at_the_task_s_goal_radius():
+    """The model's marker is a 3 in disc; the rig draws it at the task's
+    success radius, as the kinematic drawing does."""
+    from icarl.outline import BodyGeometry
+    from icarl.render import TopDownView
+    from icarl.robot import InitialConditions
+    from icarl.task import Task, TaskConfig
+    from sim.mujoco_config import MujocoConfig, NoiseConfig
+    from sim.mujoco_rig import MujocoRig
+
+    width, height = 640, 480
+    areas = {}
+    for radius in (3.0, 12.0):
+        with MujocoRig(Task.for_case(1, TaskConfig(goal_radius=radius)), MujocoConfig(noise=NoiseConfig(enabled=False))) \
+                as rig:
+            rig.reset(InitialConditions(0.0, 0.0))
+            view = TopDownView(width, height, BodyGeometry(), radius)
+            view.fit(rig.pose())
+            rig.aim(tuple(view.centre), tuple(view.half))
+            areas[radius] = len(goal_pixels(rig.render_frame(width, height))) / (math.pi * (radius * view.scale) ** 2)
+    assert 0.8 < areas[3.0] < 1.2 and 0.8 < areas[12.0] < 1.2, areas
+
+
 def test_camera_aimed_at_the_episode_frames_the_goal_where_the_drawing_does():
     # Case 2 puts the goal anywhere around the trailer; the model's fixed top
     # camera misses most of them. Aimed as icarl render's drawing is framed,
@@ -59,11 +89,6 @@ def test_camera_aimed_at_the_episode_frames_the_goal_where_the_drawing_does():
     from sim.mujoco_config import MujocoConfig, NoiseConfig
     from sim.mujoco_rig import MujocoRig
     from sim.render import Camera
-
-    def goal_pixels(frame: np.ndarray) -> np.ndarray:
-        f = frame.astype(int)
-        green = (f[..., 1] - f[..., 0] > 80) & (f[..., 1] - f[..., 2] > 60)  # the goal marker
-        return np.argwhere(green)  # (row, col)
 
     width, height = 800, 600
     with MujocoRig(Task.for_case(2), MujocoConfig(noise=NoiseConfig(enabled=False))) as rig:
@@ -118,3 +143,18 @@ def test_an_egl_that_cannot_start_points_elsewhere_than_egl(tmp_path):
     assert done.returncode == 2, done.stderr
     assert done.stderr.count("\n") == 1, done.stderr
     assert "MUJOCO_GL='egl'" in done.stderr and "set MUJOCO_GL=osmesa" in done.stderr and "unset" not in done.stderr
+
+
+def test_render_s_advice_for_an_egl_that_cannot_start_keeps_rendering_on(tmp_path):
+    """For ``icarl render`` on the MuJoCo rig, turning rendering off is no
+    way out: its advice names another backend only."""
+    run = tmp_path / "run"
+    subprocess.run([sys.executable, "-m", "icarl.cli", "train", "--trials", "1", "--out", str(run), "--no-progress"],
+                   check=True, capture_output=True)
+    env = dict(os.environ, MUJOCO_GL="egl", __EGL_VENDOR_LIBRARY_FILENAMES=str(tmp_path / "none.json"))  # no EGL
+    done = subprocess.run([sys.executable, "-m", "icarl.cli", "render", str(run), "--rig", "mujoco", "--no-progress"],
+                          env=env, cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1, done.stderr
+    assert "MUJOCO_GL='egl'" in done.stderr and "set MUJOCO_GL=osmesa" in done.stderr
+    assert "disable" not in done.stderr

@@ -414,6 +414,8 @@ def test_a_recording_cut_inside_a_message_reads_up_to_the_cut(tmp_path: Path) ->
     train(TrainArgs(trials=10, out=tmp_path / "run", record=rrd, progress=False))
     data = rrd.read_bytes()
     whole = {entity: read_entity(rrd, entity) for entity in ("/scalars/success", "/world/rig/trailer_path")}
+    assert len(whole["/scalars/success"]) == 10
+    assert read_entity(rrd, "scalars/success") == whole["/scalars/success"]  # as docs/recording.md names it
     for fraction in (0.3, 0.6, 0.9):
         cut = _cut_inside_a_message(data, int(len(data) * fraction))
         rrd.write_bytes(cut)

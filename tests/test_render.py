@@ -208,3 +208,90 @@ def test_a_serial_run_is_refused_before_its_port_is_opened(run_dir: Path, tmp_pa
     err = one_line_error(capsys, ["render", str(run), "--rig", "serial:/dev/null", "--no-progress"])
     assert "--rig serial:/dev/null cannot be filmed" in err
     assert main(["render", str(run), "--rig", "kinematic", "--no-progress", "--width", "64", "--height", "48"]) == 0
+
+
+def test_an_out_that_is_no_mp4_or_no_regular_file_is_refused(run_dir: Path, tmp_path: Path, capsys) -> None:
+    """OpenCV picks its writer by the name (a .gif wrote one frame and left
+    temporary files behind), and the rename would put the video in place of
+    a device or a pipe: refused, with nothing written."""
+    render_to = ["render", str(run_dir), "--no-progress", "--width", "64", "--height", "48", "--out"]
+    for name in ("ep.gif", "ep.png", "ep"):
+        err = one_line_error(capsys, render_to + [str(tmp_path / name)])
+        assert f"--out {tmp_path / name}: the video is an MP4: give a file name ending in .mp4" in err
+    pipe = tmp_path / "pipe.mp4"
+    os.mkfifo(pipe)
+    err = one_line_error(capsys, render_to + [str(pipe)])
+    assert "is not a regular file (a device, a pipe or a socket)" in err
+    assert pipe.is_fifo()
+    dangling = tmp_path / "dangling.mp4"
+    dangling.symlink_to(tmp_path / "nowhere" / "x.mp4")
+    err = one_line_error(capsys, render_to + [str(dangling)])
+    assert f"--out {dangling}: is a symbolic link to nothing" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling.mp4", "pipe.mp4"]
+
+
+def test_an_out_that_links_to_a_video_replaces_the_video_not_the_link(run_dir: Path, tmp_path: Path) -> None:
+    (tmp_path / "videos").mkdir()
+    target = tmp_path / "videos" / "real.mp4"
+    target.write_bytes(b"an older video")
+    link = tmp_path / "latest.mp4"
+    link.symlink_to(target)
+    assert main(["render", str(run_dir), "--no-progress", "--width", "64", "--height", "48", "--out", str(link)]) == 0
+    assert link.is_symlink() and link.resolve() == target
+    assert len(decode(target)) > hold_frames(20.0)
+
+
+def test_the_view_widens_to_keep_a_wandering_rig_in_the_frame() -> None:
+    """Case 2 with an untrained learner: the trailer wanders far past the
+    start and the goal, which alone frame the first view. Each step the
+    rig's outlines stay inside the picture, a foot from its edge."""
+    from icarl.config import Config
+    from icarl.outline import BodyGeometry, outlines
+    from icarl.render import FOOT, TopDownView
+    from icarl.robot import InitialConditions
+    from icarl.run import setup
+
+    task, learner, _ = setup("baseline", 8, 2, Config.defaults("baseline"), 3)
+    learner.learning = False
+    rig = KinematicRig(task, learner.config.kinematic)
+    poses = []
+    result = run_trial(rig, learner, task, InitialConditions(0.5, 2.5), on_step=lambda obs: poses.append(rig.pose()))
+    assert result.steps > 300
+    width, height = 320, 240
+    fixed, view = TopDownView(width, height, BodyGeometry(), 3.0), TopDownView(width, height, BodyGeometry(), 3.0)
+    fixed.fit(poses[0])
+    view.fit(poses[0])
+    widened, outside = 0, 0
+    for pose in poses:
+        widened += view.follow(pose)
+        corners = np.concatenate([body[0, :4] for body in outlines(np.array([pose]), BodyGeometry())])
+        lo, hi = view.visible()
+        assert np.all(corners >= lo + FOOT - 1e-9) and np.all(corners <= hi - FOOT + 1e-9)
+        px = view.pixels(corners)
+        assert px[:, 0].min() >= 0 and px[:, 0].max() < width and px[:, 1].min() >= 0 and px[:, 1].max() < height
+        lo, hi = fixed.visible()
+        outside += not (np.all(corners >= lo) and np.all(corners <= hi))
+    assert outside > 50 and widened > 0  # the start's view alone loses the rig
+
+
+def test_an_interrupted_run_is_named_as_one_to_resume(run_dir: Path, tmp_path: Path, capsys) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "checkpoint.json").write_text("{}")
+    err = one_line_error(capsys, ["render", str(run)])
+    assert f"{run} has no learner state (learner.npz): its run was interrupted; resume it" in err
+
+
+def test_a_learner_of_another_run_is_refused(run_dir: Path, tmp_path: Path, capsys) -> None:
+    """A learner.npz copied in from another run: its case, size or system
+    are not the summary's."""
+    for name, other_args, problem in (("case", {"case": 2}, "its input ranges are not those of case 1"),
+                                      ("size", {"size": 5}, "its size is 5, the summary's 8"),
+                                      ("system", {"system": "direct"}, "its system is 'direct', the summary's 'indexed'")):
+        other = tmp_path / f"other-{name}"
+        train(TrainArgs(trials=1, out=other, progress=False, **other_args))
+        run = tmp_path / f"run-{name}"
+        shutil.copytree(run_dir, run, ignore=shutil.ignore_patterns("*.mp4"))
+        shutil.copy(other / "learner.npz", run / "learner.npz")
+        err = one_line_error(capsys, ["render", str(run)])
+        assert f"{run / 'learner.npz'} is not the learner of {run / 'summary.json'}: {problem}" in err
