@@ -45,11 +45,11 @@ import numpy as np
 from icarl import NUMERICS
 from icarl.config import SYSTEMS, Config, apply_overrides, validate
 from icarl.errors import UserError
-from icarl.io import atomic_path, output_dir, path_arg, read_json_object, write_json
+from icarl.io import atomic_path, locked_output_dir, path_arg, read_json_object, write_json
 from icarl.report import PAPER_CASE1
 from icarl.reproduce import parse_sizes, parse_systems
 from icarl.run import check_seed
-from icarl.sweep import Cell, Settings, SweepStore, default_workers, sweep
+from icarl.sweep import Cell, Settings, SweepStore, check_cell_size, default_workers, sweep
 
 CASE = 1
 """Calibration uses case 1 alone; case 2 is the held-out check."""
@@ -211,8 +211,15 @@ def calibrate(args: CalibrateArgs) -> dict[str, Evaluation]:
     bad = [n for n in args.sizes if n not in PAPER_CASE1]
     if bad:
         raise UserError(f"the paper's table has sizes 2..10 only, not {bad[0]}")
-    output_dir(args.out)
-    systems = _record(args)
+    check_cell_size("--runs", args.runs, args.trials)
+    check_cell_size("--confirm-runs", args.confirm_runs, args.trials)
+    # Locked throughout: a second calibration into --out would take up this
+    # one's systems from the record, and meet its sweeps' locks.
+    with locked_output_dir(args.out):
+        return _calibrate(args, _record(args))
+
+
+def _calibrate(args: CalibrateArgs, systems: list[str]) -> dict[str, Evaluation]:
     everything: list[Evaluation] = []
     chosen: dict[str, Evaluation] = {}
     for system in systems:

@@ -21,7 +21,7 @@ from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
 from icarl.io import path_arg
 from icarl.run import MAX_SIZE, MIN_SIZE, check_seed
-from icarl.sweep import Cell, Settings, SweepStore, default_workers, sweep
+from icarl.sweep import Cell, Settings, SweepStore, check_cell_size, default_workers, sweep
 
 SWEEP_FLAGS = ("cases", "systems", "sizes", "runs", "trials", "seed", "workers", "config", "out")
 """The flags that describe a sweep. ``--from`` remakes the report of a sweep
@@ -52,6 +52,8 @@ def parse_sizes(text: str) -> list[int]:
     try:
         for part in text.split(","):
             if "-" in part:
+                if part.count("-") > 1:  # 2--5: no negative size, so no reversed range to suggest
+                    raise ValueError(part)
                 lo, hi = (int(x) for x in part.split("-", 1))
                 if hi < lo:
                     raise UserError(f"--sizes range {part.strip()} is reversed: write {hi}-{lo}")
@@ -128,6 +130,7 @@ def settings_for(args: ReproduceArgs) -> Settings:
         raise UserError(f"--trials must be at least 1, got {args.trials}")
     if args.workers < 1:
         raise UserError(f"--workers must be at least 1, got {args.workers}")
+    check_cell_size("--runs", args.runs, args.trials)
     check_seed(args.seed)
     return Settings(args.runs, args.trials, args.seed,
                     {s: Config.load(args.config, s) for s in args.systems})

@@ -38,6 +38,31 @@ from icarl.run import setup
 
 RUNS_PER_JOB = 5
 """Runs handed to a worker at a time: small enough to balance two cores."""
+MAX_RUNS = 100_000
+"""The most runs of a cell (the jobs of a sweep are made up front)."""
+MAX_TRIALS = 1_000_000
+"""The most trials of a run."""
+MAX_CELL = 100_000_000
+"""The most runs x trials of a cell, whose table is held in memory (3 bytes
+a trial: 300 MB)."""
+
+
+def check_cell_size(runs_flag: str, runs: int, trials: int) -> None:
+    """A :class:`UserError` naming the flag when a cell of ``runs`` runs of
+    ``trials`` trials is past :data:`MAX_RUNS`, :data:`MAX_TRIALS` or
+    :data:`MAX_CELL` (a mistyped number would fill the memory)."""
+    if runs > MAX_RUNS:
+        raise UserError(f"{runs_flag} must be at most {MAX_RUNS:,}, got {runs}")
+    if trials > MAX_TRIALS:
+        raise UserError(f"--trials must be at most {MAX_TRIALS:,}, got {trials}")
+    if runs * trials > MAX_CELL:
+        raise UserError(f"{runs_flag} x --trials must be at most {MAX_CELL:,} (a cell's results are held in "
+                        f"memory), got {runs} x {trials}")
+
+
+class WorkerDied(Exception):
+    """A worker process of the sweep ended while the sweep ran (killed, or
+    out of memory): the jobs it held are lost, so the sweep stops."""
 
 
 @dataclass(frozen=True)
@@ -139,7 +164,7 @@ def run_cells(
         for first in range(0, settings.runs, RUNS_PER_JOB)
     ]
     pending = {cell: {} for cell in cells}
-    with _pool(workers) as pool, tqdm(total=len(cells) * settings.runs, unit="run", desc=desc,
+    with _pool(min(workers, len(jobs))) as pool, tqdm(total=len(cells) * settings.runs, unit="run", desc=desc,
                                       disable=not progress, dynamic_ncols=True, mininterval=0.5) as bar:
         for cell, first, successes, lengths in pool(jobs):
             pending[cell][first] = (successes, lengths)
@@ -169,11 +194,15 @@ def _ignore_ctrl_c() -> None:
 
 
 class _pool:
-    """``imap_unordered`` over a fork pool, or in-process for one worker."""
+    """``imap_unordered`` over a fork pool, or in-process for one worker. A
+    pool replaces a worker that dies, but the jobs it held never complete:
+    while it waits, the sweep checks every second that its workers live,
+    and raises :class:`WorkerDied` if one does not."""
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
         self.pool = None
+        self.worker_pids: set[int] = set()
 
     def __enter__(self) -> Callable[[list], Iterator]:
         if self.workers <= 1:
@@ -185,14 +214,27 @@ class _pool:
         # unblock.)
         signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCKED)
         try:
+            before = {p.pid for p in multiprocessing.active_children()}
             self.pool = multiprocessing.get_context("fork").Pool(self.workers, initializer=_ignore_ctrl_c)
+            self.worker_pids = {p.pid for p in multiprocessing.active_children()} - before
         finally:
             try:
                 signal.pthread_sigmask(signal.SIG_UNBLOCK, _BLOCKED)
             except BaseException:  # a Ctrl-C that came meanwhile: __exit__ will not run, so stop the pool here
                 self.__exit__()
                 raise
-        return lambda jobs: self.pool.imap_unordered(_job, jobs)
+        return self._unordered
+
+    def _unordered(self, jobs: list) -> Iterator:
+        results = self.pool.imap_unordered(_job, jobs)
+        while True:
+            try:
+                yield results.next(timeout=1.0)
+            except StopIteration:
+                return
+            except multiprocessing.TimeoutError:
+                if not self.worker_pids <= {p.pid for p in multiprocessing.active_children()}:
+                    raise WorkerDied() from None
 
     def __exit__(self, *exc: object) -> None:
         if self.pool is not None:
@@ -281,7 +323,7 @@ class SweepStore:
         with atomic_path(self.path(result.cell)) as tmp, open(tmp, "wb") as fh:
             np.savez_compressed(
                 fh, successes=result.successes, lengths=result.lengths,
-                cell_key=np.array(settings.cell_key(result.cell.system)),
+                cell_key=np.array(settings.cell_key(result.cell.system)), cell=np.array(result.cell.name),
             )
 
     def load(self, cell: Cell, settings: Settings | None = None) -> CellResult:
@@ -297,7 +339,7 @@ class SweepStore:
             if settings is None:
                 raise UserError(f"{self.root} has no sweep.json to say which sweep {path} belongs to")
         try:
-            arrays = read_npz(path, ("successes", "lengths"), optional=("cell_key", "config_hash"))
+            arrays = read_npz(path, ("successes", "lengths"), optional=("cell_key", "config_hash", "cell"))
             successes, lengths = arrays["successes"], arrays["lengths"]
             if successes.ndim != 2 or successes.shape != lengths.shape:
                 raise ValueError(f"successes {successes.shape} and lengths {lengths.shape} "
@@ -318,6 +360,9 @@ class SweepStore:
         if lengths.max(initial=0) > max_steps:
             raise UserError(f"corrupt cell file {path} (lengths past the sweep's task.max_steps ({max_steps})); "
                             "delete it and rerun the sweep to recompute that cell")
+        if "cell" in arrays and str(arrays["cell"]) != cell.name:  # (files saved before it was kept cannot say)
+            raise UserError(f"cell file {path} holds the runs of {arrays['cell']}, not {cell.name} (copied or "
+                            "renamed?): delete it and rerun the sweep to recompute that cell")
         other = None
         if successes.shape != (settings.runs, settings.trials):
             other = (f"{successes.shape[0]} runs of {successes.shape[1]} trials, not "
@@ -389,6 +434,9 @@ def sweep(
     except KeyboardInterrupt:
         raise KeyboardInterrupt(f"{len(results)} of {len(cells)} cells saved in {store.root}; "
                                 "rerun the same command to resume") from None
+    except WorkerDied:
+        raise UserError(f"a worker process died (killed, or out of memory?); {len(results)} of {len(cells)} cells "
+                        f"saved in {store.root}; rerun the same command to resume") from None
     return [results[c] for c in cells]
 
 

@@ -86,6 +86,8 @@ def test_claims_reject_what_inverts_the_table():
     (["--confirm-runs", "0"], "--confirm-runs must be at least 1, got 0"),
     (["--workers", "0"], "--workers must be at least 1, got 0"),
     (["--seed", "-1"], "--seed must be non-negative, got -1"),
+    (["--confirm-runs", "200000"], "--confirm-runs must be at most 100,000, got 200000"),
+    (["--trials", "2000000"], "--trials must be at most 1,000,000, got 2000000"),
 ])
 def test_bad_flags_are_one_line_errors(tmp_path, capsys, flags, message):
     from icarl.cli import main
@@ -174,3 +176,21 @@ def test_more_to_confirm_than_candidates_confirms_each_and_records_that(tmp_path
     rows = list(csv.DictReader((tmp_path / "candidates.csv").open()))
     assert [r["stage"] for r in rows] == ["search"] * 2 + ["confirm"] * 2
     assert json.loads((tmp_path / "calibrate.json").read_text())["settings"]["confirm"] == 2
+
+
+def test_a_calibration_under_way_holds_its_out(tmp_path, capsys):
+    """A second calibration into the same --out took up the first's systems
+    from its record and met its sweeps' locks, naming a system it was never
+    asked for; now it is refused at once, and the record is left alone."""
+    from icarl.cli import main
+    from icarl.io import directory_lock, write_json
+
+    write_json(tmp_path / cal.RECORD, {"settings": {}, "systems": ["baseline"]})
+    record = (tmp_path / cal.RECORD).read_text()
+    with directory_lock(tmp_path):  # as a calibration under way holds it
+        assert main(["calibrate", "--systems", "indexed", "--sizes", "2", "--candidates", "1", "--runs", "2",
+                     "--confirm-runs", "2", "--trials", "10", "--workers", "1", "--out", str(tmp_path),
+                     "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{tmp_path} is in use by another icarl process" in err
+    assert (tmp_path / cal.RECORD).read_text() == record and not (tmp_path / "sweeps").exists()

@@ -135,6 +135,11 @@ def test_killed_sweep_resumes_to_identical_results(tmp_path):
     (["--runs", "0"], "--runs must be at least 1"),
     (["--trials", "0"], "--trials must be at least 1"),
     (["--seed", "-1"], "--seed must be non-negative, got -1"),
+    (["--sizes", "2--5"], "--sizes must look like 2-10 or 5,8, got '2--5'"),  # not "reversed: write -5-2"
+    (["--runs", "10000000000000000000"], "--runs must be at most 100,000, got 10000000000000000000"),
+    (["--trials", "10000000000000000000"], "--trials must be at most 1,000,000, got 10000000000000000000"),
+    (["--runs", "1000", "--trials", "1000000"],
+     "--runs x --trials must be at most 100,000,000 (a cell's results are held in memory), got 1000 x 1000000"),
 ])
 def test_bad_input(tmp_path, args, match):
     r = icarl("reproduce", *SMALL, "--out", str(tmp_path / "x"), "--no-progress", *args)
@@ -471,20 +476,70 @@ def test_a_sweep_directory_in_use_is_refused(tmp_path, capsys):
     assert not (out / "cells" / "case1-baseline-size03.npz").exists()
 
 
-def test_a_sweep_too_big_for_memory_is_one_line(tmp_path):
-    """2e9 trials a run need 6 GB a cell: under a 6 GB address-space limit
-    the allocation fails, and that is said in one line, not a traceback."""
+def test_a_sweep_too_big_for_memory_is_refused_before_it_allocates(tmp_path):
+    """2e9 trials a run would need 6 GB a cell; 1e19 runs grew the job list
+    by 100 MB/s. Under a 6 GB address-space limit each is refused in one
+    line, before anything is allocated."""
     import resource
 
     def limit():
         resource.setrlimit(resource.RLIMIT_AS, (6 * 2**30, 6 * 2**30))
 
-    r = subprocess.run([sys.executable, "-m", "icarl.cli", "reproduce", "--runs", "1", "--trials", "2000000000",
-                        "--sizes", "2", "--systems", "baseline", "--cases", "1", "--workers", "1", "--no-progress",
-                        "--out", str(tmp_path / "big")], capture_output=True, text=True, preexec_fn=limit)
-    assert r.returncode == 1 and "Traceback" not in r.stderr
-    assert r.stderr == ("icarl reproduce: error: out of memory: ask for fewer runs or trials, "
-                        "or a smaller size\n")
+    for flags, message in ((["--runs", "1", "--trials", "2000000000"], "--trials must be at most 1,000,000"),
+                           (["--runs", "10000000000000000000", "--trials", "10"], "--runs must be at most 100,000")):
+        r = subprocess.run([sys.executable, "-m", "icarl.cli", "reproduce", *flags, "--sizes", "2", "--systems",
+                            "baseline", "--cases", "1", "--workers", "1", "--no-progress", "--out", str(tmp_path / "big")],
+                           capture_output=True, text=True, preexec_fn=limit, timeout=120)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and message in r.stderr, r.stderr
+    assert not (tmp_path / "big").exists()
+
+
+def test_a_worker_that_dies_stops_the_sweep_with_one_line(tmp_path):
+    """A pool replaces a worker that dies (the OOM killer's choice), but the
+    jobs it held never come back: the sweep waited for ever. It now stops,
+    keeps the cells it saved, and says how to resume."""
+    out = tmp_path / "sweep"
+    args = ["--cases", "1", "--systems", "direct", "--sizes", "8-10", "--runs", "20", "--trials", "1500",
+            "--workers", "2", "--no-progress", "--out", str(out)]
+    proc = _sweep_with_workers(args)
+    try:
+        os.kill(_children(proc.pid)[0], signal.SIGKILL)
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 2 and err.count("\n") == 1, err
+        saved = len(list((out / "cells").glob("*.npz")))
+        assert saved < 3
+        assert err == (f"icarl reproduce: error: a worker process died (killed, or out of memory?); {saved} of 3 "
+                       f"cells saved in {out}; rerun the same command to resume\n")
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def test_no_more_workers_than_jobs_are_started():
+    """``--workers 64`` for two jobs of five runs forked 64 processes."""
+    import multiprocessing
+
+    from icarl.sweep import run_cells
+
+    pool_sizes = []
+    run_cells([Cell(1, "baseline", 2)], Settings(10, 10, 0, {"baseline": Config.defaults("baseline")}), 64,
+              lambda result: pool_sizes.append(len(multiprocessing.active_children())), progress=False)
+    assert pool_sizes == [2]
+
+
+def test_a_cell_file_under_another_cell_s_name_is_refused(tiny_sweep, tmp_path):
+    """The cell key covers the config, seed and numerics; the file also
+    names its cell, so a copy under another cell's name is not read as it."""
+    out = copy_of(tiny_sweep, tmp_path)
+    source = out / "cells" / "case1-baseline-size02.npz"
+    for name in ("case2-baseline-size02", "case1-baseline-size07"):
+        (out / "cells" / f"{name}.npz").write_bytes(source.read_bytes())
+        err = one_line_error(icarl("reproduce", "--from", str(out)))
+        assert err == (f"icarl reproduce: error: cell file {out / 'cells' / name}.npz holds the runs of "
+                       f"case1-baseline-size02, not {name} (copied or renamed?): delete it and rerun the sweep to "
+                       "recompute that cell\n")
+        (out / "cells" / f"{name}.npz").unlink()
 
 
 def test_the_sweep_benchmark_runs_and_prints_each_of_its_figures():
