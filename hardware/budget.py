@@ -173,7 +173,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    "says), float32 numbers")
     p.add_argument("--number", choices=tuple(NUMBERS), help="bytes per stored number (default float64; "
                    "float32 with --embedded)")
-    p.add_argument("--config", type=path_arg, help="TOML config (its learner table is used)")
+    p.add_argument("--config", type=path_arg, help="TOML config (its learner table is used, and task.max_steps, which bounds the logged states)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a Markdown table")
     p.set_defaults(handler=run_command)
 

@@ -105,8 +105,10 @@ def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | 
     except ValueError as err:
         raise _corrupt(path, str(err)) from None
     try:
+        if not isinstance(data["identity"], dict):
+            raise _corrupt(path, f"its identity is {type(data['identity']).__name__}, not an object")
         if data["identity"] != identity:
-            theirs = data["identity"] if isinstance(data["identity"], dict) else {}
+            theirs = data["identity"]
             earlier = unrecorded(theirs, identity) if theirs else []
             if earlier:
                 done = data.get("outcomes")

@@ -152,11 +152,13 @@ class Config:
             raise ConfigError(f"cannot read config file {path}: {err}") from None
         except tomllib.TOMLDecodeError as err:
             raise ConfigError(f"malformed config file {path}: {err}") from None
+        except RecursionError:  # arrays or tables nested thousands deep
+            raise ConfigError(f"malformed config file {path}: nested too deeply") from None
         try:
             apply_overrides(config, data)
+            validate(config)
         except ConfigError as err:
             raise ConfigError(f"{path}: {err}") from None
-        validate(config)
         return config
 
     def to_dict(self) -> dict[str, Any]:

@@ -178,6 +178,8 @@ def read_json_object(path: Path) -> dict[str, Any]:
         data = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, ValueError) as err:  # json's errors are ValueErrors
         raise ValueError(f"not readable JSON ({err})") from None
+    except RecursionError:  # arrays or objects nested thousands deep
+        raise ValueError("not readable JSON (nested too deeply)") from None
     if not isinstance(data, dict):
         raise ValueError(f"not a JSON object but {type(data).__name__}")
     return data

@@ -170,7 +170,10 @@ def train(args: TrainArgs) -> dict:
         earlier = f"train-{args.system}-size{args.size}-case{args.case}-seed{args.seed}-{args.rig}"  # before the digest
         check_record_path(args.record, recording_id_for("train", identity), earlier_id=earlier)
     out = args.run_dir()
-    read_finished_run(out, identity)  # the same run again is recomputed, identically
+    try:
+        read_finished_run(out, identity)  # the same run again is recomputed, identically
+    except OSError as err:  # a name too long, a folder that cannot be searched: found before the lock would
+        raise UserError(f"cannot write to output directory {out}: {err.strerror or err}") from None
     with locked_output_dir(out):  # a second run would resume off this one's checkpoints and write over it
         return _train(args, config, identity, out)
 
@@ -251,24 +254,25 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
             _, state, done = waiting.popleft()
             checkpoint.save(out, identity, state, done)
 
+    def sync_recording() -> BaseException | None:
+        """Wait for the writer to hold every trial so far, before the
+        checkpoint of where the run stopped. A failed recording, or a second
+        Ctrl-C while waiting (the writer, which ignores Ctrl-C, goes on to
+        write what it was sent, after the run has stopped), is returned, to
+        be reported once the checkpoint is written all the same."""
+        if recorder is None:
+            return None
+        waiting.clear()  # older than the checkpoint to come
+        try:
+            recorder.sync()
+        except (UserError, KeyboardInterrupt) as err:
+            return err
+        return None
+
     def save_checkpoint_now(rng_state: dict, rig_rng_state: dict | None = None) -> None:
-        """Checkpoint the run so far and return once it is written: with a
-        recording, after waiting for the writer. A failed recording still
-        lets the checkpoint be written, and is reported after; so does a
-        second Ctrl-C while waiting (the writer, which ignores Ctrl-C, goes
-        on to write what it was sent, after the run has stopped)."""
-        problem: BaseException | None = None
-        if recorder is not None:
-            waiting.clear()  # older than this one
-            try:
-                recorder.sync()
-            except (UserError, KeyboardInterrupt) as err:
-                problem = err
         nonlocal saved
         checkpoint.save(out, identity, learner, snapshot(rng_state, rig_rng_state))
         saved = True
-        if problem is not None:
-            raise problem
 
     undone = 0  # aborted trials undone when the robot was lost
     saved = False  # the run stopped early, and the checkpoint of where it stopped is written
@@ -315,17 +319,23 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
                 # limit calls it lost, and they are that outage, not trials
                 # (the learner did not learn from them).
                 try:
-                    if running:
-                        learner.restore_state(learned)
-                    if isinstance(err, RigDisconnected) and streak is not None:
-                        undone = len(outcomes) - streak[0]
-                        del outcomes[streak[0]:], lengths[streak[0]:]
-                        learner.restore_state(streak[3])  # as learned, with the state log of then
-                        save_checkpoint_now(streak[1], streak[2])
-                    elif running:
-                        save_checkpoint_now(before, rig_before)
-                    else:
-                        save_checkpoint_now(initial_rng.bit_generator.state)
+                    problem = sync_recording()
+                    # Written whole: a second Ctrl-C (an impatient user, a
+                    # scheduler's TERM then INT) takes effect once it is.
+                    with ctrl_c_deferred():
+                        if running:
+                            learner.restore_state(learned)
+                        if isinstance(err, RigDisconnected) and streak is not None:
+                            undone = len(outcomes) - streak[0]
+                            del outcomes[streak[0]:], lengths[streak[0]:]
+                            learner.restore_state(streak[3])  # as learned, with the state log of then
+                            save_checkpoint_now(streak[1], streak[2])
+                        elif running:
+                            save_checkpoint_now(before, rig_before)
+                        else:
+                            save_checkpoint_now(initial_rng.bit_generator.state)
+                    if problem is not None:
+                        raise problem
                 except UserError:
                     pass  # a failed recording: the interruption is what to report
                 except KeyboardInterrupt:  # Ctrl-C again while waiting for the writer: stop now
@@ -338,8 +348,9 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
                 except BaseException:
                     # the last trials' recording failed (a full disk), or Ctrl-C
                     # while the writer caught up: keep every trial for a resume
-                    checkpoint.save(out, identity, learner, snapshot(initial_rng.bit_generator.state))
-                    saved = True
+                    with ctrl_c_deferred():
+                        checkpoint.save(out, identity, learner, snapshot(initial_rng.bit_generator.state))
+                        saved = True
                     raise
     except KeyboardInterrupt:
         if not saved:

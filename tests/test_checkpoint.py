@@ -77,6 +77,30 @@ def test_damaged_checkpoint_is_refused(tmp_path):
         train(a)
 
 
+def test_files_nested_thousands_deep_are_named_not_a_crash(tmp_path, capsys):
+    """json's recursion gives out on arrays nested 100,000 deep: a damaged
+    checkpoint or summary, said in one line."""
+    a = args(tmp_path, "run")
+    partial_run(a, 3)
+    argv = ["train", "--trials", str(a.trials), "--out", str(a.run_dir()), "--no-progress"]
+    path = a.run_dir() / checkpoint.PROGRESS
+    path.write_text("[" * 100000)
+    assert main(argv) == 2
+    assert f"{path} is corrupt: not readable JSON (nested too deeply)" in capsys.readouterr().err
+    path.unlink()
+    (a.run_dir() / "summary.json").write_text("[" * 100000)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "summary.json is not a run summary (not readable JSON (nested too deeply))" in err
+
+
+def test_an_out_whose_name_is_too_long_is_a_one_line_error(tmp_path, capsys):
+    out = tmp_path / ("a" * 300)
+    assert main(["train", "--trials", "2", "--out", str(out), "--no-progress"]) == 2
+    assert capsys.readouterr().err == (f"icarl train: error: cannot write to output directory {out}: "
+                                       "File name too long\n")
+
+
 def _rng_state_field(value):
     def edit(data):
         data["rng_state"]["state"]["state"] = value
@@ -102,7 +126,8 @@ def _rng_state_field(value):
      "trials_done (13) is more than the run's 12 trials"),
     (lambda d: d.__setitem__("learner_file", "learner.npz"), "learner_file \"learner.npz\" is not one of"),
     (lambda d: d.pop("lengths"), "it has no 'lengths'"),
-    (lambda d: d.clear() or d.update(identity=[]), "belongs to another run"),
+    (lambda d: d.clear() or d.update(identity=[]), "its identity is list, not an object"),
+    (lambda d: d.update(identity="indexed"), "its identity is str, not an object"),  # not "another run"
 ])
 def test_garbage_in_a_checkpoint_is_a_one_line_error(tmp_path, capsys, edit, problem):
     a = args(tmp_path, "run")
@@ -360,10 +385,13 @@ def test_a_run_directory_in_use_is_refused(tmp_path, monkeypatch, capsys):
     assert main(["train", "--trials", "3", "--out", str(out), "--no-progress"]) == 0
 
 
-def test_ctrl_c_again_while_the_checkpoint_is_written_claims_no_save(tmp_path, monkeypatch, capsys):
-    # Ctrl-C during trial 55, then again while the checkpoint of the 54
-    # finished trials is being written: the disk holds the one of trial 50,
-    # and the message must not say 54 were saved.
+def test_ctrl_c_again_while_the_checkpoint_is_written_still_saves_it(tmp_path, monkeypatch, capsys):
+    # Ctrl-C during trial 55, then a real SIGINT again just as the
+    # checkpoint of the 54 finished trials is being written (an impatient
+    # user; a scheduler's TERM, then INT): the write was cut, and the disk
+    # held the checkpoint of trial 50. It now finishes, then the run stops.
+    import signal
+
     import icarl.train
 
     real_run_trial, real_save, calls = icarl.train.run_trial, checkpoint.save, []
@@ -376,15 +404,20 @@ def test_ctrl_c_again_while_the_checkpoint_is_written_claims_no_save(tmp_path, m
 
     def save(out, identity, learner, progress):
         if len(progress.outcomes) == 54:
-            raise KeyboardInterrupt
+            os.kill(os.getpid(), signal.SIGINT)
         real_save(out, identity, learner, progress)
 
     monkeypatch.setattr(icarl.train, "run_trial", run_trial)
     monkeypatch.setattr(checkpoint, "save", save)
     out = tmp_path / "run"
     assert main(["train", "--trials", "100", "--out", str(out), "--no-progress"]) == 130
-    assert capsys.readouterr().err == "icarl train: interrupted\n"
-    assert json.loads((out / "checkpoint.json").read_text())["trials_done"] == 50
+    assert capsys.readouterr().err == (f"icarl train: interrupted: 54 finished trials and the learner saved in "
+                                       f"{out}; rerun the same command to resume\n")
+    assert json.loads((out / "checkpoint.json").read_text())["trials_done"] == 54
+    monkeypatch.undo()
+    resumed = train(TrainArgs(trials=100, out=out, progress=False))
+    whole = train(TrainArgs(trials=100, out=tmp_path / "whole", progress=False))
+    assert (resumed["outcomes"], resumed["lengths"]) == (whole["outcomes"], whole["lengths"])
 
 
 def test_a_checkpoint_of_an_earlier_icarl_is_named_as_such(tmp_path):

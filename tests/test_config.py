@@ -84,8 +84,16 @@ def test_round_trip_through_dict():
     ("[mujoco.noise]\nseed = 4294967296\n", "mujoco.noise.seed must be in [0, 4294967295], got 4294967296"),
 ])
 def test_bad_files_are_rejected_with_the_key_named(tmp_path, text, match):
-    with pytest.raises(ConfigError, match=re.escape(match)):
-        Config.load(write(tmp_path, text), "indexed")
+    path = write(tmp_path, text)
+    with pytest.raises(ConfigError, match=re.escape(match)) as raised:
+        Config.load(path, "indexed")
+    assert str(path) in str(raised.value)  # a value out of its range too names the file
+
+
+def test_a_config_nested_thousands_deep_is_malformed_not_a_crash(tmp_path):
+    path = write(tmp_path, "x = " + "[" * 50000 + "]" * 50000 + "\n")  # tomllib's recursion gives out
+    with pytest.raises(ConfigError, match=re.escape(f"malformed config file {path}: nested too deeply")):
+        Config.load(path, "indexed")
 
 
 def test_missing_file(tmp_path):
