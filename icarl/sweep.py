@@ -11,6 +11,7 @@ an error, :meth:`SweepStore.load`).
 
 from __future__ import annotations
 
+import concurrent.futures
 import hashlib
 import json
 import multiprocessing
@@ -194,52 +195,52 @@ def _ignore_ctrl_c() -> None:
 
 
 class _pool:
-    """``imap_unordered`` over a fork pool, or in-process for one worker. A
-    pool replaces a worker that dies, but the jobs it held never complete:
-    while it waits, the sweep checks every second that its workers live,
-    and raises :class:`WorkerDied` if one does not."""
+    """Jobs over a fork pool of worker processes, results as they come
+    (``concurrent.futures``), or in-process for one worker. A worker that
+    dies (killed, out of memory) breaks the pool: :class:`WorkerDied`. On
+    leaving early (Ctrl-C, a dead worker, an error) the jobs not started
+    are cancelled and the workers stopped, not waited for."""
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
-        self.pool = None
+        self.executor: concurrent.futures.ProcessPoolExecutor | None = None
         self.worker_pids: set[int] = set()
 
     def __enter__(self) -> Callable[[list], Iterator]:
         if self.workers <= 1:
             return lambda jobs: map(_job, jobs)
-        # A worker starts with the signal mask of the thread that forked it:
-        # with SIGINT, SIGTERM and SIGHUP blocked here, none can take one
-        # before its initializer has set what they do. (This process still
-        # can: another of its threads takes the signal, or it waits for the
-        # unblock.)
-        signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCKED)
-        try:
-            before = {p.pid for p in multiprocessing.active_children()}
-            self.pool = multiprocessing.get_context("fork").Pool(self.workers, initializer=_ignore_ctrl_c)
-            self.worker_pids = {p.pid for p in multiprocessing.active_children()} - before
-        finally:
-            try:
-                signal.pthread_sigmask(signal.SIG_UNBLOCK, _BLOCKED)
-            except BaseException:  # a Ctrl-C that came meanwhile: __exit__ will not run, so stop the pool here
-                self.__exit__()
-                raise
+        self.executor = concurrent.futures.ProcessPoolExecutor(
+            self.workers, mp_context=multiprocessing.get_context("fork"), initializer=_ignore_ctrl_c)
         return self._unordered
 
     def _unordered(self, jobs: list) -> Iterator:
-        results = self.pool.imap_unordered(_job, jobs)
-        while True:
+        # The workers fork as jobs are submitted. A worker starts with the
+        # signal mask of the thread that forked it: with SIGINT, SIGTERM and
+        # SIGHUP blocked here, none can take one before its initializer has
+        # set what they do. (This process still can: another of its threads
+        # takes the signal, or it waits for the unblock.)
+        before = {p.pid for p in multiprocessing.active_children()}
+        signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCKED)
+        try:
+            futures = [self.executor.submit(_job, job) for job in jobs]
+        finally:
+            self.worker_pids = {p.pid for p in multiprocessing.active_children()} - before
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, _BLOCKED)
+        for future in concurrent.futures.as_completed(futures):
             try:
-                yield results.next(timeout=1.0)
-            except StopIteration:
-                return
-            except multiprocessing.TimeoutError:
-                if not self.worker_pids <= {p.pid for p in multiprocessing.active_children()}:
-                    raise WorkerDied() from None
+                yield future.result()
+            except concurrent.futures.process.BrokenProcessPool:
+                raise WorkerDied() from None
 
     def __exit__(self, *exc: object) -> None:
-        if self.pool is not None:
-            self.pool.terminate()
-            self.pool.join()
+        if self.executor is None:
+            return
+        if exc[0] is not None:
+            self.executor.shutdown(wait=False, cancel_futures=True)
+            for process in multiprocessing.active_children():
+                if process.pid in self.worker_pids:
+                    process.terminate()  # a job under way could run for minutes
+        self.executor.shutdown(wait=True)
 
 
 # -- storage ----------------------------------------------------------------

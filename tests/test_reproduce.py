@@ -426,6 +426,12 @@ def _children(pid: int) -> list[int]:
     return [int(word) for word in path.read_text().split()] if path.exists() else []
 
 
+def _cpu_seconds(pid: int) -> float:
+    """The CPU time a process has used (user and system), from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _sweep_with_workers(args: list[str]) -> subprocess.Popen:
     """A sweep in a process group of its own, once its pool's two workers run."""
     proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "reproduce", *args],
@@ -503,7 +509,12 @@ def test_a_worker_that_dies_stops_the_sweep_with_one_line(tmp_path):
             "--workers", "2", "--no-progress", "--out", str(out)]
     proc = _sweep_with_workers(args)
     try:
-        os.kill(_children(proc.pid)[0], signal.SIGKILL)
+        victim = _children(proc.pid)[0]
+        deadline = time.monotonic() + 120
+        while _cpu_seconds(victim) < 0.5:  # at work on a job, which its death loses
+            assert time.monotonic() < deadline, "the worker took no job in 120 s"
+            time.sleep(0.05)
+        os.kill(victim, signal.SIGKILL)
         _, err = proc.communicate(timeout=120)
         assert proc.returncode == 2 and err.count("\n") == 1, err
         saved = len(list((out / "cells").glob("*.npz")))
