@@ -212,6 +212,18 @@ def output_dir(path: str | Path) -> Path:
         raise UserError(f"cannot write to output directory {path}: {err.strerror or err}") from None
 
 
+def check_lookup(path: str | Path) -> Path:
+    """``path``, or a :class:`UserError` naming it as an output directory if
+    the system cannot even look it up (a name too long, a folder on the way
+    that cannot be searched): ``Path.exists`` raises then."""
+    path = Path(path)
+    try:
+        path.exists()
+    except OSError as err:
+        raise UserError(f"cannot write to output directory {path}: {err.strerror or err}") from None
+    return path
+
+
 @contextlib.contextmanager
 def locked_output_dir(path: str | Path) -> Iterator[Path]:
     """:func:`output_dir`, then :func:`directory_lock` on it while the block
@@ -219,7 +231,7 @@ def locked_output_dir(path: str | Path) -> Iterator[Path]:
     this call created go again: a run refused before it began (a serial
     port that does not open, a Ctrl-C during the first compile) leaves no
     empty directory behind."""
-    path = Path(path)
+    path = check_lookup(path)
     created = [p for p in (path, *path.parents) if not p.exists()]  # innermost first
     output_dir(path)
     with directory_lock(path):

@@ -607,10 +607,48 @@ TIMELINES = ("trial", "step", "sim_time")
 
 
 def entity_paths(path: str | Path) -> set[str]:
-    """Every entity path in the recording at ``path``."""
+    """Every entity path in the recording at ``path`` (one cut off inside a
+    message: up to the cut, as :func:`read_entity`)."""
+    return _read_salvaging(path, lambda readable: {chunk.entity_path for chunk in _chunks(readable)})
+
+
+_SALVAGED: dict[tuple[str, int, int], Path | None] = {}
+"""Salvaged copies of cut recordings, by (path, mtime, size): the readers
+here are called many times on one file (``scripts/recording_figure.py``)."""
+_SALVAGE_DIR: list[tempfile.TemporaryDirectory] = []
+
+
+def _read_salvaging(path: str | Path, read):
+    """``read(path)``; if rerun's reader cannot decode the file (cut off
+    inside a message), ``read`` of a copy of what decodes
+    (:func:`icarl.recording_writer.salvage`, made once per file); if nothing
+    of it decodes, the reader's own error."""
+    try:
+        return read(path)
+    except RuntimeError as err:  # rerun's reader, on a frame it cannot decode
+        stat = Path(path).stat()
+        key = (str(Path(path).resolve()), stat.st_mtime_ns, stat.st_size)
+        if key not in _SALVAGED:
+            if not _SALVAGE_DIR:
+                _SALVAGE_DIR.append(tempfile.TemporaryDirectory(prefix="icarl-salvaged-"))  # removed at exit
+            copy = Path(_SALVAGE_DIR[0].name) / f"{len(_SALVAGED)}.rrd"
+            _SALVAGED[key] = copy if salvage(Path(path), copy) else None
+        if _SALVAGED[key] is not None:
+            try:
+                return read(_SALVAGED[key])
+            except Exception:  # nothing of it decodes as a recording: the reader's own error says more
+                pass
+        raise err
+
+
+def _chunks(path: str | Path):
+    """The chunks of the recording at ``path``, as rerun's reader streams them."""
     from rerun.chunk import RrdReader
 
-    return {chunk.entity_path for chunk in RrdReader(path).stream()}
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="RRD file has no footer")  # a killed run's file
+        reader = RrdReader(path)
+    return reader.stream()
 
 
 def read_entity(path: str | Path, entity: str, static: bool = False) -> list[dict]:
@@ -626,27 +664,12 @@ def read_entity(path: str | Path, entity: str, static: bool = False) -> list[dic
     ``entity`` may be left out, as the entity tables of docs/recording.md
     write the names."""
     entity = entity if entity.startswith("/") else "/" + entity
-    try:
-        return _read_entity(path, entity, static)
-    except RuntimeError as err:  # rerun's reader, on a frame it cannot decode
-        with tempfile.TemporaryDirectory() as folder:
-            copy = Path(folder) / "salvaged.rrd"
-            if salvage(Path(path), copy):
-                try:
-                    return _read_entity(copy, entity, static)
-                except Exception:  # nothing of it decodes as a recording: the reader's own error says more
-                    pass
-        raise err
+    return _read_salvaging(path, lambda readable: _read_entity(readable, entity, static))
 
 
 def _read_entity(path: str | Path, entity: str, static: bool) -> list[dict]:
-    from rerun.chunk import RrdReader
-
     rows: list[dict] = []
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="RRD file has no footer")  # a killed run's file
-        reader = RrdReader(path)
-    for chunk in reader.stream():
+    for chunk in _chunks(path):
         if chunk.entity_path != entity or chunk.is_static != static:
             continue
         batch = chunk.to_record_batch()

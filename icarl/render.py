@@ -235,6 +235,8 @@ class TopDownView:
         edge, to take them in with the margin of :meth:`fit`: an episode
         can wander far from its start and goal. Whether it changed."""
         corners = np.concatenate([body[0, :4] for body in outlines(np.array([pose]), self.geometry)])
+        if not np.isfinite(corners).all():  # the pose of physics that diverged: nothing to frame
+            return False
         lo, hi = self.visible()
         if np.all(corners.min(axis=0) - FOOT >= lo) and np.all(corners.max(axis=0) + FOOT <= hi):
             return False

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
-from icarl.io import path_arg
+from icarl.io import check_lookup, path_arg
 from icarl.run import MAX_SIZE, MIN_SIZE, check_seed
 from icarl.sweep import Cell, Settings, SweepStore, check_cell_size, default_workers, sweep
 
@@ -141,7 +141,7 @@ def reproduce(args: ReproduceArgs) -> list[Path]:
     from icarl.report import check_report_paths, write_report
 
     settings = settings_for(args)
-    check_report_paths(args.out)
+    check_report_paths(check_lookup(args.out))
     store = SweepStore(args.out)
     # Counted before the sweep, which computes exactly the cells without a file
     loaded = sum(store.has(c) for c in args.cells())

@@ -12,12 +12,15 @@ an error, :meth:`SweepStore.load`).
 from __future__ import annotations
 
 import concurrent.futures
+import ctypes
 import hashlib
+import itertools
 import json
 import multiprocessing
 import os
 import re
 import signal
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
@@ -39,6 +42,8 @@ from icarl.run import setup
 
 RUNS_PER_JOB = 5
 """Runs handed to a worker at a time: small enough to balance two cores."""
+JOBS_AHEAD = 4
+"""Jobs per worker submitted to the pool ahead of their results."""
 MAX_RUNS = 100_000
 """The most runs of a cell (the jobs of a sweep are made up front)."""
 MAX_TRIALS = 1_000_000
@@ -182,15 +187,26 @@ _BLOCKED = {signal.SIGINT, *STOPS}
 """Blocked while a worker is forked, until its initializer has set what they do."""
 
 
-def _ignore_ctrl_c() -> None:
+_PR_SET_PDEATHSIG = 1
+"""Linux's prctl option: a signal for this process when its parent dies."""
+
+
+def _start_worker(sweep_pid: int) -> None:
     """In a worker: Ctrl-C reaches the whole process group, and the sweep
     stops its workers itself, so a worker's own traceback would be noise.
     SIGTERM and SIGHUP end it at once, as by default: the pool's terminate
     sends SIGTERM, and the handlers forked from the sweep's process would
-    have the worker raise ``KeyboardInterrupt`` instead, with a traceback."""
+    have the worker raise ``KeyboardInterrupt`` instead, with a traceback.
+    A worker dies with the sweep: killed (SIGKILL, the out-of-memory
+    killer), the sweep stops no one, and its workers would wait for jobs
+    for ever, holding the lock on its directory that a resume needs."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     for number in STOPS:
         signal.signal(number, signal.SIG_DFL)
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != sweep_pid:  # it died before the prctl took hold
+        os._exit(1)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _BLOCKED)  # blocked while it was forked
 
 
@@ -210,27 +226,39 @@ class _pool:
         if self.workers <= 1:
             return lambda jobs: map(_job, jobs)
         self.executor = concurrent.futures.ProcessPoolExecutor(
-            self.workers, mp_context=multiprocessing.get_context("fork"), initializer=_ignore_ctrl_c)
+            self.workers, mp_context=multiprocessing.get_context("fork"), initializer=_start_worker,
+            initargs=(os.getpid(),))
         return self._unordered
 
     def _unordered(self, jobs: list) -> Iterator:
-        # The workers fork as jobs are submitted. A worker starts with the
-        # signal mask of the thread that forked it: with SIGINT, SIGTERM and
-        # SIGHUP blocked here, none can take one before its initializer has
-        # set what they do. (This process still can: another of its threads
-        # takes the signal, or it waits for the unblock.)
+        """The results of ``jobs`` as they come, with at most
+        :data:`JOBS_AHEAD` per worker submitted and not yet taken: a future
+        held for each job of a sweep of many runs took a gigabyte."""
+        todo = iter(jobs)
+        # The workers fork at the first job submitted (all of them, with the
+        # fork context). A worker starts with the signal mask of the thread
+        # that forked it: with SIGINT, SIGTERM and SIGHUP blocked here, none
+        # can take one before its initializer has set what they do. (This
+        # process still can: another of its threads takes the signal, or it
+        # waits for the unblock.)
         before = {p.pid for p in multiprocessing.active_children()}
         signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCKED)
         try:
-            futures = [self.executor.submit(_job, job) for job in jobs]
+            pending = {self.executor.submit(_job, job) for job in itertools.islice(todo, JOBS_AHEAD * self.workers)}
         finally:
             self.worker_pids = {p.pid for p in multiprocessing.active_children()} - before
             signal.pthread_sigmask(signal.SIG_UNBLOCK, _BLOCKED)
-        for future in concurrent.futures.as_completed(futures):
-            try:
-                yield future.result()
-            except concurrent.futures.process.BrokenProcessPool:
-                raise WorkerDied() from None
+        while pending:
+            done, pending = concurrent.futures.wait(pending, return_when=concurrent.futures.FIRST_COMPLETED)
+            for future in done:
+                try:
+                    result = future.result()
+                except concurrent.futures.process.BrokenProcessPool:
+                    raise WorkerDied() from None
+                job = next(todo, None)
+                if job is not None:
+                    pending.add(self.executor.submit(_job, job))
+                yield result
 
     def __exit__(self, *exc: object) -> None:
         if self.executor is None:

@@ -45,7 +45,7 @@ from icarl.checkpoint import IDENTITY_NAMES
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
 from icarl.interrupts import ctrl_c_deferred
-from icarl.io import LOCK_NAME, locked_output_dir, path_arg, read_json_object, write_json
+from icarl.io import LOCK_NAME, check_lookup, locked_output_dir, path_arg, read_json_object, write_json
 from icarl.learner import Learner
 from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success_rate
 from icarl.plots import learning_curve
@@ -169,11 +169,8 @@ def train(args: TrainArgs) -> dict:
     if args.record is not None:
         earlier = f"train-{args.system}-size{args.size}-case{args.case}-seed{args.seed}-{args.rig}"  # before the digest
         check_record_path(args.record, recording_id_for("train", identity), earlier_id=earlier)
-    out = args.run_dir()
-    try:
-        read_finished_run(out, identity)  # the same run again is recomputed, identically
-    except OSError as err:  # a name too long, a folder that cannot be searched: found before the lock would
-        raise UserError(f"cannot write to output directory {out}: {err.strerror or err}") from None
+    out = check_lookup(args.run_dir())
+    read_finished_run(out, identity)  # the same run again is recomputed, identically
     with locked_output_dir(out):  # a second run would resume off this one's checkpoints and write over it
         return _train(args, config, identity, out)
 

@@ -54,12 +54,15 @@ def main() -> None:
             warnings.filterwarnings("ignore", message="RRD file has no footer")
             paths = entity_paths(rrd)
             trucks = read_entity(rrd, "/world/rig/truck")
+            # each trial's last chunk: a file cut off inside a trial (a killed run) holds its world view only
+            ended = {r["trial"] for r in read_entity(rrd, "/input/response")}
     except (RuntimeError, ValueError, OSError) as err:  # rerun's exceptions for a file it cannot decode
         detail = (str(err).splitlines() or [type(err).__name__])[0].replace(f"Failed to read RRD file at {rrd}: ", "")
         fail(f"cannot read {rrd} as a Rerun recording: {detail}")
-    filmed = sorted({r["trial"] for r in trucks})
+    filmed = sorted({r["trial"] for r in trucks} & ended)
     if not filmed:
-        fail(f"{rrd} holds no world view (/world/rig/truck): not an icarl train recording, or one of a serial rig")
+        fail(f"{rrd} holds no whole trial with a world view (/world/rig/truck): not an icarl train recording, "
+             "one of a serial rig, or one cut off in its first trial")
     trial = ns.trial if ns.trial is not None else filmed[-1]
     if trial not in filmed:
         gaps = len(filmed) < filmed[-1] - filmed[0] + 1  # recorded with --record-every N

@@ -94,10 +94,16 @@ def test_files_nested_thousands_deep_are_named_not_a_crash(tmp_path, capsys):
     assert err.count("\n") == 1 and "summary.json is not a run summary (not readable JSON (nested too deeply))" in err
 
 
-def test_an_out_whose_name_is_too_long_is_a_one_line_error(tmp_path, capsys):
+@pytest.mark.parametrize("command", [
+    ["train", "--trials", "2"],
+    ["reproduce", "--cases", "1", "--systems", "baseline", "--sizes", "2", "--runs", "1", "--trials", "2"],
+    ["calibrate", "--systems", "baseline", "--sizes", "2", "--candidates", "1", "--runs", "1", "--confirm-runs", "1",
+     "--trials", "2"],
+])
+def test_an_out_whose_name_is_too_long_is_a_one_line_error(tmp_path, capsys, command):
     out = tmp_path / ("a" * 300)
-    assert main(["train", "--trials", "2", "--out", str(out), "--no-progress"]) == 2
-    assert capsys.readouterr().err == (f"icarl train: error: cannot write to output directory {out}: "
+    assert main([*command, "--out", str(out), "--no-progress"]) == 2
+    assert capsys.readouterr().err == (f"icarl {command[0]}: error: cannot write to output directory {out}: "
                                        "File name too long\n")
 
 

@@ -422,6 +422,7 @@ def test_a_recording_cut_inside_a_message_reads_up_to_the_cut(tmp_path: Path) ->
         with pytest.raises(RuntimeError, match="decode"):
             list(RrdReader(rrd).stream())
         success = read_entity(rrd, "/scalars/success")
+        assert {"/scalars/success", "/world/rig/trailer_path"} <= entity_paths(rrd)  # the figure script's first read
         assert 0 < len(success) <= (9 if fraction < 0.5 else 10)
         assert success == whole["/scalars/success"][:len(success)]
         path = read_entity(rrd, "/world/rig/trailer_path")
@@ -538,6 +539,21 @@ def test_recording_figure_names_a_file_that_is_not_a_recording(tmp_path: Path) -
     assert not png.exists()
     figure_error([str(rrd), str(tmp_path / "missing" / "fig.png")],
                  f"cannot write {tmp_path / 'missing' / 'fig.png'}: folder {tmp_path / 'missing'} does not exist")
+
+
+def test_recording_figure_draws_the_last_whole_trial_of_a_file_cut_inside_a_message(tmp_path: Path) -> None:
+    """A killed run's file, cut inside a trial's messages: the figure is of
+    the last trial the file holds whole (its world view alone is not
+    enough: the partition and response maps come at the trial's end)."""
+    rrd, *_ = run_recorded(tmp_path, "indexed", trials=6)
+    data = rrd.read_bytes()
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(_cut_inside_a_message(data, len(data) * 2 // 3))
+    held = {row["trial"] for row in read_entity(cut, "/input/response")}
+    assert 0 < len(held) < 6 and {row["trial"] for row in read_entity(cut, "/world/rig/truck")} >= held
+    png = tmp_path / "fig.png"
+    r = figure_script(str(cut), str(png))
+    assert r.returncode == 0 and png.read_bytes()[:4] == b"\x89PNG", r.stderr
 
 
 def test_recording_figure_names_a_trial_the_recording_lacks(tmp_path: Path) -> None:

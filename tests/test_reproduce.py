@@ -527,6 +527,32 @@ def test_a_worker_that_dies_stops_the_sweep_with_one_line(tmp_path):
             proc.wait()
 
 
+def test_a_sweep_killed_outright_takes_its_workers_with_it_and_resumes(tmp_path):
+    """SIGKILL to the sweep alone (the out-of-memory killer's way): its
+    workers, which would otherwise wait for jobs for ever holding the lock
+    on --out, die with it, and the same command resumes."""
+    out = tmp_path / "sweep"
+    args = ["--cases", "1", "--systems", "direct", "--sizes", "8-10", "--runs", "20", "--trials", "1500",
+            "--workers", "2", "--no-progress", "--out", str(out)]
+    proc = _sweep_with_workers(args)
+    workers = _children(proc.pid)
+    try:
+        while _cpu_seconds(workers[0]) < 0.5:  # at work
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 30
+        while any(Path(f"/proc/{pid}").exists() and "Z" not in Path(f"/proc/{pid}/stat").read_text().split()[2]
+                  for pid in workers):
+            assert time.monotonic() < deadline, "the workers outlived the sweep by 30 s"
+            time.sleep(0.05)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+    resumed = icarl("reproduce", *args)
+    assert resumed.returncode == 0, resumed.stderr
+    assert len(list((out / "cells").glob("*.npz"))) == 3
+
+
 def test_no_more_workers_than_jobs_are_started():
     """``--workers 64`` for two jobs of five runs forked 64 processes."""
     import multiprocessing
