@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 from pathlib import Path
@@ -295,3 +296,20 @@ def test_a_learner_of_another_run_is_refused(run_dir: Path, tmp_path: Path, caps
         shutil.copy(other / "learner.npz", run / "learner.npz")
         err = one_line_error(capsys, ["render", str(run)])
         assert f"{run / 'learner.npz'} is not the learner of {run / 'summary.json'}: {problem}" in err
+
+
+def test_a_pose_of_diverged_physics_leaves_the_view_as_it_was() -> None:
+    """An aborted MuJoCo trial's last pose can be NaN: the frame keeps its
+    view (widened to NaN, every later frame failed to draw)."""
+    from icarl.outline import BodyGeometry
+    from icarl.render import TopDownView
+    from icarl.robot import Pose
+
+    view = TopDownView(320, 240, BodyGeometry(), 3.0)
+    start = Pose(11.0, 0.0, 0.0, 0.0, 0.0, 0.0, -72.0, 0.0)
+    view.fit(start)
+    before = view.visible()
+    nan = math.nan
+    assert not view.follow(Pose(nan, nan, nan, nan, nan, nan, -72.0, 0.0))
+    assert np.array_equal(view.visible()[0], before[0]) and np.array_equal(view.visible()[1], before[1])
+    assert view.draw(start, np.zeros((0, 2))).shape == (240, 320, 3)
