@@ -225,9 +225,27 @@ class _pool:
     def __enter__(self) -> Callable[[list], Iterator]:
         if self.workers <= 1:
             return lambda jobs: map(_job, jobs)
-        self.executor = concurrent.futures.ProcessPoolExecutor(
-            self.workers, mp_context=multiprocessing.get_context("fork"), initializer=_start_worker,
-            initargs=(os.getpid(),))
+        # The workers fork at the first job submitted (all of them, with the
+        # fork context): here, before the caller's progress bar starts a
+        # thread of its own. A worker starts with the signal mask of the
+        # thread that forked it: with SIGINT, SIGTERM and SIGHUP blocked
+        # here, none can take one before its initializer has set what they
+        # do. (This process still can: another of its threads takes the
+        # signal, or it waits for the unblock.)
+        before = {p.pid for p in multiprocessing.active_children()}
+        signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCKED)
+        try:
+            self.executor = concurrent.futures.ProcessPoolExecutor(
+                self.workers, mp_context=multiprocessing.get_context("fork"), initializer=_start_worker,
+                initargs=(os.getpid(),))
+            self.executor.submit(int)
+        finally:
+            self.worker_pids = {p.pid for p in multiprocessing.active_children()} - before
+            try:
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, _BLOCKED)
+            except BaseException:  # a Ctrl-C that came meanwhile: __exit__ will not run, so stop the pool here
+                self.__exit__(KeyboardInterrupt)
+                raise
         return self._unordered
 
     def _unordered(self, jobs: list) -> Iterator:
@@ -235,19 +253,7 @@ class _pool:
         :data:`JOBS_AHEAD` per worker submitted and not yet taken: a future
         held for each job of a sweep of many runs took a gigabyte."""
         todo = iter(jobs)
-        # The workers fork at the first job submitted (all of them, with the
-        # fork context). A worker starts with the signal mask of the thread
-        # that forked it: with SIGINT, SIGTERM and SIGHUP blocked here, none
-        # can take one before its initializer has set what they do. (This
-        # process still can: another of its threads takes the signal, or it
-        # waits for the unblock.)
-        before = {p.pid for p in multiprocessing.active_children()}
-        signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCKED)
-        try:
-            pending = {self.executor.submit(_job, job) for job in itertools.islice(todo, JOBS_AHEAD * self.workers)}
-        finally:
-            self.worker_pids = {p.pid for p in multiprocessing.active_children()} - before
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, _BLOCKED)
+        pending = {self.executor.submit(_job, job) for job in itertools.islice(todo, JOBS_AHEAD * self.workers)}
         while pending:
             done, pending = concurrent.futures.wait(pending, return_when=concurrent.futures.FIRST_COMPLETED)
             for future in done:
