@@ -68,6 +68,7 @@ as ``PATH.unreadable`` (see :meth:`icarl.recording_writer.Writer._carry`).
 from __future__ import annotations
 
 import fcntl
+import functools
 import hashlib
 import json
 import math
@@ -247,12 +248,8 @@ def recording_ids(path: Path) -> list[str] | None:
     if it is empty or cannot be read as a recording."""
     if path.stat().st_size == 0:
         return None
-    from rerun.chunk import RrdReader
-
     try:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message="RRD file has no footer")  # a killed run's file
-            return sorted(entry.recording_id for entry in RrdReader(path).recordings())
+        return sorted(entry.recording_id for entry in _reader(path).recordings())
     except Exception:  # rerun reports a bad file in several exception types
         return None
 
@@ -615,7 +612,12 @@ def entity_paths(path: str | Path) -> set[str]:
 _SALVAGED: dict[tuple[str, int, int], Path | None] = {}
 """Salvaged copies of cut recordings, by (path, mtime, size): the readers
 here are called many times on one file (``scripts/recording_figure.py``)."""
-_SALVAGE_DIR: list[tempfile.TemporaryDirectory] = []
+
+
+@functools.cache
+def _salvage_dir() -> tempfile.TemporaryDirectory:
+    """Where the salvaged copies go; removed when the process exits."""
+    return tempfile.TemporaryDirectory(prefix="icarl-salvaged-")
 
 
 def _read_salvaging(path: str | Path, read):
@@ -629,9 +631,7 @@ def _read_salvaging(path: str | Path, read):
         stat = Path(path).stat()
         key = (str(Path(path).resolve()), stat.st_mtime_ns, stat.st_size)
         if key not in _SALVAGED:
-            if not _SALVAGE_DIR:
-                _SALVAGE_DIR.append(tempfile.TemporaryDirectory(prefix="icarl-salvaged-"))  # removed at exit
-            copy = Path(_SALVAGE_DIR[0].name) / f"{len(_SALVAGED)}.rrd"
+            copy = Path(_salvage_dir().name) / f"{len(_SALVAGED)}.rrd"
             _SALVAGED[key] = copy if salvage(Path(path), copy) else None
         if _SALVAGED[key] is not None:
             try:
@@ -643,12 +643,17 @@ def _read_salvaging(path: str | Path, read):
 
 def _chunks(path: str | Path):
     """The chunks of the recording at ``path``, as rerun's reader streams them."""
+    return _reader(path).stream()
+
+
+def _reader(path: str | Path):
+    """Rerun's reader of the ``.rrd`` file at ``path``, without its warning
+    for a file that lacks its footer (as a killed run leaves it)."""
     from rerun.chunk import RrdReader
 
     with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="RRD file has no footer")  # a killed run's file
-        reader = RrdReader(path)
-    return reader.stream()
+        warnings.filterwarnings("ignore", message="RRD file has no footer")
+        return RrdReader(path)
 
 
 def read_entity(path: str | Path, entity: str, static: bool = False) -> list[dict]:

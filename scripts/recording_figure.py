@@ -15,7 +15,6 @@ per-trial scalars, and the readings against ground truth.
 from __future__ import annotations
 
 import argparse
-import warnings
 from pathlib import Path
 from typing import NoReturn
 
@@ -48,14 +47,11 @@ def main() -> None:
         fail(f"{rrd} does not exist" if not rrd.exists() else f"{rrd} is not a file")
     if not ns.out.parent.is_dir():
         fail(f"cannot write {ns.out}: folder {ns.out.parent} does not exist")
-    try:
-        with warnings.catch_warnings():
-            # a file cut short has no footer: rerun warns, then reads it (or fails below)
-            warnings.filterwarnings("ignore", message="RRD file has no footer")
-            paths = entity_paths(rrd)
-            trucks = read_entity(rrd, "/world/rig/truck")
-            # each trial's last chunk: a file cut off inside a trial (a killed run) holds its world view only
-            ended = {r["trial"] for r in read_entity(rrd, "/input/response")}
+    try:  # (a file cut short has no footer: the readers read it without rerun's warning, or fail below)
+        paths = entity_paths(rrd)
+        trucks = read_entity(rrd, "/world/rig/truck")
+        # each trial's last chunk: a file cut off inside a trial (a killed run) holds its world view only
+        ended = {r["trial"] for r in read_entity(rrd, "/input/response")}
     except (RuntimeError, ValueError, OSError) as err:  # rerun's exceptions for a file it cannot decode
         detail = (str(err).splitlines() or [type(err).__name__])[0].replace(f"Failed to read RRD file at {rrd}: ", "")
         fail(f"cannot read {rrd} as a Rerun recording: {detail}")
