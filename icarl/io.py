@@ -9,9 +9,10 @@ import errno
 import fcntl
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -105,6 +106,28 @@ def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+_TEMPORARY = re.compile(r"\.(?P<name>.+)\.[a-z0-9_]{8}\.tmp")
+"""The name :func:`atomic_path` gives its temporary file for ``name`` (the
+eight characters are :func:`tempfile.mkstemp`'s)."""
+
+
+def remove_stale_temporaries(directory: str | Path, owned: Callable[[str], bool]) -> None:
+    """Remove from ``directory`` the temporary files of :func:`atomic_path`
+    for the names that ``owned`` accepts, which a writer killed mid-write (a
+    SIGKILL, a crash of the machine) left behind. Only for a directory whose
+    lock (:func:`directory_lock`) this process holds, and names only its
+    holder writes: then no live writer owns one of them."""
+    try:
+        entries = list(os.scandir(directory))
+    except OSError:
+        return
+    for entry in entries:
+        match = _TEMPORARY.fullmatch(entry.name)
+        if match and owned(match["name"]) and entry.is_file(follow_symlinks=False):
+            with contextlib.suppress(OSError):  # left for later: nothing depends on it
+                os.unlink(entry.path)
 
 
 def write_json(path: str | Path, data: Any) -> None:

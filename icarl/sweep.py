@@ -34,7 +34,8 @@ from icarl.config import MAX_STEPS, Config, validate
 from icarl.errors import UserError
 from icarl.fast import run_fast
 from icarl.interrupts import STOPS, ctrl_c_deferred
-from icarl.io import atomic_path, is_count, locked_output_dir, read_json_object, read_npz, write_json
+from icarl.io import (atomic_path, is_count, locked_output_dir, read_json_object, read_npz,
+                      remove_stale_temporaries, write_json)
 from icarl.learner import SYSTEM_CODES
 from icarl.metrics import ULTIMATE_WINDOW
 from icarl.robot import Outcome
@@ -351,6 +352,14 @@ class SweepStore:
     def path(self, cell: Cell) -> Path:
         return self.cells_dir / f"{cell.name}.npz"
 
+    def remove_stale_temporaries(self) -> None:
+        """Remove the temporary files of ``sweep.json`` and of cell files that a
+        sweep killed while saving one left; for the holder of the directory's
+        lock. (The report's files are not among them: a report may be written
+        beside a running sweep.)"""
+        remove_stale_temporaries(self.root, lambda name: name == "sweep.json")
+        remove_stale_temporaries(self.cells_dir, lambda name: name.endswith(".npz"))
+
     def has(self, cell: Cell) -> bool:
         return self.path(cell).exists()
 
@@ -461,6 +470,7 @@ def sweep(
         # damaged one, or one of another sweep, stops the sweep before any
         # work or a new sweep.json.
         with locked_output_dir(store.root):
+            store.remove_stale_temporaries()
             merged = store.check(settings)
             stored = {c: store.load(c, merged) for c in store.stored_cells()}  # every one: the report reads them
             results.update((c, stored[c]) for c in cells if c in stored)

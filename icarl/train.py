@@ -45,7 +45,8 @@ from icarl.checkpoint import IDENTITY_NAMES
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
 from icarl.interrupts import ctrl_c_deferred
-from icarl.io import LOCK_NAME, check_lookup, locked_output_dir, path_arg, read_json_object, write_json
+from icarl.io import (LOCK_NAME, check_lookup, locked_output_dir, path_arg, read_json_object,
+                      remove_stale_temporaries, write_json)
 from icarl.learner import Learner
 from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success_rate
 from icarl.plots import learning_curve
@@ -172,6 +173,7 @@ def train(args: TrainArgs) -> dict:
     out = check_lookup(args.run_dir())
     read_finished_run(out, identity)  # the same run again is recomputed, identically
     with locked_output_dir(out):  # a second run would resume off this one's checkpoints and write over it
+        remove_stale_temporaries(out, RUN_FILES.__contains__)
         return _train(args, config, identity, out)
 
 

@@ -1,6 +1,8 @@
 """Helpers shared by the tests of the ``icarl`` commands."""
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -31,3 +33,13 @@ def interrupted_then_resumed(tmp_path: Path, monkeypatch, args: dict, trials_don
     plain = {key: value for key, value in args.items() if key != "record"}
     whole = train(TrainArgs(**dict(plain, out=tmp_path / "whole")))
     assert (resumed["outcomes"], resumed["lengths"]) == (whole["outcomes"], whole["lengths"])
+
+
+def killed_mid_write(path) -> None:
+    """Leave what a writer SIGKILLed inside ``icarl.io.atomic_path`` for
+    ``path`` leaves: its temporary file, half written."""
+    code = ("import os, signal, sys\nfrom icarl.io import atomic_path\n"
+            "with atomic_path(sys.argv[1]) as tmp:\n    tmp.write_bytes(b'half a')\n"
+            "    os.kill(os.getpid(), signal.SIGKILL)\n")
+    r = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True)
+    assert r.returncode == -9, r.stderr

@@ -16,6 +16,7 @@ from icarl.errors import UserError
 from icarl.run import setup
 from icarl.train import TrainArgs, run_identity, train
 from icarl.trial import run_trial
+from cli_helpers import killed_mid_write
 from sim.kinematic import KinematicRig
 
 
@@ -54,6 +55,19 @@ def test_resume_gives_the_uninterrupted_run(tmp_path):
     assert all(np.array_equal(a_npz[k], b_npz[k]) for k in ("w_hitch", "w_goal", "v"))
     assert not (a.run_dir() / checkpoint.PROGRESS).exists()
     assert not any(a.run_dir().glob("checkpoint-learner-*.npz"))
+
+
+def test_a_resume_removes_the_temporary_files_of_a_writer_killed_mid_write(tmp_path):
+    a = args(tmp_path, "resumed")
+    partial_run(a, 7)
+    run = a.run_dir()
+    for name in (checkpoint.PROGRESS, checkpoint.SLOTS[0], "summary.json", "notes.txt"):
+        killed_mid_write(run / name)
+    left = {p.name for p in run.iterdir() if p.name.endswith(".tmp")}
+    assert len(left) == 4
+    train(a)
+    # the run's own files' are gone; a file it does not write is not its to remove
+    assert [p.name for p in run.iterdir() if p.name.endswith(".tmp")] == [n for n in left if "notes.txt" in n]
 
 
 def test_checkpoint_of_another_run_is_refused(tmp_path):

@@ -15,6 +15,7 @@ import pytest
 from icarl.cli import main
 from icarl.config import Config
 from icarl.sweep import Cell, Settings, SweepStore, run_one, sweep
+from cli_helpers import killed_mid_write
 
 SMALL = ["--cases", "1", "--systems", "baseline,indexed", "--sizes", "2,3", "--runs", "3", "--trials", "30"]
 
@@ -348,6 +349,18 @@ def test_a_damaged_cell_stops_a_resumed_sweep_before_it_computes(tiny_sweep, tmp
                                "--no-progress"))
     assert "corrupt cell file" in err
     assert not (out / "cells" / "case1-baseline-size03.npz").exists()
+
+
+def test_a_sweep_removes_the_temporary_files_of_a_sweep_killed_mid_write(tiny_sweep, tmp_path):
+    out = copy_of(tiny_sweep, tmp_path)
+    for path in (out / "cells" / "case1-baseline-size03.npz", out / "sweep.json", out / "results.csv"):
+        killed_mid_write(path)
+    temporaries = lambda: sorted(p.relative_to(out).as_posix() for p in out.rglob("*.tmp"))  # noqa: E731
+    assert len(temporaries()) == 3
+    r = icarl("reproduce", *TINY, "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    # a report may be written beside a running sweep: its file is not the sweep's to remove
+    assert len(temporaries()) == 1 and temporaries()[0].startswith(".results.csv.")
 
 
 def test_files_that_are_not_cell_names_are_passed_over(tiny_sweep, tmp_path):
