@@ -9,7 +9,11 @@ sensor noise), so a resumed run goes on exactly as if it had never stopped
 Files in the run directory: ``checkpoint.json`` (progress, written last) and
 two learner slots ``checkpoint-learner-0.npz`` / ``-1.npz`` used in turn. The
 JSON names the slot it belongs to with its SHA-256, so a crash between the two
-writes leaves the previous, consistent checkpoint in place.
+writes leaves the previous, consistent checkpoint in place. The slot also
+holds the outcome codes and lengths of the finished trials, as arrays: as
+JSON lists they made a save take 0.19 s at 100,000 trials and 1.8 s at a
+million, against 0.25 s for the 50 trials between saves (a checkpoint of an
+earlier icarl holds them in its JSON, and is read as it is).
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from icarl.io import is_count, read_json_object, write_json
+from icarl.io import is_count, read_json_object, read_npz, write_json
 from icarl.learner import Learner
 from icarl.rigs import rig_difference
 from icarl.robot import Outcome
@@ -53,14 +57,14 @@ def _sha256(path: Path) -> str:
 def save(run_dir: Path, identity: dict[str, Any], learner: Learner, progress: Progress) -> None:
     """Write a checkpoint of ``learner`` (between trials) and ``progress``."""
     slot = _free_slot(run_dir)
-    learner.save(run_dir / slot)
+    n = len(progress.outcomes)
+    learner.save(run_dir / slot, outcomes=np.fromiter(progress.outcomes, np.uint8, n),
+                 lengths=np.fromiter(progress.lengths, np.int64, len(progress.lengths)))
     write_json(run_dir / PROGRESS, {
         "identity": identity,
         "learner_file": slot,
         "learner_sha256": _sha256(run_dir / slot),
-        "trials_done": len(progress.outcomes),
-        "outcomes": [o.name.lower() for o in progress.outcomes],
-        "lengths": progress.lengths,
+        "trials_done": n,
         "rng_state": progress.rng_state,
         "rig_rng_state": progress.rig_rng_state,
         "elapsed_s": progress.elapsed_s,
@@ -111,8 +115,8 @@ def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | 
             theirs = data["identity"]
             earlier = unrecorded(theirs, identity) if theirs else []
             if earlier:
-                done = data.get("outcomes")
-                lost = f" (its {len(done)} finished trials are lost)" if isinstance(done, list) else ""
+                done = data.get("trials_done")
+                lost = f" (its {done} finished trials are lost)" if is_count(done) else ""
                 raise ValueError(f"{path} was written by an earlier icarl, which did not record the "
                                  f"{', '.join(earlier)}: it cannot be resumed; delete it{lost}, or choose "
                                  "another --out")
@@ -120,20 +124,43 @@ def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | 
             raise ValueError(f"{path} belongs to another run (differs in {', '.join(diff)}"
                              f"{rig_difference(theirs.get('rig'), identity.get('rig'))}); "
                              "rerun with the same options, or choose another --out")
-        problem = _progress_problem(data, identity)
+        problem = _slot_problem(data)
         if problem:
             raise _corrupt(path, problem)
         slot = run_dir / data["learner_file"]
         if _sha256(slot) != data["learner_sha256"]:
             raise _corrupt(path, f"it does not match its learner file {slot.name}")
+        try:
+            outcomes, lengths = _finished_trials(data, slot)
+        except ValueError as err:
+            raise _corrupt(path, f"its learner file {slot.name}: {err}") from None
+        problem = _progress_problem(data, outcomes, lengths, identity)
+        if problem:
+            raise _corrupt(path, problem)
     except KeyError as err:
         raise _corrupt(path, f"it has no {err}") from None
     except OSError as err:
         raise _corrupt(path, f"cannot read its learner file: {err.strerror or err}") from None
     learner = Learner.load(slot)
-    progress = Progress([Outcome[name.upper()] for name in data["outcomes"]], list(data["lengths"]),
+    progress = Progress([Outcome[name.upper()] for name in outcomes], lengths,
                         data["rng_state"], data["rig_rng_state"], float(data["elapsed_s"]), data["resumes"])
     return learner, progress
+
+
+def _finished_trials(data: dict[str, Any], slot: Path) -> tuple[list[Any], list[Any]]:
+    """The outcomes (named as an earlier icarl wrote them in the JSON) and
+    lengths of a checkpoint's finished trials, from its learner file, or from
+    its JSON if an earlier icarl wrote them there; checked by
+    :func:`_progress_problem`. A ``ValueError`` if the learner file lacks them."""
+    if "outcomes" in data or "lengths" in data:
+        return data["outcomes"], data["lengths"]
+    arrays = read_npz(slot, ("outcomes", "lengths"))  # a ValueError saying what is wrong
+    codes, lengths = arrays["outcomes"], arrays["lengths"]
+    for name, array in arrays.items():
+        if array.ndim != 1 or array.dtype.kind not in "iu":
+            raise ValueError(f"its {name} is not a list of whole numbers")
+    names = {int(o): o.name.lower() for o in Outcome if o is not Outcome.RUNNING}
+    return [names.get(c, c) for c in codes.tolist()], lengths.tolist()
 
 
 FINISHED = tuple(o.name.lower() for o in Outcome if o is not Outcome.RUNNING)
@@ -144,15 +171,22 @@ def _corrupt(path: Path, problem: str) -> ValueError:
     return ValueError(f"{path} is corrupt: {problem}; delete it to start the run again")
 
 
-def _progress_problem(data: dict[str, Any], identity: dict[str, Any]) -> str | None:
-    """What is wrong with the progress fields of a checkpoint's JSON, or
-    ``None``: each is checked here, so that a damaged one is reported by name
-    rather than failing somewhere in the resumed run."""
+def _slot_problem(data: dict[str, Any]) -> str | None:
+    """What is wrong with the fields of a checkpoint's JSON that name its
+    learner file, or ``None``."""
     if data["learner_file"] not in SLOTS:
         return f"learner_file {json.dumps(data['learner_file'])} is not one of {', '.join(SLOTS)}"
     if not isinstance(data["learner_sha256"], str):
         return "learner_sha256 is not a string"
-    outcomes, lengths, done = data["outcomes"], data["lengths"], data["trials_done"]
+    return None
+
+
+def _progress_problem(data: dict[str, Any], outcomes: Any, lengths: Any, identity: dict[str, Any]) -> str | None:
+    """What is wrong with the progress of a checkpoint (its JSON's fields and
+    the finished trials' ``outcomes`` and ``lengths``), or ``None``: each is
+    checked here, so that a damaged one is reported by name rather than
+    failing somewhere in the resumed run."""
+    done = data["trials_done"]
     if not isinstance(outcomes, list):
         return "outcomes is not a list"
     if not isinstance(lengths, list):

@@ -353,8 +353,12 @@ class Learner:
 
     # -- persistence ----------------------------------------------------
 
-    def save(self, path: str | Path) -> None:
-        """Write the whole state to ``path`` (.npz), atomically."""
+    def save(self, path: str | Path, **extra: np.ndarray) -> None:
+        """Write the whole state to ``path`` (.npz), atomically, with the
+        arrays ``extra`` beside it (a checkpoint's progress), which
+        :meth:`load` passes over."""
+        if extra.keys() & {"meta", *_ARRAYS}:
+            raise ValueError(f"an extra array may not be named as the learner's: {sorted(extra)}")
         meta = {
             "system": self.system,
             "size": self.size,
@@ -365,7 +369,7 @@ class Learner:
             "config": self.config.to_dict(),
         }
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, meta=np.array(json.dumps(meta)), **{name: getattr(self, name) for name in _ARRAYS})
+            np.savez(fh, meta=np.array(json.dumps(meta)), **{name: getattr(self, name) for name in _ARRAYS}, **extra)
 
     @classmethod
     def load(cls, path: str | Path) -> "Learner":

@@ -1,6 +1,7 @@
 """Resumable icarl train on the kinematic rig: a checkpoint resumes to the
 outcomes of an uninterrupted run; a foreign or damaged one is refused."""
 
+import hashlib
 import json
 import os
 import subprocess
@@ -150,12 +151,26 @@ def _rng_state_field(value):
     (lambda d: d.update(identity="indexed"), "its identity is str, not an object"),  # not "another run"
 ])
 def test_garbage_in_a_checkpoint_is_a_one_line_error(tmp_path, capsys, edit, problem):
+    """In the JSON of a checkpoint in the form an earlier icarl wrote, which
+    held the finished trials' outcomes and lengths as lists."""
     a = args(tmp_path, "run")
     partial_run(a, 3)
     path = a.run_dir() / checkpoint.PROGRESS
     data = json.loads(path.read_text())
+    trials = np.load(a.run_dir() / data["learner_file"])
+    data.update(outcomes=[checkpoint.Outcome(c).name.lower() for c in trials["outcomes"]],
+                lengths=trials["lengths"].tolist())
     edit(data)
     path.write_text(json.dumps(data))
+    assert_refused_as(capsys, a, problem)
+    assert json.loads(path.read_text()) == data
+
+
+def assert_refused_as(capsys, a, problem):
+    """``icarl train`` of ``a`` refuses its checkpoint in one line naming
+    ``problem``, and runs nothing."""
+    path = a.run_dir() / checkpoint.PROGRESS
+    before = {p.name: p.read_bytes() for p in a.run_dir().iterdir()}
     argv = ["train", "--system", a.system, "--size", str(a.size), "--case", str(a.case), "--trials", str(a.trials),
             "--seed", str(a.seed), "--out", str(a.run_dir()), "--no-progress"]
     assert main(argv) == 2
@@ -165,8 +180,37 @@ def test_garbage_in_a_checkpoint_is_a_one_line_error(tmp_path, capsys, edit, pro
     if "another run" not in problem:
         assert f"{path} is corrupt: " in err and err.rstrip().endswith("delete it to start the run again"), err
     # nothing was run or overwritten: the checkpoint is as it was left
-    assert json.loads(path.read_text()) == data
+    assert {p.name: p.read_bytes() for p in a.run_dir().iterdir() if p.name != ".lock"} == before
     assert not (a.run_dir() / "summary.json").exists()
+
+
+@pytest.mark.parametrize("edit,problem", [
+    (lambda t: t["outcomes"].__setitem__(1, 0), "outcomes[1] is not an outcome (success, failure, aborted)"),
+    (lambda t: t["outcomes"].__setitem__(2, 7), "outcomes[2] is not an outcome"),
+    (lambda t: t["lengths"].__setitem__(0, -3), "lengths[0] is not a whole number of steps"),
+    (lambda t: t.update(lengths=t["lengths"][:2]), "trials_done (3), outcomes (3) and lengths (2) disagree"),
+    (lambda t: t.update(outcomes=t["outcomes"].astype(float)), "its outcomes is not a list of whole numbers"),
+    (lambda t: t.update(lengths=t["lengths"].reshape(3, 1)), "its lengths is not a list of whole numbers"),
+    (lambda t: t.pop("lengths"), "its learner file checkpoint-learner-0.npz: it has no array 'lengths'"),
+])
+def test_garbage_in_a_checkpoints_trials_is_a_one_line_error(tmp_path, capsys, edit, problem):
+    """In the finished trials that the learner file holds, rewritten with
+    its SHA-256 in the JSON: values no run writes are refused by name."""
+    a = args(tmp_path, "run")
+    partial_run(a, 3)
+    path = a.run_dir() / checkpoint.PROGRESS
+    data = json.loads(path.read_text())
+    slot = a.run_dir() / data["learner_file"]
+    with np.load(slot) as npz:
+        arrays = dict(npz)
+    trials = {name: arrays.pop(name) for name in ("outcomes", "lengths")}
+    _, progress = checkpoint.load(a.run_dir(), run_identity(a, Config.defaults(a.system)))
+    assert trials["outcomes"].tolist() == progress.outcomes and trials["lengths"].tolist() == progress.lengths
+    edit(trials)
+    np.savez(slot, **arrays, **trials)
+    data["learner_sha256"] = hashlib.sha256(slot.read_bytes()).hexdigest()
+    path.write_text(json.dumps(data))
+    assert_refused_as(capsys, a, problem)
 
 
 def test_a_checkpoint_that_is_not_an_object_is_a_one_line_error(tmp_path, capsys):

@@ -131,7 +131,8 @@ def test_disconnect_saves_and_same_command_resumes(tmp_path):
     assert "serial link to" in str(err.value) and "2 finished trials and the learner saved" in str(err.value)
     saved = json.loads((tmp_path / "run" / "checkpoint.json").read_text())
     assert saved["trials_done"] == 2
-    assert saved["outcomes"] == want["outcomes"][:2]
+    outcomes = np.load(tmp_path / "run" / saved["learner_file"])["outcomes"]
+    assert [Outcome(c).name.lower() for c in outcomes] == want["outcomes"][:2]
     assert not (tmp_path / "run" / "summary.json").exists()
     with emulator() as em:  # the robot is back, on a new pty behind the same name
         em.emulator.link(link)
