@@ -39,8 +39,10 @@ def test_fixed_rule_succeeds_with_the_spec_trial_lengths(case, mean_steps, max_s
     assert max(lengths) <= max_steps
 
 
-def grid_rate(case, size, trials=250):
-    """The rule read off at the centres of a size x size grid, frozen in a baseline learner."""
+def grid_rate(case, size, trials=250, ties_to_goal=True):
+    """The rule read off at the centres of a size x size grid, frozen in a
+    baseline learner; a centre on the rule's boundary steers toward the goal,
+    or, without ``ties_to_goal``, as the learner's threshold does."""
     task = Task.for_case(case)
     learner = Learner("baseline", size, task.case.input_bounds, Config.defaults("baseline"),
                       np.random.default_rng(0))
@@ -51,9 +53,10 @@ def grid_rate(case, size, trials=250):
     # (case 1 at 4 x 4: h = 22.5, g = -22.5); such a tie steers toward the goal.
     # It is an exact tie because the centres are exactly antisymmetric. The
     # spec gives no rule for sign(0); the learner's own (output >= 0 steers
-    # +45 deg) gets 4% on case 1 at 4 x 4 and 78% at 6 x 6 here, so the spec's
-    # ~100% cannot have meant it.
-    u = np.where(u == 0.0, np.sign(goal_c)[None, :] + 0.0 * u, u)
+    # +45 deg) does far worse on case 1 at 4 x 4 and 6 x 6 (the test below),
+    # so the spec's ~100% cannot have meant it.
+    if ties_to_goal:
+        u = np.where(u == 0.0, np.sign(goal_c)[None, :] + 0.0 * u, u)
     learner.v[:] = np.where(u >= 0, 1.0, -1.0).ravel()
     learner.learning = False
     rig = KinematicRig(task)
@@ -71,3 +74,10 @@ def test_rule_read_off_a_grid(case, size, low, high):
     """The spec: ~100% at 4, 6 and 8; ~88% (case 1) and ~1% (case 2) at 3;
     ~5% and ~1% at 2."""
     assert low <= grid_rate(case, size) <= high
+
+
+@pytest.mark.parametrize("size,high", [(4, 0.2), (6, 0.9)])
+def test_the_rule_read_off_a_grid_needs_its_ties_steered_toward_the_goal(size, high):
+    """Without the tie-break the case-1 grids whose centres lie on the rule's
+    boundary fall short of the spec's ~100% (4.0% and 78.0%: docs/results.md)."""
+    assert grid_rate(1, size, ties_to_goal=False) <= high
