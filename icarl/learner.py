@@ -75,7 +75,7 @@ def normalize(p: Params, hitch_angle: float, goal_angle: float) -> tuple[float, 
     return hitch_angle / p.hitch_scale, goal_angle / p.goal_scale
 
 
-@step_kernel
+@inline_step_kernel
 def select(p: Params, w_hitch: np.ndarray, w_goal: np.ndarray, w_grid: np.ndarray, x0: float, x1: float) -> int:
     """The output neuron that the normalized input (x0, x1) selects: the
     direct map's winner, or (hitch winner, goal winner) as (row, column)."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from sim.jit import kernel, step_kernel
+from sim.jit import inline_step_kernel, kernel, step_kernel
 
 
 @step_kernel
@@ -46,7 +46,7 @@ def neighborhood_2d(center: int, size: int, width: int) -> np.ndarray:
     return out
 
 
-@step_kernel
+@inline_step_kernel
 def select_1d(weights: np.ndarray, x: float) -> int:
     """The neuron whose scalar weight is nearest ``x`` (absolute difference);
     ties go to the lowest coordinate."""
@@ -164,7 +164,7 @@ def cell_candidates(weights: np.ndarray, row: int, col: int, out: np.ndarray) ->
     return count
 
 
-@step_kernel
+@inline_step_kernel
 def select_2d_cached(weights: np.ndarray, cells: np.ndarray, counts: np.ndarray, x0: float, x1: float) -> int:
     """:func:`select_2d` through the winner cache (``cells`` holds each
     square's candidates, ``counts`` how many, :data:`UNBUILT` before the

@@ -77,7 +77,12 @@ three times the arithmetic (measured with a loop of ``icarl.learner.act``:
 inline_step_kernel = njit(cache=True, _nrt=False, inline="always")
 """A :data:`step_kernel` that numba inlines into every compiled caller, for
 the per-step kernels that take many arguments (``icarl.learner.act`` takes the
-learner's 23 constants and ten arrays, which a call must move every step).
-Inlining pays only in a caller compiled without reference counting too
+learner's 23 constants and ten arrays, which a call must move every step),
+and the selection it calls (``icarl.learner.select``, ``network.select_1d``,
+``network.select_2d_cached``): a kernel not marked is called, not
+inlined, even from the body of one that is, and ``act``'s call of
+``select`` moved the 23 constants onto the stack at every step (the baseline's
+``run_fast`` step went from 124-127 to 84-88 ns, bit for bit the same).
+Inlining pays most in a caller compiled without reference counting too
 (``icarl.fast.run_trials``): in one with it, the inlined body's arrays are
-counted, which costs more than the call saved."""
+counted."""
