@@ -27,7 +27,7 @@ from icarl.config import SYSTEMS
 from icarl.errors import UserError
 from icarl.io import atomic_path
 from icarl.metrics import rolling_rate
-from icarl.sweep import CellResult
+from icarl.sweep import Cell, CellResult
 
 PAPER_CASE1 = {
     # size: (baseline, direct, indexed), ultimate success rate in percent (spec section 4).
@@ -73,6 +73,29 @@ def summarize(result: CellResult) -> Row:
 def rows_of(results: list[CellResult]) -> list[Row]:
     rows = [summarize(r) for r in results]
     return sorted(rows, key=lambda r: (r.case, SYSTEMS.index(r.system), r.size))
+
+
+def gaps(cells: list[Cell]) -> list[Cell]:
+    """The cells that a report of ``cells`` lays out but lacks: per case,
+    every system and size that case has, less those it has (a cell file
+    deleted, or sweeps of other sizes into one directory)."""
+    missing = []
+    for case in sorted({c.case for c in cells}):
+        mine = {(c.system, c.size) for c in cells if c.case == case}
+        systems = [s for s in SYSTEMS if any(k[0] == s for k in mine)]
+        missing += [Cell(case, s, n) for s in systems for n in sorted({k[1] for k in mine}) if (s, n) not in mine]
+    return missing
+
+
+def gaps_warning(cells: list[Cell], root: Path) -> str | None:
+    """A line naming the :func:`gaps` of a report of ``cells`` from the
+    sweep directory ``root``, or ``None``."""
+    missing = gaps(cells)
+    if not missing:
+        return None
+    names = ", ".join(c.name for c in missing[:4]) + (f" and {len(missing) - 4} more" if len(missing) > 4 else "")
+    return (f"the report has no result for {names} ({root / 'cells'} holds no file for "
+            f"{'it' if len(missing) == 1 else 'them'}: blank in results.md, absent from results.csv)")
 
 
 def csv_text(rows: list[Row]) -> str:

@@ -13,19 +13,21 @@ and so takes none of the flags that describe a sweep.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
-from icarl.io import check_lookup, path_arg
+from icarl.io import check_lookup, output_dir, path_arg
 from icarl.run import MAX_SIZE, MIN_SIZE, check_seed
 from icarl.sweep import Cell, Settings, SweepStore, check_cell_size, default_workers, sweep
 
 SWEEP_FLAGS = ("cases", "systems", "sizes", "runs", "trials", "seed", "workers", "config", "out")
 """The flags that describe a sweep. ``--from`` remakes the report of a sweep
-already made, so it refuses them rather than ignore them."""
+already made, so it refuses them rather than ignore them, but ``--out``,
+which says where that report goes."""
 
 
 @dataclass
@@ -105,7 +107,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=none, help=f"worker processes (default: all cores, {d.workers})")
     p.add_argument("--config", type=path_arg, default=none, help="TOML overrides applied to every system's defaults")
     p.add_argument("--out", type=path_arg, default=none, help=f"sweep directory (default {d.out})")
-    p.add_argument("--from", dest="source", type=path_arg, help="remake the report from this sweep directory; run nothing")
+    p.add_argument("--from", dest="source", type=path_arg,
+                   help="remake the report from this sweep directory, into it or into --out; run nothing")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.set_defaults(handler=_handle)
 
@@ -113,10 +116,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def _handle(ns: argparse.Namespace) -> int:
     given = [name for name in SWEEP_FLAGS if hasattr(ns, name)]
     if ns.source is not None:
-        if given:
+        refused = [name for name in given if name != "out"]
+        if refused:
             raise UserError(f"--from remakes the report of {ns.source} as it is; it takes no "
-                            + ", ".join(f"--{name}" for name in given))
-        return report_only(ns.source)
+                            + ", ".join(f"--{name}" for name in refused))
+        return report_only(ns.source, getattr(ns, "out", ns.source))
     parsers = {"cases": parse_cases, "systems": parse_systems, "sizes": parse_sizes}
     given_values = {name: parsers.get(name, lambda v: v)(getattr(ns, name)) for name in given}
     reproduce(ReproduceArgs(**given_values, progress=ns.progress))  # the dataclass's defaults for the rest
@@ -151,9 +155,21 @@ def reproduce(args: ReproduceArgs) -> list[Path]:
     # The report covers every cell on disk; those of this sweep are in memory already.
     done = {r.cell: r for r in results}
     merged = store.load_settings()  # this sweep's and the other systems' the directory holds
-    written = write_report(args.out, [done.get(c) or store.load(c, merged) for c in store.stored_cells()])
-    print(f"{cells_done(len(results) - loaded, loaded, args.out)} in {elapsed:.1f} s; {wrote(written)}")
+    stored = store.stored_cells()
+    written = write_report(args.out, [done.get(c) or store.load(c, merged) for c in stored])
+    others = len(stored) - len(results)  # cells of earlier sweeps into DIR, of other systems or sizes
+    covers = f"; the report covers all {len(stored)} cells in {args.out}" if others else ""
+    print(f"{cells_done(len(results) - loaded, loaded, args.out)} in {elapsed:.1f} s{covers}; {wrote(written)}")
+    warn_gaps(stored, args.out)
     return written
+
+
+def warn_gaps(cells: list[Cell], root: Path) -> None:
+    from icarl.report import gaps_warning
+
+    warning = gaps_warning(cells, root)
+    if warning:
+        print(f"icarl reproduce: warning: {warning}", file=sys.stderr)
 
 
 def wrote(written: list[Path]) -> str:
@@ -171,14 +187,19 @@ def cells_done(computed: int, loaded: int, out: Path) -> str:
     return f"{done}, {loaded} loaded from {out}," if loaded else done
 
 
-def report_only(source: Path) -> int:
+def report_only(source: Path, out: Path) -> int:
+    """The report of the sweep in ``source``, written into ``out`` (which may
+    be ``source``)."""
     from icarl.report import check_report_paths, write_report
 
     store = SweepStore(source)
     settings = store.load_settings()
-    if settings is None or not store.stored_cells():
+    stored = store.stored_cells()
+    if settings is None or not stored:
         raise UserError(f"{source} holds no sweep (no sweep.json or no cells)")
-    check_report_paths(source)
-    written = write_report(source, [store.load(c, settings) for c in store.stored_cells()])
-    print(wrote(written))
+    results = [store.load(c, settings) for c in stored]
+    out = output_dir(check_lookup(out))  # a folder that cannot be written is named before any figure is drawn
+    check_report_paths(out)
+    print(wrote(write_report(out, results)))
+    warn_gaps(stored, source)
     return 0

@@ -416,11 +416,53 @@ def test_a_resumed_sweep_says_how_many_cells_it_computed_and_loaded(tiny_sweep, 
 
 @pytest.mark.parametrize("flags", [["--runs", "3"], ["--trials", "5"], ["--sizes", "2"], ["--cases", "1"],
                                    ["--systems", "baseline"], ["--seed", "0"], ["--config", "x.toml"],
-                                   ["--workers", "1"], ["--out", "elsewhere"], ["--runs", "3", "--seed", "1"]])
+                                   ["--workers", "1"], ["--runs", "3", "--seed", "1"]])
 def test_from_takes_no_sweep_flags(tiny_sweep, flags):
     err = one_line_error(icarl("reproduce", "--from", str(tiny_sweep), *flags))
     given = ", ".join(f for f in flags if f.startswith("--"))
     assert f"--from remakes the report of {tiny_sweep} as it is; it takes no {given}" in err
+
+
+def test_from_with_out_writes_the_report_there_and_leaves_the_sweep_alone(tiny_sweep, tmp_path):
+    out = copy_of(tiny_sweep, tmp_path)
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    r = icarl("reproduce", "--from", str(out), "--out", str(tmp_path / "report"))
+    assert r.returncode == 0, r.stderr
+    for name in ("results.csv", "results.md"):
+        assert (tmp_path / "report" / name).read_bytes() == (out / name).read_bytes()
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    # with --out, the other sweep flags are still refused
+    err = one_line_error(icarl("reproduce", "--from", str(out), "--out", str(tmp_path / "report"), "--runs", "3"))
+    assert "it takes no --runs\n" in err
+
+
+def test_a_report_into_a_folder_that_cannot_be_written_is_a_one_line_error(tiny_sweep, tmp_path):
+    (tmp_path / "file").write_text("")
+    err = one_line_error(icarl("reproduce", "--from", str(tiny_sweep), "--out", str(tmp_path / "file" / "report")))
+    assert err == f"icarl reproduce: error: cannot write to output directory {tmp_path / 'file' / 'report'}: " \
+                  "Not a directory\n"
+
+
+def test_a_report_with_a_hole_names_the_missing_cell(tmp_path):
+    out = tmp_path / "sweep"
+    r = icarl("reproduce", *TINY[:2], "--systems", "baseline,indexed", "--sizes", "2,3", *TINY[6:], "--out", str(out),
+              "--no-progress")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    (out / "cells" / "case1-indexed-size03.npz").unlink()
+    r = icarl("reproduce", "--from", str(out))
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == (f"icarl reproduce: warning: the report has no result for case1-indexed-size03 "
+                        f"({out / 'cells'} holds no file for it: blank in results.md, absent from results.csv)\n")
+    assert "indexed,3," not in (out / "results.csv").read_text()
+
+
+def test_a_sweep_into_a_directory_with_other_cells_says_what_its_report_covers(tiny_sweep, tmp_path):
+    out = copy_of(tiny_sweep, tmp_path)  # baseline at size 2
+    r = icarl("reproduce", *TINY[:2], "--systems", "indexed", *TINY[4:], "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("1 cell computed in "), r.stdout
+    assert f"; the report covers all 2 cells in {out}; wrote " in r.stdout, r.stdout
+    assert "warning" not in r.stderr
 
 
 def test_from_alone_and_with_no_progress_still_work(tiny_sweep):
