@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from icarl.config import config_difference
 from icarl.io import is_count, read_json_object, read_npz, write_json
 from icarl.learner import Learner
 from icarl.rigs import rig_difference
@@ -122,7 +123,8 @@ def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | 
                                  "another --out")
             diff = sorted(k for k in set(identity) | set(theirs) if identity.get(k) != theirs.get(k))
             raise ValueError(f"{path} belongs to another run (differs in {', '.join(diff)}"
-                             f"{rig_difference(theirs.get('rig'), identity.get('rig'))}); "
+                             f"{rig_difference(theirs.get('rig'), identity.get('rig'))}"
+                             f"{config_difference(theirs.get('config'), identity.get('config'))}); "
                              "rerun with the same options, or choose another --out")
         problem = _slot_problem(data)
         if problem:

@@ -25,6 +25,7 @@ Unknown keys and values of the wrong type are rejected with a
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import tomllib
 import typing
@@ -169,6 +170,32 @@ class Config:
         config = cls()
         apply_overrides(config, data)
         return config
+
+
+def config_difference(theirs: object, mine: object) -> str:
+    """Where two configs (:meth:`Config.to_dict`; ``theirs`` read from a
+    file, and so anything) differ, as a clause to add to a refusal: ''
+    if they agree, or its first three differing keys with both values."""
+    if theirs == mine:
+        return ""
+
+    def flat(value: object, prefix: str) -> dict[str, object]:
+        if not isinstance(value, dict):
+            return {prefix: value}
+        out: dict[str, object] = {}
+        for key, item in value.items():
+            out.update(flat(item, f"{prefix}.{key}" if prefix else str(key)))
+        return out
+
+    a, b = flat(theirs, ""), flat(mine, "")
+    keys = sorted(k for k in a.keys() | b.keys() if a.get(k, "(none)") != b.get(k, "(none)"))
+    shown = [f"{k or 'it'} is {_shown(a.get(k, '(none)'))}, not {_shown(b.get(k, '(none)'))}" for k in keys[:3]]
+    more = f", and {len(keys) - 3} more keys" if len(keys) > 3 else ""
+    return f"; in its config {', '.join(shown)}{more}"
+
+
+def _shown(value: object) -> str:
+    return value if value == "(none)" else json.dumps(value)
 
 
 def apply_overrides(obj: Any, data: dict[str, Any], prefix: str = "") -> None:

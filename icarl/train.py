@@ -42,7 +42,7 @@ from tqdm import tqdm
 
 from icarl import NUMERICS, __version__, checkpoint
 from icarl.checkpoint import IDENTITY_NAMES
-from icarl.config import SYSTEMS, Config
+from icarl.config import SYSTEMS, Config, config_difference
 from icarl.errors import UserError
 from icarl.interrupts import ctrl_c_deferred
 from icarl.io import (LOCK_NAME, check_lookup, locked_output_dir, path_arg, read_json_object,
@@ -444,7 +444,8 @@ def read_finished_run(out: Path, identity: dict) -> dict | None:
     if differ:
         verb = "differs" if len(differ) == 1 else "differ"
         raise UserError(f"{out} holds a finished run of another experiment ({', '.join(differ)} {verb}"
-                        f"{rig_difference(theirs.get('rig'), identity.get('rig'))}): "
+                        f"{rig_difference(theirs.get('rig'), identity.get('rig'))}"
+                        f"{config_difference(theirs.get('config'), identity.get('config'))}): "
                         f"give another --out, or delete {path}")
     return summary
 

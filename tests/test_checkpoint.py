@@ -80,6 +80,28 @@ def test_checkpoint_of_another_run_is_refused(tmp_path):
         train(other)
 
 
+def test_a_checkpoint_of_another_config_names_the_keys_that_differ(tmp_path):
+    a = args(tmp_path, "run")
+    partial_run(a, 3)
+    other = tmp_path / "other.toml"
+    other.write_text("[learner]\neligibility_decay = 0.98\ngamma = 2.0\n")
+    with pytest.raises(UserError) as err:
+        train(TrainArgs(**{**vars(a), "config": other}))
+    assert ("belongs to another run (differs in config; in its config learner.eligibility_decay is 0.995, "
+            "not 0.98, learner.gamma is 1.0, not 2.0); ") in str(err.value)
+
+
+def test_config_difference_shows_three_keys_and_counts_the_rest():
+    from icarl.config import config_difference
+
+    assert config_difference({"a": 1}, {"a": 1}) == ""
+    assert config_difference({"a": {"b": 1, "c": [1]}}, {"a": {"b": 2, "c": [1]}, "d": "x"}) == \
+        '; in its config a.b is 1, not 2, d is (none), not "x"'
+    assert config_difference({k: 0 for k in "abcde"}, {k: 1 for k in "abcde"}) == \
+        "; in its config a is 0, not 1, b is 0, not 1, c is 0, not 1, and 2 more keys"
+    assert config_difference("garbage", {"a": 1}) == '; in its config it is "garbage", not (none), a is (none), not 1'
+
+
 def test_damaged_checkpoint_is_refused(tmp_path):
     a = args(tmp_path, "run")
     partial_run(a, 3)

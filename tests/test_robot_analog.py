@@ -132,7 +132,8 @@ def test_short_experiment_runs_and_resumes(tmp_path, capsys):
     other.write_text("[mujoco.noise]\nenabled = false\n")
     err = one_line_error(capsys, ["robot-analog", "--out", str(tmp_path), "--runs", "2", "--trials", "10",
                                   "--no-progress", "--config", str(other)])
-    assert "holds a finished run of another experiment (config differs)" in err
+    assert ("holds a finished run of another experiment (config differs; in its config mujoco.noise.enabled "
+            "is true, not false)") in err
     err = one_line_error(capsys, ["robot-analog", "--out", str(tmp_path / "x"), "--runs", "1"])
     assert err == "icarl robot-analog: error: --runs must be at least 2 for a t test, got 1\n"
 
