@@ -49,7 +49,7 @@ from icarl.io import atomic_path, locked_output_dir, path_arg, read_json_object,
 from icarl.report import PAPER_CASE1
 from icarl.reproduce import parse_sizes, parse_systems
 from icarl.run import check_seed
-from icarl.sweep import Cell, Settings, SweepStore, check_cell_size, default_workers, sweep
+from icarl.sweep import Cell, Settings, SweepStore, check_cell_size, check_workers, default_workers, sweep
 
 CASE = 1
 """Calibration uses case 1 alone; case 2 is the held-out check."""
@@ -202,9 +202,10 @@ def evaluate(args: CalibrateArgs, system: str, index: int, stage: str, params: d
 
 def calibrate(args: CalibrateArgs) -> dict[str, Evaluation]:
     for flag, value in (("--candidates", args.candidates), ("--runs", args.runs), ("--confirm", args.confirm),
-                        ("--confirm-runs", args.confirm_runs), ("--trials", args.trials), ("--workers", args.workers)):
+                        ("--confirm-runs", args.confirm_runs), ("--trials", args.trials)):
         if value < 1:
             raise UserError(f"{flag} must be at least 1, got {value}")
+    check_workers(args.workers)
     # (there are no more to confirm; the record holds the number confirmed)
     args = dataclasses.replace(args, confirm=min(args.confirm, args.candidates))
     check_seed(args.seed)
@@ -337,7 +338,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--sizes", default="2-10", help="sizes scored (default 2-10)")
     p.add_argument("--candidates", type=int, default=d.candidates, help=f"parameter sets searched per system (default {d.candidates})")
     p.add_argument("--runs", type=int, default=d.runs, help=f"runs per size in the search (default {d.runs})")
-    p.add_argument("--confirm", type=int, default=d.confirm, help=f"best candidates rerun to confirm (default {d.confirm}; at most --candidates)")
+    p.add_argument("--confirm", type=int, default=d.confirm, help=f"best candidates rerun to confirm (default {d.confirm}; all of them if --candidates is fewer)")
     p.add_argument("--confirm-runs", type=int, default=d.confirm_runs, help=f"runs per size when confirming (default {d.confirm_runs})")
     p.add_argument("--trials", type=int, default=d.trials, help=f"trials per run (default {d.trials})")
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the search and its runs (default {d.seed})")

@@ -116,7 +116,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--fps", type=float, default=d.fps, help=f"frames per second (default {d.fps:g}: real time)")
     p.add_argument("--width", type=int, default=d.width, help=f"frame width, pixels (default {d.width})")
     p.add_argument("--height", type=int, default=d.height, help=f"frame height, pixels (default {d.height})")
-    p.add_argument("--rig", help="rig to film on (default: the run's rig)")
+    p.add_argument("--rig", help="rig to film on: kinematic or mujoco (default: the run's rig)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.set_defaults(handler=lambda ns: run_command(RenderArgs(**{k: getattr(ns, k) for k in
                                                                  RenderArgs.__dataclass_fields__})))

@@ -22,7 +22,7 @@ from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
 from icarl.io import check_lookup, output_dir, path_arg
 from icarl.run import MAX_SIZE, MIN_SIZE, check_seed
-from icarl.sweep import Cell, Settings, SweepStore, check_cell_size, default_workers, sweep
+from icarl.sweep import Cell, Settings, SweepStore, check_cell_size, check_workers, default_workers, sweep
 
 SWEEP_FLAGS = ("cases", "systems", "sizes", "runs", "trials", "seed", "workers", "config", "out")
 """The flags that describe a sweep. ``--from`` remakes the report of a sweep
@@ -132,8 +132,7 @@ def settings_for(args: ReproduceArgs) -> Settings:
         raise UserError(f"--runs must be at least 1, got {args.runs}")
     if args.trials < 1:
         raise UserError(f"--trials must be at least 1, got {args.trials}")
-    if args.workers < 1:
-        raise UserError(f"--workers must be at least 1, got {args.workers}")
+    check_workers(args.workers)
     check_cell_size("--runs", args.runs, args.trials)
     check_seed(args.seed)
     return Settings(args.runs, args.trials, args.seed,

@@ -10,6 +10,9 @@ from icarl.robot import Rig
 from icarl.task import Task
 
 RIG_NAMES = ("kinematic", "mujoco", "serial:PORT")
+RIG_HELP = ("kinematic, mujoco, or serial:PORT[?OPTIONS] for a robot on a serial line (e.g. "
+            "serial:/dev/ttyUSB0?timeout=0.5&retries=3; OPTIONS: docs/hardware.md)")
+"""The rigs, for the help of a ``--rig`` flag."""
 
 
 def _unknown(name: str) -> UserError:

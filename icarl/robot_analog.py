@@ -45,7 +45,7 @@ from icarl import checkpoint
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.io import atomic_path, output_dir, path_arg, write_json
-from icarl.rigs import check_rig
+from icarl.rigs import RIG_HELP, check_rig
 from icarl.run import SUMMARY, check_seed, check_size
 from icarl.train import TrainArgs, check_model, read_finished_run, run_identity, train
 
@@ -232,7 +232,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--block", type=int, default=d.block, help=f"trials per block (default {d.block})")
     p.add_argument("--size", type=int, default=d.size, help=f"learner size (default {d.size})")
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of run 0 (default {d.seed})")
-    p.add_argument("--rig", default=d.rig, help=f"rig (default {d.rig}; kinematic: the noise-free control)")
+    p.add_argument("--rig", default=d.rig, help=f"rig: {RIG_HELP} (default {d.rig}; kinematic: the noise-free control)")
     p.add_argument("--config", type=path_arg, help="TOML file overriding the default config")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
     p.set_defaults(handler=lambda ns: run_command(

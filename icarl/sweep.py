@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
 import numpy as np
-from sim.jit import compiling
+from sim.jit import cache_is_cold, compiling
 from tqdm import tqdm
 
 from icarl import NUMERICS
@@ -65,6 +65,23 @@ def check_cell_size(runs_flag: str, runs: int, trials: int) -> None:
     if runs * trials > MAX_CELL:
         raise UserError(f"{runs_flag} x --trials must be at most {MAX_CELL:,} (a cell's results are held in "
                         f"memory), got {runs} x {trials}")
+
+
+WORKERS_PER_CPU = 8
+"""``--workers`` may be at most this many per CPU of the machine: each is a
+process of its own (a hundred megabytes), and a mistyped 1000 would fork a
+thousand."""
+
+
+def check_workers(workers: int) -> None:
+    """A :class:`UserError` for a ``--workers`` below 1 or past
+    :data:`WORKERS_PER_CPU` per CPU."""
+    if workers < 1:
+        raise UserError(f"--workers must be at least 1, got {workers}")
+    cpus = default_workers()
+    if workers > WORKERS_PER_CPU * cpus:
+        raise UserError(f"--workers must be at most {WORKERS_PER_CPU * cpus} ({WORKERS_PER_CPU} per CPU; this "
+                        f"machine has {cpus}), got {workers}")
 
 
 class WorkerDied(Exception):
@@ -143,9 +160,12 @@ def _job(args: tuple) -> tuple[Cell, int, np.ndarray, np.ndarray]:
     return cell, first, np.stack([r[0] for r in results]), np.stack([r[1] for r in results])
 
 
-def warm_up() -> None:
+def warm_up(say: bool = False) -> None:
     """Compile (or load from the cache) every kernel before workers fork, so
-    no worker pays for compilation."""
+    no worker pays for compilation; with ``say``, a line says so when the
+    cache is cold (seconds, before the progress bar appears)."""
+    if say and cache_is_cold():
+        print("icarl: compiling the kernels (the first run only; they are cached)", file=sys.stderr, flush=True)
     with compiling():
         for system in SYSTEM_CODES:
             for cell in (Cell(1, system, 2),):
@@ -163,7 +183,7 @@ def run_cells(
     """Run every run of ``cells``; call ``on_cell`` as each cell completes."""
     if not cells:
         return
-    warm_up()
+    warm_up(say=progress)
     jobs = [
         (cell, settings.configs[cell.system], settings.trials, settings.seed, first,
          min(RUNS_PER_JOB, settings.runs - first))

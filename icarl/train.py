@@ -52,7 +52,7 @@ from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success
 from icarl.plots import learning_curve
 from icarl.recording import (Recorder, Resume, check_record_every, check_record_not_among, check_record_path,
                              recording_id_for)
-from icarl.rigs import check_rig, drawn_geometry, make_rig, rig_difference, rig_identity
+from icarl.rigs import RIG_HELP, check_rig, drawn_geometry, make_rig, rig_difference, rig_identity
 from icarl.robot import InitialConditions, Outcome, RigDisconnected
 from icarl.run import LEARNER_STATE, LEARNING_CURVE, SUMMARY, check_run, setup
 from icarl.task import Task
@@ -112,7 +112,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--case", type=int, default=d.case, help=f"simulation case, 1 or 2 (default {d.case})")
     p.add_argument("--trials", type=int, default=d.trials, help=f"trials in the run (default {d.trials})")
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the run (default {d.seed})")
-    p.add_argument("--rig", default=d.rig, help=f"rig to train on (default {d.rig})")
+    p.add_argument("--rig", default=d.rig, help=f"rig to train on: {RIG_HELP} (default {d.rig})")
     p.add_argument("--config", type=path_arg, help="TOML file overriding the default config")
     p.add_argument("--out", type=path_arg, help="run directory (default runs/SYSTEM-sizeN-caseN-seedN)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")

@@ -85,6 +85,7 @@ def test_claims_reject_what_inverts_the_table():
     (["--candidates", "0"], "--candidates must be at least 1, got 0"),
     (["--confirm-runs", "0"], "--confirm-runs must be at least 1, got 0"),
     (["--workers", "0"], "--workers must be at least 1, got 0"),
+    (["--workers", "100000"], "--workers must be at most "),
     (["--seed", "-1"], "--seed must be non-negative, got -1"),
     (["--confirm-runs", "200000"], "--confirm-runs must be at most 100,000, got 200000"),
     (["--trials", "2000000"], "--trials must be at most 1,000,000, got 2000000"),

@@ -14,7 +14,7 @@ import pytest
 
 from icarl.cli import main
 from icarl.config import Config
-from icarl.sweep import Cell, Settings, SweepStore, run_one, sweep
+from icarl.sweep import Cell, Settings, SweepStore, default_workers, run_one, sweep
 from cli_helpers import killed_mid_write
 
 SMALL = ["--cases", "1", "--systems", "baseline,indexed", "--sizes", "2,3", "--runs", "3", "--trials", "30"]
@@ -141,6 +141,9 @@ def test_killed_sweep_resumes_to_identical_results(tmp_path):
     (["--trials", "10000000000000000000"], "--trials must be at most 1,000,000, got 10000000000000000000"),
     (["--runs", "1000", "--trials", "1000000"],
      "--runs x --trials must be at most 100,000,000 (a cell's results are held in memory), got 1000 x 1000000"),
+    (["--workers", "0"], "--workers must be at least 1, got 0"),
+    (["--workers", str(8 * default_workers() + 1)],
+     f"--workers must be at most {8 * default_workers()} (8 per CPU; this machine has {default_workers()}), got"),
 ])
 def test_bad_input(tmp_path, args, match):
     r = icarl("reproduce", *SMALL, "--out", str(tmp_path / "x"), "--no-progress", *args)
@@ -653,3 +656,15 @@ def test_the_sweep_benchmark_runs_and_prints_each_of_its_figures():
     parts = [line for line in lines if "size 8" in line and "rig and sensing" in line]
     assert len(parts) == 6 and all("learner's step" in line and "end-of-trial learning" in line for line in parts)
     assert sum(line.startswith("  the 100x target asks for") for line in lines) == 1
+
+
+def test_a_first_sweep_says_it_compiles_before_its_progress_bar(tmp_path):
+    (tmp_path / "cache").mkdir()  # a cache folder given, and empty
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    for k, expect_message in ((0, True), (1, False)):
+        r = subprocess.run([sys.executable, "-m", "icarl.cli", "reproduce", *TINY, "--out", str(tmp_path / f"s{k}")],
+                           capture_output=True, text=True, env=env)
+        assert r.returncode == 0, r.stderr
+        said = r.stderr.startswith("icarl: compiling the kernels (the first run only; they are cached)\n")
+        assert said == expect_message, r.stderr
+        assert "reproduce:" in r.stderr  # the bar follows
