@@ -172,7 +172,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="the robot's configuration: log every 5th state, 200 entries (whatever a --config "
                    "says), float32 numbers")
     p.add_argument("--number", choices=tuple(NUMBERS), help="bytes per stored number (default float64; "
-                   "float32 with --embedded)")
+                   "float32 with --embedded); the eligibility step stamps are int64 with float64, as on "
+                   "the host, and 2-byte u16 with the compact formats")
     p.add_argument("--config", type=path_arg, help="TOML config (its learner table is used, and task.max_steps, which bounds the logged states)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a Markdown table")
     p.set_defaults(handler=run_command)
