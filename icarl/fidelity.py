@@ -23,7 +23,9 @@ conditions: success rates, mean trial lengths, and the fraction of trials
 whose outcome agrees.
 
 Writes ``fidelity.json`` and ``fidelity.png`` (trailer paths overlaid) into
-``--out``, atomically. With ``--record PATH.rrd`` the closed-loop trials also
+``--out``, atomically; the JSON records what made it (icarl's version and
+numerics, ``--seed``, the config, the model file's SHA-256) beside the
+metrics. With ``--record PATH.rrd`` the closed-loop trials also
 go into a Rerun recording, both rigs overlaid in the world view in two
 colours (``world/kinematic/...``, ``world/mujoco/...``), trial k of one rig
 beside trial k of the other.
@@ -46,7 +48,7 @@ from icarl.config import Config
 from icarl.errors import UserError
 from icarl.io import atomic_path, output_dir, path_arg, write_json
 from icarl.outline import BodyGeometry
-from icarl import NUMERICS
+from icarl import NUMERICS, __version__
 from icarl.recording import Recorder, Track, check_record_not_among, check_record_path, recording_id_for
 from icarl.robot import InitialConditions, Outcome, Rig
 from icarl.run import check_run, setup
@@ -324,6 +326,12 @@ def fidelity(args: FidelityArgs) -> dict:
     task = Task.for_case(args.case, config.task)
     metrics, traces = open_loop(config, task, args)
     report = {
+        # what made it: the same command with these gives the same report
+        "version": __version__,
+        "numerics": NUMERICS,
+        "seed": args.seed,
+        "config": config.to_dict(),
+        "model_sha256": rig_model_digest("mujoco", config),
         "tolerances": {"hitch_deg": args.hitch_tol, "position_in": args.position_tol},
         "duration_s": args.duration,
         "slew_rate_deg_s": config.mujoco.slew_rate_deg_s,
@@ -333,6 +341,8 @@ def fidelity(args: FidelityArgs) -> dict:
         report["closed_loop"] = closed_loop(config, args)
     if args.figure:
         figure(Path(args.out) / "fidelity.png", traces)
+    else:  # an earlier comparison's figure would sit beside this report as if it were its own
+        (Path(args.out) / "fidelity.png").unlink(missing_ok=True)
     write_json(Path(args.out) / "fidelity.json", report)
     return report
 
@@ -353,7 +363,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--hitch-tol", type=float, default=d.hitch_tol, help=f"degrees (default {d.hitch_tol})")
     p.add_argument("--position-tol", type=float, default=d.position_tol, help=f"inches (default {d.position_tol})")
     p.add_argument("--config", type=path_arg, help="TOML file overriding the default config")
-    p.add_argument("--no-figure", dest="figure", action="store_false", help="skip fidelity.png")
+    p.add_argument("--no-figure", dest="figure", action="store_false", help="skip fidelity.png (and remove one an earlier comparison left in --out)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
     p.add_argument("--record", type=path_arg, metavar="PATH.rrd",
                    help="write a Rerun recording of the closed-loop trials, both rigs overlaid (file sink only)")

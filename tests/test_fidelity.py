@@ -176,3 +176,25 @@ def test_a_kinematic_truck_of_another_size_is_refused(tmp_path, capsys, name, va
                    f"in: the comparison needs one truck on both rigs (set kinematic.{name} = {model}, or give a "
                    "model of that size)\n")
     assert not (tmp_path / "out").exists()
+
+
+def test_the_report_records_what_made_it_and_no_figure_of_another(tmp_path):
+    import hashlib
+
+    from icarl import NUMERICS, __version__
+    from icarl.config import Config
+    from sim.truck_physics import packaged_model
+
+    out = tmp_path / "out"
+    assert main(["fidelity", "--out", str(out), "--duration", "0.5", "--trials", "0", "--seed", "4",
+                 "--no-progress"]) == 0
+    assert (out / "fidelity.png").exists()
+    data = json.loads((out / "fidelity.json").read_text())
+    assert (data["version"], data["numerics"], data["seed"]) == (__version__, NUMERICS, 4)
+    assert data["config"] == Config.defaults("indexed").to_dict()
+    assert data["model_sha256"] == hashlib.sha256(packaged_model().read_bytes()).hexdigest()
+    # a comparison without its figure does not leave the last one's beside its report
+    assert main(["fidelity", "--out", str(out), "--duration", "0.25", "--trials", "0", "--no-figure",
+                 "--no-progress"]) == 0
+    assert not (out / "fidelity.png").exists()
+    assert json.loads((out / "fidelity.json").read_text())["seed"] == 0
