@@ -45,7 +45,8 @@ import numpy as np
 from icarl import NUMERICS
 from icarl.config import SYSTEMS, Config, apply_overrides, validate
 from icarl.errors import UserError
-from icarl.io import atomic_path, locked_output_dir, path_arg, read_json_object, write_json
+from icarl.io import (atomic_path, check_lookup, locked_output_dir, path_arg, read_json_object,
+                      refuse_others_output, write_json)
 from icarl.report import PAPER_CASE1
 from icarl.reproduce import parse_sizes, parse_systems
 from icarl.run import check_seed
@@ -216,6 +217,7 @@ def calibrate(args: CalibrateArgs) -> dict[str, Evaluation]:
     check_cell_size("--confirm-runs", args.confirm_runs, args.trials)
     # Locked throughout: a second calibration into --out would take up this
     # one's systems from the record, and meet its sweeps' locks.
+    refuse_others_output(check_lookup(args.out), "calibrate")
     with locked_output_dir(args.out):
         return _calibrate(args, _record(args))
 

@@ -46,7 +46,7 @@ from tqdm import tqdm
 
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import atomic_path, output_dir, path_arg, write_json
+from icarl.io import atomic_path, check_lookup, output_dir, path_arg, refuse_others_output, write_json
 from icarl.outline import BodyGeometry
 from icarl import NUMERICS, __version__
 from icarl.recording import Recorder, Track, check_record_not_among, check_record_path, recording_id_for
@@ -322,6 +322,7 @@ def fidelity(args: FidelityArgs) -> dict:
     if args.record is not None:  # before the open-loop maneuvers: refused now, not minutes later
         earlier = f"fidelity-{args.system}-size{args.size}-case{args.case}-seed{args.seed}"  # before the digest
         check_record_path(args.record, recording_id(args, config), earlier_id=earlier)
+    refuse_others_output(check_lookup(args.out), "fidelity")
     output_dir(args.out)
     task = Task.for_case(args.case, config.task)
     metrics, traces = open_loop(config, task, args)

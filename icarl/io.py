@@ -271,6 +271,29 @@ def locked_output_dir(path: str | Path) -> Iterator[Path]:
             raise
 
 
+OUTPUT_MARKERS = {
+    "train": ("summary.json", "checkpoint.json"),
+    "reproduce": ("sweep.json",),
+    "calibrate": ("calibrate.json",),
+    "fidelity": ("fidelity.json",),
+    "robot-analog": ("robot_analog.json",),
+}
+"""The files by which each command's output directory is known."""
+
+
+def refuse_others_output(path: str | Path, command: str) -> None:
+    """A :class:`UserError` if the directory ``path`` holds the output of
+    another command (:data:`OUTPUT_MARKERS`): a sweep's files in a run's
+    directory, or a run's in a sweep's, would read as one experiment."""
+    for other, markers in OUTPUT_MARKERS.items():
+        if other == command:
+            continue
+        for name in markers:
+            if (Path(path) / name).exists():
+                raise UserError(f"{path} holds the output of icarl {other} ({name}), not of icarl {command}: "
+                                "give another --out")
+
+
 def ensure_writable_dir(path: str | Path) -> Path:
     """Create ``path`` if needed and prove a file can be written in it;
     raises ``OSError`` naming the problem."""

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
-from icarl.io import check_lookup, output_dir, path_arg
+from icarl.io import check_lookup, output_dir, path_arg, refuse_others_output
 from icarl.run import MAX_SIZE, MIN_SIZE, check_seed
 from icarl.sweep import Cell, Settings, SweepStore, check_cell_size, check_workers, default_workers, sweep
 
@@ -145,6 +145,7 @@ def reproduce(args: ReproduceArgs) -> list[Path]:
 
     settings = settings_for(args)
     check_report_paths(check_lookup(args.out))
+    refuse_others_output(args.out, "reproduce")
     store = SweepStore(args.out)
     # Counted before the sweep, which computes exactly the cells without a file
     loaded = sum(store.has(c) for c in args.cells())
@@ -197,7 +198,8 @@ def report_only(source: Path, out: Path) -> int:
     if settings is None or not stored:
         raise UserError(f"{source} holds no sweep (no sweep.json or no cells)")
     results = [store.load(c, settings) for c in stored]
-    out = output_dir(check_lookup(out))  # a folder that cannot be written is named before any figure is drawn
+    refuse_others_output(check_lookup(out), "reproduce")
+    out = output_dir(out)  # a folder that cannot be written is named before any figure is drawn
     check_report_paths(out)
     print(wrote(write_report(out, results)))
     warn_gaps(stored, source)

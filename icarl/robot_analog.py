@@ -44,7 +44,7 @@ import numpy as np
 from icarl import checkpoint
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import atomic_path, output_dir, path_arg, write_json
+from icarl.io import atomic_path, check_lookup, output_dir, path_arg, refuse_others_output, write_json
 from icarl.rigs import RIG_HELP, check_rig
 from icarl.run import SUMMARY, check_seed, check_size
 from icarl.train import TrainArgs, check_model, read_finished_run, run_identity, train
@@ -211,6 +211,7 @@ def validate(args: AnalogArgs) -> None:
 
 def robot_analog(args: AnalogArgs) -> dict:
     validate(args)
+    refuse_others_output(check_lookup(args.out), "robot-analog")
     output_dir(args.out)
     successes = run_all(args)
     report = {"case": 1, "size": args.size, "runs": args.runs, "trials": args.trials, "block": args.block,

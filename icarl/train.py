@@ -46,7 +46,7 @@ from icarl.config import SYSTEMS, Config, config_difference
 from icarl.errors import UserError
 from icarl.interrupts import ctrl_c_deferred
 from icarl.io import (LOCK_NAME, check_lookup, locked_output_dir, path_arg, read_json_object,
-                      remove_stale_temporaries, write_json)
+                      refuse_others_output, remove_stale_temporaries, write_json)
 from icarl.learner import Learner
 from icarl.metrics import ULTIMATE_WINDOW, completed_successes, ultimate_success_rate
 from icarl.plots import learning_curve
@@ -171,6 +171,7 @@ def train(args: TrainArgs) -> dict:
         earlier = f"train-{args.system}-size{args.size}-case{args.case}-seed{args.seed}-{args.rig}"  # before the digest
         check_record_path(args.record, recording_id_for("train", identity), earlier_id=earlier)
     out = check_lookup(args.run_dir())
+    refuse_others_output(out, "train")
     read_finished_run(out, identity)  # the same run again is recomputed, identically
     with locked_output_dir(out):  # a second run would resume off this one's checkpoints and write over it
         remove_stale_temporaries(out, RUN_FILES.__contains__)

@@ -17,6 +17,7 @@ from icarl.cli import main
 from icarl.config import Config
 from icarl.learner import Learner
 from sim.jit import _ROOT, _source_hash
+from cli_helpers import one_line_error
 
 
 def icarl(*args, cwd=None, **kw):
@@ -423,3 +424,25 @@ def test_a_terminal_that_hangs_up_stops_the_run_with_its_status_and_a_checkpoint
     assert proc.wait(timeout=60) == 128 + signal.SIGHUP
     assert not (out / "summary.json").exists()
     assert json.loads((out / "checkpoint.json").read_text())["trials_done"] > 0
+
+
+@pytest.mark.parametrize("command,marker,other", [
+    (["train", "--trials", "2"], "sweep.json", "reproduce"),
+    (["train", "--trials", "2"], "fidelity.json", "fidelity"),
+    (["reproduce", "--cases", "1", "--systems", "baseline", "--sizes", "2", "--runs", "1", "--trials", "2"],
+     "summary.json", "train"),
+    (["reproduce", "--cases", "1", "--systems", "baseline", "--sizes", "2", "--runs", "1", "--trials", "2"],
+     "checkpoint.json", "train"),
+    (["calibrate", "--systems", "baseline", "--sizes", "2", "--candidates", "1", "--runs", "1", "--confirm-runs",
+      "1", "--trials", "2"], "robot_analog.json", "robot-analog"),
+    (["fidelity", "--trials", "0", "--duration", "0.1"], "calibrate.json", "calibrate"),
+    (["robot-analog", "--rig", "kinematic", "--runs", "2", "--trials", "10"], "summary.json", "train"),
+])
+def test_a_directory_of_another_commands_output_is_refused(tmp_path, capsys, command, marker, other):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / marker).write_text("{}")
+    err = one_line_error(capsys, [*command, "--out", str(out), "--no-progress"])
+    assert err == (f"icarl {command[0]}: error: {out} holds the output of icarl {other} ({marker}), not of "
+                   f"icarl {command[0]}: give another --out\n")
+    assert sorted(p.name for p in out.iterdir()) == [marker]  # nothing written beside it
