@@ -444,18 +444,21 @@ class SweepStore:
     def stored_cells(self) -> list[Cell]:
         """The cells saved here. A file whose name is not exactly a cell's
         name (a copy, a rename) is not part of the sweep and is passed over."""
-        cells = []
-        for path in sorted(self.cells_dir.glob("case*-*-size*.npz")):
-            match = _CELL_NAME.fullmatch(path.stem)
-            if match is None or match["system"] not in SYSTEM_CODES:
-                continue
-            cell = Cell(int(match["case"]), match["system"], int(match["size"]))
-            if cell.name == path.stem:  # not case01 or size2: another spelling is not this cell's file
-                cells.append(cell)
-        return cells
+        cells = [cell_named(path.stem) for path in sorted(self.cells_dir.glob("case*-*-size*.npz"))]
+        return [cell for cell in cells if cell is not None]
 
 
 _CELL_NAME = re.compile(r"case(?P<case>[0-9]+)-(?P<system>[a-z]+)-size(?P<size>[0-9]+)")
+
+
+def cell_named(name: str) -> Cell | None:
+    """The cell whose :attr:`Cell.name` is exactly ``name`` (not case01 or
+    size2: another spelling is not that cell's), or ``None``."""
+    match = _CELL_NAME.fullmatch(name)
+    if match is None or match["system"] not in SYSTEM_CODES:
+        return None
+    cell = Cell(int(match["case"]), match["system"], int(match["size"]))
+    return cell if cell.name == name else None
 
 
 def _whole_number(data: dict, name: str) -> int:

@@ -55,6 +55,7 @@ from icarl.recording import (Recorder, Resume, check_record_every, check_record_
 from icarl.rigs import RIG_HELP, check_rig, drawn_geometry, make_rig, rig_difference, rig_identity
 from icarl.robot import InitialConditions, Outcome, RigDisconnected
 from icarl.run import LEARNER_STATE, LEARNING_CURVE, SUMMARY, check_run, setup
+from icarl.sweep import Cell, Settings, SweepStore, cell_named, run_seed
 from icarl.task import Task
 from icarl.trial import run_trial
 
@@ -84,6 +85,10 @@ class TrainArgs:
     record: Path | None = None
     record_every: int | None = None
     """With ``record``: keep the world view of every Nth trial (``None``: every trial)."""
+    sweep_run: tuple[Path, str, int] | None = None
+    """(sweep directory, cell name, run index): train that run of the sweep
+    again, taking the system, size, case, trials, config and seeding from the
+    sweep (:func:`sweep_run_of`), instead of ``system`` ... ``config``."""
 
     def run_dir(self) -> Path:
         """``--out``, or ``runs/SYSTEM-sizeN-caseN-seedN``, followed by the
@@ -94,6 +99,9 @@ class TrainArgs:
         with a message naming what differs: give it ``--out``."""
         if self.out is not None:
             return Path(self.out)
+        if self.sweep_run is not None:
+            _, cell, run = self.sweep_run
+            return Path("runs") / f"{cell}-run{run}-sweepseed{self.seed}"
         name = f"{self.system}-size{self.size}-case{self.case}-seed{self.seed}"
         kind = self.rig.split(":", 1)[0]
         if kind != "kinematic":
@@ -107,14 +115,22 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     d = TrainArgs()
     p = subparsers.add_parser("train", help="train one learner for one run", description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--system", default=d.system, help=f"one of {', '.join(SYSTEMS)} (default {d.system})")
-    p.add_argument("--size", type=int, default=d.size, help=f"units per input dimension, eta >= 2 (default {d.size})")
-    p.add_argument("--case", type=int, default=d.case, help=f"simulation case, 1 or 2 (default {d.case})")
-    p.add_argument("--trials", type=int, default=d.trials, help=f"trials in the run (default {d.trials})")
-    p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the run (default {d.seed})")
+    # No argparse default for the flags a sweep run takes from its sweep (SUPPRESS:
+    # absent unless given), so that --sweep-run can refuse them; _fields fills in TrainArgs'.
+    none = argparse.SUPPRESS
+    p.add_argument("--system", default=none, help=f"one of {', '.join(SYSTEMS)} (default {d.system})")
+    p.add_argument("--size", type=int, default=none, help=f"units per input dimension, eta >= 2 (default {d.size})")
+    p.add_argument("--case", type=int, default=none, help=f"simulation case, 1 or 2 (default {d.case})")
+    p.add_argument("--trials", type=int, default=none, help=f"trials in the run (default {d.trials})")
+    p.add_argument("--seed", type=int, default=none, help=f"seed of the run (default {d.seed})")
     p.add_argument("--rig", default=d.rig, help=f"rig to train on: {RIG_HELP} (default {d.rig})")
-    p.add_argument("--config", type=path_arg, help="TOML file overriding the default config")
-    p.add_argument("--out", type=path_arg, help="run directory (default runs/SYSTEM-sizeN-caseN-seedN)")
+    p.add_argument("--config", type=path_arg, default=none, help="TOML file overriding the default config")
+    p.add_argument("--sweep-run", nargs=3, metavar=("DIR", "CELL", "RUN"), default=None,
+                   help="train run RUN (0-based) of cell CELL (e.g. case1-indexed-size08) of the sweep in DIR "
+                        "again, on the kinematic rig: the same learner, starts and outcomes, now with --record "
+                        "or for icarl render (the sweep gives the system, size, case, trials, seed and config)")
+    p.add_argument("--out", type=path_arg,
+                   help="run directory (default runs/SYSTEM-sizeN-caseN-seedN, or runs/CELL-runR-sweepseedS)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.add_argument("--record", type=path_arg, metavar="PATH.rrd",
                    help="also write a Rerun recording of the run to this file (file sink only)")
@@ -123,8 +139,79 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=lambda ns: run_command(TrainArgs(**_fields(ns))))
 
 
+SWEEP_GIVES = ("system", "size", "case", "trials", "seed", "config")
+"""The flags that ``--sweep-run`` takes from the sweep, and so refuses."""
+
+
 def _fields(ns: argparse.Namespace) -> dict:
-    return {k: getattr(ns, k) for k in TrainArgs.__dataclass_fields__}
+    if ns.sweep_run is not None:
+        given = [name for name in SWEEP_GIVES if hasattr(ns, name)]
+        if given:
+            raise UserError("--sweep-run takes the system, size, case, trials, seed and config from its sweep; "
+                            "it takes no " + ", ".join(f"--{name}" for name in given))
+        directory, cell, run = ns.sweep_run
+        try:
+            ns.sweep_run = (path_arg(directory), cell, int(run))
+        except (ValueError, argparse.ArgumentTypeError):
+            raise UserError(f"--sweep-run RUN must be a run index (0, 1, ...), got {run!r}") from None
+    d = TrainArgs()
+    return {k: getattr(ns, k, getattr(d, k)) for k in TrainArgs.__dataclass_fields__}
+
+
+@dataclass(frozen=True)
+class SweepRun:
+    """Run ``run`` of ``cell`` of the sweep in ``directory``, whose settings are ``settings``."""
+
+    directory: Path
+    cell: Cell
+    run: int
+    settings: Settings
+
+    def seed(self) -> np.random.SeedSequence:
+        """The run's seeding, as the sweep seeded it (:func:`icarl.sweep.run_seed`)."""
+        return run_seed(self.settings.seed, self.cell, self.run)
+
+    def identity(self) -> dict:
+        return {"sweep_seed": self.settings.seed, "cell": self.cell.name, "run": self.run}
+
+
+def sweep_run_of(args: TrainArgs) -> tuple[TrainArgs, SweepRun]:
+    """``args`` with the system, size, case, trials and seed of its
+    ``sweep_run``, and that run; a :class:`UserError` naming what is wrong."""
+    directory, name, run = args.sweep_run
+    if args.config is not None:
+        raise UserError("--sweep-run takes its config from the sweep; it takes no --config")
+    if not args.rig == "kinematic":
+        raise UserError(f"--sweep-run trains on the kinematic rig, as the sweep did, not --rig {args.rig}")
+    settings = SweepStore(check_lookup(directory)).load_settings()
+    if settings is None:
+        raise UserError(f"--sweep-run: {directory} holds no sweep (no sweep.json)")
+    cell = cell_named(name)
+    if cell is None:
+        raise UserError(f"--sweep-run: {name!r} is not a cell name (those look like case1-indexed-size08)")
+    if cell.system not in settings.configs:
+        raise UserError(f"--sweep-run: the sweep in {directory} ran no {cell.system} cells")
+    if not 0 <= run < settings.runs:
+        raise UserError(f"--sweep-run: the sweep in {directory} ran runs 0..{settings.runs - 1} of each cell, "
+                        f"not {run}")
+    check_run(cell.system, cell.size, cell.case, settings.seed)
+    args = dataclasses.replace(args, system=cell.system, size=cell.size, case=cell.case, trials=settings.trials,
+                               seed=settings.seed, sweep_run=(Path(directory), name, run))
+    return args, SweepRun(Path(directory), cell, run, settings)
+
+
+def compare_with_sweep(sweep: SweepRun, summary: dict) -> str:
+    """A line saying whether the run gave its sweep's outcomes and lengths
+    (those of its cell file, if the sweep saved that cell)."""
+    store = SweepStore(sweep.directory)
+    where = f"run {sweep.run} of {sweep.cell.name} in {sweep.directory}"
+    if not store.has(sweep.cell):
+        return f"icarl train: {sweep.directory} holds no file for {sweep.cell.name} yet: nothing to compare with"
+    saved = store.load(sweep.cell, sweep.settings)
+    if (saved.successes[sweep.run].tolist() == summary["successes"]
+            and saved.lengths[sweep.run].tolist() == summary["lengths"]):
+        return f"icarl train: the same successes and trial lengths as {where}"
+    return f"icarl train: warning: the successes or trial lengths differ from {where}"
 
 
 def load_kernels(task: Task, learner: Learner, config: Config, say: bool) -> None:
@@ -163,10 +250,13 @@ def validate(args: TrainArgs) -> None:
 
 def train(args: TrainArgs) -> dict:
     """Run the training described by ``args``; return the summary written."""
+    sweep = None
+    if args.sweep_run is not None:
+        args, sweep = sweep_run_of(args)
     validate(args)
-    config = Config.load(args.config, args.system)
+    config = sweep.settings.configs[args.system] if sweep else Config.load(args.config, args.system)
     check_model(args.rig, config)  # before anything is created
-    identity = run_identity(args, config)
+    identity = run_identity(args, config, sweep)
     if args.record is not None:
         earlier = f"train-{args.system}-size{args.size}-case{args.case}-seed{args.seed}-{args.rig}"  # before the digest
         check_record_path(args.record, recording_id_for("train", identity), earlier_id=earlier)
@@ -175,12 +265,17 @@ def train(args: TrainArgs) -> dict:
     read_finished_run(out, identity)  # the same run again is recomputed, identically
     with locked_output_dir(out):  # a second run would resume off this one's checkpoints and write over it
         remove_stale_temporaries(out, RUN_FILES.__contains__)
-        return _train(args, config, identity, out)
+        summary = _train(args, config, identity, out, sweep.seed() if sweep else args.seed)
+    if sweep is not None:
+        print(compare_with_sweep(sweep, summary), file=sys.stderr)
+    return summary
 
 
-def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
-    """The run of :func:`train`, in its locked directory ``out``."""
-    task, learner, initial_rng = setup(args.system, args.size, args.case, config, args.seed)
+def _train(args: TrainArgs, config: Config, identity: dict, out: Path,
+           seed: int | np.random.SeedSequence) -> dict:
+    """The run of :func:`train`, in its locked directory ``out``; ``seed``
+    seeds the learner and the initial conditions (:func:`icarl.run.setup`)."""
+    task, learner, initial_rng = setup(args.system, args.size, args.case, config, seed)
     try:
         resumed = checkpoint.load(out, identity)
     except ValueError as err:
@@ -369,7 +464,9 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
     learner.save(out / LEARNER_STATE)
     name = "baseline" if args.system == "baseline" else f"{args.system} ICARL"
     learning_curve(out / LEARNING_CURVE, successes, np.array(lengths),
-                   title=f"{name} size {args.size}, case {args.case}, seed {args.seed}")
+                   title=f"{name} size {args.size}, case {args.case}, " + (
+                       f"run {args.sweep_run[2]} of a sweep of seed {args.seed}" if args.sweep_run
+                       else f"seed {args.seed}"))
     completed = np.array(completed, dtype=int)
     summary = {
         # None (JSON null) when every trial was aborted: there is no rate
@@ -378,7 +475,7 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
         "size": args.size,
         "case": args.case,
         "trials": args.trials,
-        "seed": args.seed,
+        "seed": identity["seed"],
         "rig": args.rig,
         "outcomes": [o.name.lower() for o in outcomes],
         "successes": successes.tolist(),
@@ -389,7 +486,7 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
         "numerics": NUMERICS,
         "config": config.to_dict(),
     }
-    for key in ("model_sha256", "noise_seed"):
+    for key in ("model_sha256", "noise_seed", "sweep_run"):
         if key in identity:
             summary[key] = identity[key]
     if progress.resumes:
@@ -399,14 +496,18 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path) -> dict:
     return summary
 
 
-def run_identity(args: TrainArgs, config: Config) -> dict:
+def run_identity(args: TrainArgs, config: Config, sweep: SweepRun | None = None) -> dict:
     """What a checkpoint must agree on to be resumed by this command (the
     rig's kind, not its port: a robot may come back on another device
     (:func:`icarl.rigs.rig_identity`); on the MuJoCo rig, the model file's
-    contents as well as its name)."""
-    identity = {"system": args.system, "size": args.size, "case": args.case, "seed": args.seed,
+    contents as well as its name). A run of a sweep (``sweep``) has no
+    seed of its own but its place in the sweep."""
+    identity = {"system": args.system, "size": args.size, "case": args.case,
+                "seed": None if sweep else args.seed,
                 "trials": args.trials, "rig": rig_identity(args.rig), "config": config.to_dict(),
                 "numerics": NUMERICS}
+    if sweep is not None:
+        identity["sweep_run"] = sweep.identity()
     if args.rig == "mujoco":
         identity["model_sha256"] = rig_model_digest(args.rig, config)
         if config.mujoco.noise.enabled:
