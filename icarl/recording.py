@@ -113,8 +113,10 @@ def recording_id_for(kind: str, identity: dict) -> str:
     anything else (trials, config, numerics, model file) get different ids,
     so one is never replaced by, nor resumed into, the other's file."""
     digest = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:12]
-    parts = [identity[key] for key in ("system", "size", "case", "seed")]
-    return f"{kind}-{parts[0]}-size{parts[1]}-case{parts[2]}-seed{parts[3]}-{identity.get('rig', 'both')}-{digest}"
+    system, size, case, seed = (identity[key] for key in ("system", "size", "case", "seed"))
+    sweep_run = identity.get("sweep_run")  # a run of a sweep has no seed of its own (icarl.train.SweepRun)
+    seeding = f"seed{seed}" if sweep_run is None else f"sweepseed{sweep_run['sweep_seed']}-run{sweep_run['run']}"
+    return f"{kind}-{system}-size{size}-case{case}-{seeding}-{identity.get('rig', 'both')}-{digest}"
 
 
 def check_record_not_among(path: str | Path, directory: str | Path, names: Iterable[str]) -> None:

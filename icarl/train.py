@@ -258,7 +258,8 @@ def train(args: TrainArgs) -> dict:
     check_model(args.rig, config)  # before anything is created
     identity = run_identity(args, config, sweep)
     if args.record is not None:
-        earlier = f"train-{args.system}-size{args.size}-case{args.case}-seed{args.seed}-{args.rig}"  # before the digest
+        # the id before the digest (a sweep run is newer than that)
+        earlier = None if sweep else f"train-{args.system}-size{args.size}-case{args.case}-seed{args.seed}-{args.rig}"
         check_record_path(args.record, recording_id_for("train", identity), earlier_id=earlier)
     out = check_lookup(args.run_dir())
     refuse_others_output(out, "train")

@@ -46,7 +46,7 @@ def test_a_sweep_run_trained_again_gives_its_cells_outcomes_and_a_recording(swee
     assert summary["successes"] != saved.successes[0].tolist() or summary["lengths"] != saved.lengths[0].tolist()
 
     [recording] = RrdReader(rrd).recordings()
-    assert recording.recording_id.startswith("train-direct-size3-case1-")
+    assert recording.recording_id.startswith("train-direct-size3-case1-sweepseed4-run2-kinematic-")
     assert scalar_series(rrd, "success") == summary["successes"]
     assert scalar_series(rrd, "trial_length") == summary["lengths"]
 
