@@ -211,7 +211,9 @@ def compare_with_sweep(sweep: SweepRun, summary: dict) -> str:
     if (saved.successes[sweep.run].tolist() == summary["successes"]
             and saved.lengths[sweep.run].tolist() == summary["lengths"]):
         return f"icarl train: the same successes and trial lengths as {where}"
-    return f"icarl train: warning: the successes or trial lengths differ from {where}"
+    why = "" if sweep.settings.numerics == NUMERICS else (
+        f" (that sweep is of numerics version {sweep.settings.numerics}, this icarl's is {NUMERICS})")
+    return f"icarl train: warning: the successes or trial lengths differ from {where}{why}"
 
 
 def load_kernels(task: Task, learner: Learner, config: Config, say: bool) -> None:

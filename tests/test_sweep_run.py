@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from icarl import NUMERICS
 from icarl.cli import main
 from icarl.sweep import Cell, SweepStore
 from cli_helpers import one_line_error
@@ -51,7 +52,10 @@ def test_a_sweep_run_trained_again_gives_its_cells_outcomes_and_a_recording(swee
     assert scalar_series(rrd, "trial_length") == summary["lengths"]
 
 
-def test_a_sweep_run_whose_cell_file_differs_is_a_warning(sweep_dir, tmp_path, capsys):
+@pytest.mark.parametrize("newer", [False, True])
+def test_a_sweep_run_whose_cell_file_differs_is_a_warning(sweep_dir, tmp_path, capsys, monkeypatch, newer):
+    if newer:  # as if this icarl's numbers had changed since the sweep
+        monkeypatch.setattr("icarl.train.NUMERICS", NUMERICS + 1)
     sweep = Path(shutil.copytree(sweep_dir, tmp_path / "sweep"))
     store = SweepStore(sweep)
     saved = store.load(CELL)
@@ -62,8 +66,10 @@ def test_a_sweep_run_whose_cell_file_differs_is_a_warning(sweep_dir, tmp_path, c
     np.savez_compressed(store.path(CELL), **arrays)
     assert main(["train", "--sweep-run", str(sweep), CELL.name, "1", "--out", str(tmp_path / "run"),
                  "--no-progress"]) == 0
-    assert "warning: the successes or trial lengths differ from run 1 of case1-direct-size03" in (
-        capsys.readouterr().err)
+    err = capsys.readouterr().err
+    assert "warning: the successes or trial lengths differ from run 1 of case1-direct-size03" in err
+    why = f"(that sweep is of numerics version {NUMERICS}, this icarl's is {NUMERICS + 1})"
+    assert (why in err) == newer, err
 
 
 @pytest.mark.parametrize("args,match", [
