@@ -366,6 +366,16 @@ def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
     assert (summary["outcomes"], summary["lengths"]) == (uninterrupted["outcomes"], uninterrupted["lengths"])
 
 
+def test_a_resume_with_another_record_every_goes_on_at_it(tmp_path: Path) -> None:
+    """--record-every is not part of the run: the resumed trials take the new one."""
+    cmd, rrd, trials_done = _killed_after_first_checkpoint(tmp_path)
+    done = subprocess.run([*cmd, "--record-every", "7"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    world = {row["trial"] for row in read_entity(rrd, "/world/rig/trailer_path")}
+    assert world == set(range(trials_done)) | {k for k in range(trials_done, 300) if k % 7 == 0}
+    assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(300))
+
+
 def _cut_inside_a_message(data: bytes, at: int) -> bytes:
     """``data`` cut off at ``at`` bytes, or a little before: the first cut
     from there down that rerun's reader refuses (one on a message boundary
