@@ -346,7 +346,11 @@ def test_resumed_run_keeps_what_was_recorded(tmp_path: Path) -> None:
     assert not stale.exists()
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert "resuming" in done.stderr and "warning" not in done.stderr
+    assert "resuming" in done.stderr
+    # The writer goes on past the checkpoint, so the kill may cut a message it
+    # was writing: the resume then says so and carries over what reads.
+    warnings = [line for line in done.stderr.splitlines() if "warning" in line]
+    assert all("the earlier recording is cut off inside a message" in line for line in warnings), done.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     rows = read_entity(rrd, "/scalars/success")
     assert [row["trial"] for row in rows] == list(range(300))
