@@ -14,6 +14,11 @@ With ``--record PATH.rrd`` the run is also streamed into a Rerun recording
 (``icarl.recording``; open it with ``rerun PATH.rrd``); ``--record-every N``
 keeps the world view of every Nth trial only.
 
+``--sweep-run DIR CELL RUN`` trains one run of a sweep of ``icarl
+reproduce`` again, with the sweep's settings and that run's seeding (its
+summary has ``seed`` null and ``sweep_run``), and says whether it gave the
+cell file's successes and trial lengths (exit status 1 if not).
+
 Every file is written atomically, ``summary.json`` last, so a run that is
 interrupted never leaves a summary that looks complete.
 
@@ -55,7 +60,7 @@ from icarl.recording import (Recorder, Resume, check_record_every, check_record_
 from icarl.rigs import RIG_HELP, check_rig, drawn_geometry, make_rig, rig_difference, rig_identity
 from icarl.robot import InitialConditions, Outcome, RigDisconnected
 from icarl.run import LEARNER_STATE, LEARNING_CURVE, SUMMARY, check_run, setup
-from icarl.sweep import Cell, Settings, SweepStore, cell_named, run_seed
+from icarl.sweep import Cell, CellResult, Settings, SweepStore, cell_named, run_seed
 from icarl.task import Task
 from icarl.trial import run_trial
 
@@ -151,8 +156,12 @@ def _fields(ns: argparse.Namespace) -> dict:
                             "it takes no " + ", ".join(f"--{name}" for name in given))
         directory, cell, run = ns.sweep_run
         try:
-            ns.sweep_run = (path_arg(directory), cell, int(run))
-        except (ValueError, argparse.ArgumentTypeError):
+            directory = path_arg(directory)
+        except argparse.ArgumentTypeError as err:
+            raise UserError(f"--sweep-run DIR: {err}") from None
+        try:
+            ns.sweep_run = (directory, cell, int(run))
+        except ValueError:
             raise UserError(f"--sweep-run RUN must be a run index (0, 1, ...), got {run!r}") from None
     d = TrainArgs()
     return {k: getattr(ns, k, getattr(d, k)) for k in TrainArgs.__dataclass_fields__}
@@ -160,12 +169,15 @@ def _fields(ns: argparse.Namespace) -> dict:
 
 @dataclass(frozen=True)
 class SweepRun:
-    """Run ``run`` of ``cell`` of the sweep in ``directory``, whose settings are ``settings``."""
+    """Run ``run`` of ``cell`` of the sweep in ``directory``, whose settings
+    are ``settings``; ``saved`` is the cell's file, ``None`` if the sweep has
+    not saved that cell."""
 
     directory: Path
     cell: Cell
     run: int
     settings: Settings
+    saved: CellResult | None
 
     def seed(self) -> np.random.SeedSequence:
         """The run's seeding, as the sweep seeded it (:func:`icarl.sweep.run_seed`)."""
@@ -189,31 +201,36 @@ def sweep_run_of(args: TrainArgs) -> tuple[TrainArgs, SweepRun]:
     cell = cell_named(name)
     if cell is None:
         raise UserError(f"--sweep-run: {name!r} is not a cell name (those look like case1-indexed-size08)")
+    try:
+        check_run(cell.system, cell.size, cell.case, settings.seed)
+    except UserError as err:
+        raise UserError(f"--sweep-run: cell {name}: {str(err).replace('--', '')}") from None
     if cell.system not in settings.configs:
         raise UserError(f"--sweep-run: the sweep in {directory} ran no {cell.system} cells")
     if not 0 <= run < settings.runs:
         raise UserError(f"--sweep-run: the sweep in {directory} ran runs 0..{settings.runs - 1} of each cell, "
                         f"not {run}")
-    check_run(cell.system, cell.size, cell.case, settings.seed)
+    store = SweepStore(directory)
+    saved = store.load(cell, settings) if store.has(cell) else None  # damage is named before the run, not after
     args = dataclasses.replace(args, system=cell.system, size=cell.size, case=cell.case, trials=settings.trials,
                                seed=settings.seed, sweep_run=(Path(directory), name, run))
-    return args, SweepRun(Path(directory), cell, run, settings)
+    return args, SweepRun(Path(directory), cell, run, settings, saved)
 
 
-def compare_with_sweep(sweep: SweepRun, summary: dict) -> str:
-    """A line saying whether the run gave its sweep's outcomes and lengths
-    (those of its cell file, if the sweep saved that cell)."""
-    store = SweepStore(sweep.directory)
+def compare_with_sweep(sweep: SweepRun, summary: dict) -> tuple[bool | None, str]:
+    """Whether the run gave its sweep's outcomes and lengths (those of its
+    cell file; ``None`` if the sweep has not saved that cell), and a line
+    saying so."""
     where = f"run {sweep.run} of {sweep.cell.name} in {sweep.directory}"
-    if not store.has(sweep.cell):
-        return f"icarl train: {sweep.directory} holds no file for {sweep.cell.name} yet: nothing to compare with"
-    saved = store.load(sweep.cell, sweep.settings)
-    if (saved.successes[sweep.run].tolist() == summary["successes"]
-            and saved.lengths[sweep.run].tolist() == summary["lengths"]):
-        return f"icarl train: the same successes and trial lengths as {where}"
+    if sweep.saved is None:
+        return None, (f"icarl train: {sweep.directory} holds no file for {sweep.cell.name} (not computed yet, or "
+                      "not among that sweep's cells): nothing to compare with")
+    if (sweep.saved.successes[sweep.run].tolist() == summary["successes"]
+            and sweep.saved.lengths[sweep.run].tolist() == summary["lengths"]):
+        return True, f"icarl train: the same successes and trial lengths as {where}"
     why = "" if sweep.settings.numerics == NUMERICS else (
         f" (that sweep is of numerics version {sweep.settings.numerics}, this icarl's is {NUMERICS})")
-    return f"icarl train: warning: the successes or trial lengths differ from {where}{why}"
+    return False, f"icarl train: the successes or trial lengths differ from {where}{why}; exit status 1"
 
 
 def load_kernels(task: Task, learner: Learner, config: Config, say: bool) -> None:
@@ -250,10 +267,11 @@ def validate(args: TrainArgs) -> None:
         check_record_path(args.record)  # whose recording it holds is checked once the config is read
 
 
-def train(args: TrainArgs) -> dict:
-    """Run the training described by ``args``; return the summary written."""
-    sweep = None
-    if args.sweep_run is not None:
+def train(args: TrainArgs, sweep: SweepRun | None = None) -> dict:
+    """Run the training described by ``args``; return the summary written.
+    A run of a sweep (``args.sweep_run``) may come with its
+    :func:`sweep_run_of` already made (``args`` and ``sweep``)."""
+    if args.sweep_run is not None and sweep is None:
         args, sweep = sweep_run_of(args)
     validate(args)
     config = sweep.settings.configs[args.system] if sweep else Config.load(args.config, args.system)
@@ -268,10 +286,7 @@ def train(args: TrainArgs) -> dict:
     read_finished_run(out, identity)  # the same run again is recomputed, identically
     with locked_output_dir(out):  # a second run would resume off this one's checkpoints and write over it
         remove_stale_temporaries(out, RUN_FILES.__contains__)
-        summary = _train(args, config, identity, out, sweep.seed() if sweep else args.seed)
-    if sweep is not None:
-        print(compare_with_sweep(sweep, summary), file=sys.stderr)
-    return summary
+        return _train(args, config, identity, out, sweep.seed() if sweep else args.seed)
 
 
 def _train(args: TrainArgs, config: Config, identity: dict, out: Path,
@@ -575,7 +590,10 @@ def rig_model_digest(rig: str, config: Config) -> str | None:
 
 
 def run_command(args: TrainArgs) -> int:
-    summary = train(args)
+    sweep = None
+    if args.sweep_run is not None:
+        args, sweep = sweep_run_of(args)  # the trials and the run directory are the sweep's
+    summary = train(args, sweep)
     completed = args.trials - summary["aborted"]
     over = f"last {min(ULTIMATE_WINDOW, completed)} of {args.trials} trials"
     if summary["aborted"]:
@@ -583,4 +601,9 @@ def run_command(args: TrainArgs) -> int:
     rate = summary["ultimate_success_rate"]
     shown = "none, every trial was aborted" if rate is None else f"{rate:.3f} ({over})"
     print(f"ultimate success rate: {shown}; run written to {args.run_dir()}")
+    if sweep is not None:
+        matched, line = compare_with_sweep(sweep, summary)
+        print(line, file=sys.stderr)
+        if matched is False:
+            return 1
     return 0

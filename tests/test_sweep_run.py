@@ -33,7 +33,9 @@ def test_a_sweep_run_trained_again_gives_its_cells_outcomes_and_a_recording(swee
     monkeypatch.chdir(tmp_path)
     rrd = tmp_path / "run.rrd"
     assert main(["train", "--sweep-run", str(sweep_dir), CELL.name, "2", "--record", str(rrd), "--no-progress"]) == 0
-    assert "the same successes and trial lengths as run 2 of case1-direct-size03" in capsys.readouterr().err
+    out, err = capsys.readouterr()
+    assert "the same successes and trial lengths as run 2 of case1-direct-size03" in err
+    assert "(last 30 of 30 trials); run written to runs/case1-direct-size03-run2-sweepseed4" in out
 
     saved = SweepStore(sweep_dir).load(CELL)
     out = tmp_path / "runs" / "case1-direct-size03-run2-sweepseed4"
@@ -65,9 +67,10 @@ def test_a_sweep_run_whose_cell_file_differs_is_a_warning(sweep_dir, tmp_path, c
     arrays["lengths"] = saved.lengths
     np.savez_compressed(store.path(CELL), **arrays)
     assert main(["train", "--sweep-run", str(sweep), CELL.name, "1", "--out", str(tmp_path / "run"),
-                 "--no-progress"]) == 0
+                 "--no-progress"]) == 1
     err = capsys.readouterr().err
-    assert "warning: the successes or trial lengths differ from run 1 of case1-direct-size03" in err
+    assert "the successes or trial lengths differ from run 1 of case1-direct-size03" in err
+    assert (tmp_path / "run" / "summary.json").exists()  # the run is kept
     why = f"(that sweep is of numerics version {NUMERICS}, this icarl's is {NUMERICS + 1})"
     assert (why in err) == newer, err
 
@@ -79,6 +82,9 @@ def test_a_sweep_run_whose_cell_file_differs_is_a_warning(sweep_dir, tmp_path, c
     (["{sweep}", CELL.name, "3"], "ran runs 0..2 of each cell, not 3"),
     (["{sweep}", CELL.name, "-1"], "ran runs 0..2 of each cell, not -1"),
     (["{sweep}", CELL.name, "two"], "--sweep-run RUN must be a run index (0, 1, ...), got 'two'"),
+    (["", CELL.name, "0"], "--sweep-run DIR: "),
+    (["{sweep}", "case1-direct-size101", "0"], "cell case1-direct-size101: size must be in 2..100, got 101"),
+    (["{sweep}", "case3-direct-size03", "0"], "cell case3-direct-size03: unknown case 3"),
     (["{tmp}", CELL.name, "0"], "holds no sweep (no sweep.json)"),
     (["{tmp}/missing", CELL.name, "0"], "missing"),
     (["{sweep}", CELL.name, "0", "--size", "8"], "it takes no --size"),
@@ -98,3 +104,23 @@ def test_a_sweep_run_short_of_its_three_values_is_a_usage_error(sweep_dir, capsy
         main(["train", "--sweep-run", str(sweep_dir), CELL.name])
     assert stopped.value.code == 2
     assert "argument --sweep-run: expected 3 arguments" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("damage,problem", [
+    (lambda p: p.write_bytes(p.read_bytes()[:100]), "not a valid .npz file"),
+    (lambda p: (p.unlink(), p.mkdir()), "case1-direct-size03"),
+])
+def test_a_damaged_cell_file_is_named_before_the_run(sweep_dir, tmp_path, capsys, damage, problem):
+    sweep = Path(shutil.copytree(sweep_dir, tmp_path / "sweep"))
+    damage(SweepStore(sweep).path(CELL))
+    err = one_line_error(capsys, ["train", "--sweep-run", str(sweep), CELL.name, "0", "--out",
+                                  str(tmp_path / "run"), "--no-progress"])
+    assert problem in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_cell_the_sweep_has_no_file_for_is_trained_with_nothing_to_compare(sweep_dir, tmp_path, capsys):
+    assert main(["train", "--sweep-run", str(sweep_dir), "case1-direct-size04", "0", "--out", str(tmp_path / "run"),
+                 "--no-progress"]) == 0
+    assert "holds no file for case1-direct-size04 (not computed yet, or not among that sweep's cells)" in (
+        capsys.readouterr().err)
