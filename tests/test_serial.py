@@ -19,13 +19,14 @@ import pytest
 from hardware import protocol as P
 from hardware.emulator import Emulator, EmulatorThread, Faults, build
 from hardware.serial_rig import SerialOptions, SerialRig, parse_rig_name
+from icarl import checkpoint
 from icarl.cli import main
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.recording import entity_paths, read_entity
 from icarl.robot import Outcome, RigDisconnected
 from icarl.run import setup
-from icarl.train import TrainArgs, train
+from icarl.train import TrainArgs, run_identity, train
 from icarl.trial import run_trial
 from sim.kinematic import KinematicRig
 
@@ -409,7 +410,8 @@ def _gone_quiet(tmp_path, trials, quiet_trial, stop):
     stays open) 10 steps into trial ``quiet_trial``, stopped by the error
     that matches ``stop``; then the same command, against a robot that
     answers. Returns the uninterrupted run's summary, that error, the
-    checkpoint it left and the resumed run's summary."""
+    outcomes of the finished trials in the checkpoint it left and the
+    resumed run's summary."""
     want = train(TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=trials, seed=SEED, progress=False,
                            out=tmp_path / "direct"))
     quiet_at = 1 + sum(n + 1 for n in want["lengths"][:quiet_trial]) + 1 + 10  # HELLO, trials, RESET, STEERs
@@ -422,7 +424,8 @@ def _gone_quiet(tmp_path, trials, quiet_trial, stop):
         with pytest.raises(UserError, match=stop) as err:
             train(args)
     assert not (tmp_path / "run" / "summary.json").exists()
-    saved = json.loads((tmp_path / "run" / "checkpoint.json").read_text())
+    _, progress = checkpoint.load(tmp_path / "run", run_identity(args, Config.load(None, SYSTEM)))
+    saved = [o.name.lower() for o in progress.outcomes]
     with emulator() as em:
         em.emulator.link(link)
         resumed = train(args)
@@ -438,7 +441,7 @@ def test_a_robot_that_goes_quiet_is_resumed_as_if_it_never_had(tmp_path):
     want, err, saved, resumed = _gone_quiet(tmp_path, 6, 2, "3 trials in a row aborted")
     assert "2 finished trials and the learner saved" in err
     assert "(2 aborted trials before it will be run again)" in err
-    assert saved["outcomes"] == want["outcomes"][:2]
+    assert saved == want["outcomes"][:2]
     assert resumed["outcomes"] == want["outcomes"] and resumed["lengths"] == want["lengths"]
 
 
@@ -448,7 +451,7 @@ def test_a_robot_that_goes_quiet_in_the_last_trial_is_resumed_too(tmp_path):
     want, err, saved, resumed = _gone_quiet(tmp_path, 4, 3, "does not answer PING")
     assert "3 finished trials and the learner saved" in err
     assert "(1 aborted trial before it will be run again)" in err
-    assert saved["outcomes"] == want["outcomes"][:3]
+    assert saved == want["outcomes"][:3]
     assert resumed["outcomes"] == want["outcomes"] and resumed["lengths"] == want["lengths"]
     assert resumed["aborted"] == 0
 
@@ -763,8 +766,6 @@ def test_the_emulator_ends_the_trial_after_a_fault():
 
 
 def test_a_self_positioning_robot_is_another_experiment_its_port_and_timings_are_not():
-    from icarl.train import run_identity
-
     config = Config.defaults(SYSTEM)
     placed = run_identity(TrainArgs(rig="serial:/dev/ttyUSB0"), config)
     assert run_identity(TrainArgs(rig="serial:/dev/ttyACM1?timeout=1&baud=9600"), config) == placed
@@ -774,9 +775,6 @@ def test_a_self_positioning_robot_is_another_experiment_its_port_and_timings_are
 
 
 def test_a_checkpoint_of_the_other_positioning_is_refused_naming_it(tmp_path):
-    from icarl import checkpoint
-    from icarl.train import run_identity
-
     config = Config.defaults(SYSTEM)
     placed = run_identity(TrainArgs(rig="serial:/dev/ttyUSB0"), config)
     itself = run_identity(TrainArgs(rig="serial:/dev/ttyUSB0?self_position=1"), config)
