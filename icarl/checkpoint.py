@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from icarl.config import config_difference
+from icarl.config import MAX_STEPS, config_difference
 from icarl.io import is_count, read_json_object, read_npz, write_json
 from icarl.learner import Learner
 from icarl.rigs import rig_difference
@@ -161,6 +161,8 @@ def _finished_trials(data: dict[str, Any], slot: Path) -> tuple[list[Any], list[
     for name, array in arrays.items():
         if array.ndim != 1 or array.dtype.kind not in "iu":
             raise ValueError(f"its {name} is not a list of whole numbers")
+    if lengths.size and lengths.max() > MAX_STEPS:  # (and beyond int64, where a uint64 can reach)
+        raise ValueError(f"its lengths hold {lengths.max()}, more than a trial's {MAX_STEPS} steps at most")
     names = {int(o): o.name.lower() for o in Outcome if o is not Outcome.RUNNING}
     return [names.get(c, c) for c in codes.tolist()], lengths.tolist()
 

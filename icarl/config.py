@@ -176,7 +176,7 @@ def config_difference(theirs: object, mine: object) -> str:
     """Where two configs (:meth:`Config.to_dict`; ``theirs`` read from a
     file, and so anything) differ, as a clause to add to a refusal: ''
     if they agree, or its first three differing keys with both values."""
-    if theirs == mine:
+    if theirs == mine or not isinstance(theirs, dict):  # (not a config at all: no clause helps)
         return ""
 
     def flat(value: object, prefix: str) -> dict[str, object]:
@@ -189,6 +189,8 @@ def config_difference(theirs: object, mine: object) -> str:
 
     a, b = flat(theirs, ""), flat(mine, "")
     keys = sorted(k for k in a.keys() | b.keys() if a.get(k, "(none)") != b.get(k, "(none)"))
+    if not keys:  # they differ in form only (an empty table): nothing to name
+        return ""
     shown = [f"{k or 'it'} is {_shown(a.get(k, '(none)'))}, not {_shown(b.get(k, '(none)'))}" for k in keys[:3]]
     more = f", and {len(keys) - 3} more keys" if len(keys) > 3 else ""
     return f"; in its config {', '.join(shown)}{more}"

@@ -319,10 +319,10 @@ def fidelity(args: FidelityArgs) -> dict:
     config = Config.load(args.config, args.system)
     check_model("mujoco", config)
     check_geometry(config)
+    refuse_others_output(check_lookup(args.out), "fidelity")
     if args.record is not None:  # before the open-loop maneuvers: refused now, not minutes later
         earlier = f"fidelity-{args.system}-size{args.size}-case{args.case}-seed{args.seed}"  # before the digest
         check_record_path(args.record, recording_id(args, config), earlier_id=earlier)
-    refuse_others_output(check_lookup(args.out), "fidelity")
     output_dir(args.out)
     task = Task.for_case(args.case, config.task)
     metrics, traces = open_loop(config, task, args)

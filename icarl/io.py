@@ -276,9 +276,10 @@ OUTPUT_MARKERS = {
     "reproduce": ("sweep.json",),
     "calibrate": ("calibrate.json",),
     "fidelity": ("fidelity.json",),
-    "robot-analog": ("robot_analog.json",),
+    # its runs, there from the first trial: robot_analog.json comes last
+    "robot-analog": ("robot_analog.json", "baseline/run-0", "direct/run-0", "indexed/run-0"),
 }
-"""The files by which each command's output directory is known."""
+"""The files (and folders) by which each command's output directory is known."""
 
 
 def refuse_others_output(path: str | Path, command: str) -> None:

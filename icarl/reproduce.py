@@ -13,6 +13,7 @@ and so takes none of the flags that describe a sweep.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -199,6 +200,9 @@ def report_only(source: Path, out: Path) -> int:
         raise UserError(f"{source} holds no sweep (no sweep.json or no cells)")
     results = [store.load(c, settings) for c in stored]
     refuse_others_output(check_lookup(out), "reproduce")
+    if (Path(out) / "sweep.json").exists() and not os.path.samefile(out, source):
+        raise UserError(f"{out} holds a sweep of its own (sweep.json), which the report of {source} would not "
+                        "describe: give another --out")
     out = output_dir(out)  # a folder that cannot be written is named before any figure is drawn
     check_report_paths(out)
     print(wrote(write_report(out, results)))

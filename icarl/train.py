@@ -277,13 +277,13 @@ def train(args: TrainArgs, sweep: SweepRun | None = None) -> dict:
     config = sweep.settings.configs[args.system] if sweep else Config.load(args.config, args.system)
     check_model(args.rig, config)  # before anything is created
     identity = run_identity(args, config, sweep)
-    if args.record is not None:
-        # the id before the digest (a sweep run is newer than that)
-        earlier = None if sweep else f"train-{args.system}-size{args.size}-case{args.case}-seed{args.seed}-{args.rig}"
-        check_record_path(args.record, recording_id_for("train", identity), earlier_id=earlier)
     out = check_lookup(args.run_dir())
     refuse_others_output(out, "train")
     read_finished_run(out, identity)  # the same run again is recomputed, identically
+    if args.record is not None:  # after the refusals: it may put an earlier file aside
+        # the id before the digest (a sweep run is newer than that)
+        earlier = None if sweep else f"train-{args.system}-size{args.size}-case{args.case}-seed{args.seed}-{args.rig}"
+        check_record_path(args.record, recording_id_for("train", identity), earlier_id=earlier)
     with locked_output_dir(out):  # a second run would resume off this one's checkpoints and write over it
         remove_stale_temporaries(out, RUN_FILES.__contains__)
         return _train(args, config, identity, out, sweep.seed() if sweep else args.seed)

@@ -27,11 +27,12 @@ from pathlib import Path
 
 from hardware.emulator import Emulator, EmulatorThread, Faults, build
 from hardware.serial_rig import SerialOptions, SerialRig
+from icarl import checkpoint
 from icarl.config import Config
 from icarl.errors import UserError
 from icarl.robot import Outcome
 from icarl.run import setup
-from icarl.train import TrainArgs, train
+from icarl.train import TrainArgs, run_identity, train
 from icarl.trial import run_trial
 
 
@@ -90,6 +91,7 @@ def disconnect_part(ns: argparse.Namespace) -> dict:
         args = TrainArgs(system=ns.system, size=ns.size, case=ns.case, trials=ns.disconnect_trials, seed=ns.seed,
                          rig=f"serial:{link}?timeout={ns.timeout}&reset_timeout={ns.timeout}&retries={ns.retries}",
                          out=Path(tmp) / "run", progress=False)
+        config = Config.load(None, ns.system)
         saved: list[list[str]] = []
         pulls = 0
         for attempt in range(1000):
@@ -105,7 +107,8 @@ def disconnect_part(ns: argparse.Namespace) -> dict:
                     if "rerun the same command" not in str(err):
                         raise
                     pulls += 1
-                    saved.append(json.loads((args.out / "checkpoint.json").read_text())["outcomes"])
+                    _, progress = checkpoint.load(args.out, run_identity(args, config))
+                    saved.append([o.name.lower() for o in progress.outcomes])
         final = summary["outcomes"]
         changed = sum(any(a != b for a, b in zip(s, final)) for s in saved)
         # Finished trials a later checkpoint (or the finished run) no longer

@@ -99,7 +99,9 @@ def test_config_difference_shows_three_keys_and_counts_the_rest():
         '; in its config a.b is 1, not 2, d is (none), not "x"'
     assert config_difference({k: 0 for k in "abcde"}, {k: 1 for k in "abcde"}) == \
         "; in its config a is 0, not 1, b is 0, not 1, c is 0, not 1, and 2 more keys"
-    assert config_difference("garbage", {"a": 1}) == '; in its config it is "garbage", not (none), a is (none), not 1'
+    # not a config, or one that differs in form only: no clause to add
+    assert config_difference("garbage", {"a": 1}) == ""
+    assert config_difference({"a": 1, "extra": {}}, {"a": 1}) == ""
 
 
 def test_damaged_checkpoint_is_refused(tmp_path):
@@ -213,6 +215,8 @@ def assert_refused_as(capsys, a, problem):
     (lambda t: t.update(lengths=t["lengths"][:2]), "trials_done (3), outcomes (3) and lengths (2) disagree"),
     (lambda t: t.update(outcomes=t["outcomes"].astype(float)), "its outcomes is not a list of whole numbers"),
     (lambda t: t.update(lengths=t["lengths"].reshape(3, 1)), "its lengths is not a list of whole numbers"),
+    (lambda t: t.update(lengths=np.array([1, 2, 2**63], dtype=np.uint64)),
+     "its lengths hold 9223372036854775808, more than a trial's 32767 steps at most"),
     (lambda t: t.pop("lengths"), "its learner file checkpoint-learner-0.npz: it has no array 'lengths'"),
 ])
 def test_garbage_in_a_checkpoints_trials_is_a_one_line_error(tmp_path, capsys, edit, problem):

@@ -437,12 +437,18 @@ def test_a_terminal_that_hangs_up_stops_the_run_with_its_status_and_a_checkpoint
       "1", "--trials", "2"], "robot_analog.json", "robot-analog"),
     (["fidelity", "--trials", "0", "--duration", "0.1"], "calibrate.json", "calibrate"),
     (["robot-analog", "--rig", "kinematic", "--runs", "2", "--trials", "10"], "summary.json", "train"),
+    # a robot analog under way: its runs, before its report
+    (["reproduce", "--cases", "1", "--systems", "baseline", "--sizes", "2", "--runs", "1", "--trials", "2"],
+     "direct/run-0", "robot-analog"),
 ])
 def test_a_directory_of_another_commands_output_is_refused(tmp_path, capsys, command, marker, other):
     out = tmp_path / "out"
-    out.mkdir()
-    (out / marker).write_text("{}")
+    if "/" in marker:
+        (out / marker).mkdir(parents=True)
+    else:
+        out.mkdir()
+        (out / marker).write_text("{}")
     err = one_line_error(capsys, [*command, "--out", str(out), "--no-progress"])
     assert err == (f"icarl {command[0]}: error: {out} holds the output of icarl {other} ({marker}), not of "
                    f"icarl {command[0]}: give another --out\n")
-    assert sorted(p.name for p in out.iterdir()) == [marker]  # nothing written beside it
+    assert sorted(p.name for p in out.iterdir()) == [marker.split("/")[0]]  # nothing written beside it

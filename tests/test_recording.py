@@ -1069,6 +1069,13 @@ def test_a_recording_by_an_earlier_version_is_kept_aside_not_refused(tmp_path: P
                        control_period=config.control_period, start_distance=config.start_distance, learner=None,
                        response_pixels=RESPONSE_PIXELS, resume=None)).close()
     before = rrd.read_bytes()
+    # a run refused (its --out holds a sweep's output) leaves the file where it was
+    (tmp_path / "sweep").mkdir()
+    (tmp_path / "sweep" / "sweep.json").write_text("{}")
+    assert main(["train", "--trials", "3", "--no-progress", "--out", str(tmp_path / "sweep"), "--record",
+                 str(rrd)]) == 2
+    assert rrd.read_bytes() == before and not (tmp_path / "run.rrd.earlier-version").exists()
+    capsys.readouterr()
     assert main(["train", "--trials", "3", "--no-progress", "--out", str(out), "--record", str(rrd)]) == 0
     assert "holds a recording by an earlier version of icarl" in capsys.readouterr().err
     assert (tmp_path / "run.rrd.earlier-version").read_bytes() == before

@@ -356,14 +356,18 @@ def test_a_damaged_cell_stops_a_resumed_sweep_before_it_computes(tiny_sweep, tmp
 
 def test_a_sweep_removes_the_temporary_files_of_a_sweep_killed_mid_write(tiny_sweep, tmp_path):
     out = copy_of(tiny_sweep, tmp_path)
-    for path in (out / "cells" / "case1-baseline-size03.npz", out / "sweep.json", out / "results.csv"):
+    for path in (out / "cells" / "case1-baseline-size03.npz", out / "sweep.json", out / "results.csv",
+                 out / "cells" / "checkpoint-learner-0.npz"):
         killed_mid_write(path)
     temporaries = lambda: sorted(p.relative_to(out).as_posix() for p in out.rglob("*.tmp"))  # noqa: E731
-    assert len(temporaries()) == 3
+    assert len(temporaries()) == 4
     r = icarl("reproduce", *TINY, "--out", str(out), "--no-progress")
     assert r.returncode == 0, r.stderr
-    # a report may be written beside a running sweep: its file is not the sweep's to remove
-    assert len(temporaries()) == 1 and temporaries()[0].startswith(".results.csv.")
+    # a report may be written beside a running sweep, and a file in cells/ of
+    # another name is not a cell's: neither temporary is the sweep's to remove
+    left = temporaries()
+    assert len(left) == 2 and left[0].startswith(".results.csv.") and left[1].startswith(
+        "cells/.checkpoint-learner-0.npz."), left
 
 
 def test_files_that_are_not_cell_names_are_passed_over(tiny_sweep, tmp_path):
@@ -437,6 +441,18 @@ def test_from_with_out_writes_the_report_there_and_leaves_the_sweep_alone(tiny_s
     # with --out, the other sweep flags are still refused
     err = one_line_error(icarl("reproduce", "--from", str(out), "--out", str(tmp_path / "report"), "--runs", "3"))
     assert "it takes no --runs\n" in err
+
+
+def test_from_into_another_sweeps_directory_is_refused(tiny_sweep, tmp_path):
+    source, other = copy_of(tiny_sweep, tmp_path), tmp_path / "other"
+    assert icarl("reproduce", "--cases", "1", "--systems", "baseline", "--sizes", "3", "--runs", "1", "--trials", "2",
+                 "--workers", "1", "--out", str(other), "--no-progress").returncode == 0
+    before = (other / "results.md").read_bytes()
+    err = one_line_error(icarl("reproduce", "--from", str(source), "--out", str(other)))
+    assert f"{other} holds a sweep of its own (sweep.json), which the report of {source} would not describe" in err
+    assert (other / "results.md").read_bytes() == before
+    # into the sweep itself, by another spelling of its path, is its own report
+    assert icarl("reproduce", "--from", str(source), "--out", str(source / "cells" / "..")).returncode == 0
 
 
 def test_a_report_into_a_folder_that_cannot_be_written_is_a_one_line_error(tiny_sweep, tmp_path):
