@@ -8,7 +8,8 @@ then leaves the learner untouched). Replies are accepted only with the SEQ of
 the request awaited, so stale and duplicate frames are dropped; frames with a
 bad CRC or length never get past :class:`hardware.protocol.FrameDecoder`.
 
-An I/O error on the port, ``abort_limit`` aborted trials in a row, or a run's
+An I/O error on the port, ``abort_limit`` trials in a row aborted with no
+valid reply between them (a robot gone quiet, not a lossy line), or a run's
 last trials aborted and no answer to a PING after them
 (:meth:`SerialRig.confirm_alive`) raises :class:`icarl.robot.RigDisconnected`:
 the run is saved and can be resumed.

@@ -44,7 +44,7 @@ from tqdm import tqdm
 from icarl.checkpoint import PROGRESS
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import atomic_path, check_output_file, ensure_writable_dir, path_arg, read_json_object
+from icarl.io import OUTPUT_MARKERS, atomic_path, check_output_file, ensure_writable_dir, path_arg, read_json_object
 from icarl.learner import Learner
 from icarl.outline import BodyGeometry, outlines
 from icarl.rigs import drawn_geometry, make_rig
@@ -122,6 +122,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                                                                  RenderArgs.__dataclass_fields__})))
 
 
+def _not_a_run(path: Path) -> str:
+    """What to give ``icarl render`` instead of ``path``, a directory with no learner."""
+    for command, markers in OUTPUT_MARKERS.items():
+        for name in markers:
+            if command != "train" and (path / name).exists():
+                where = f"; its runs are {path}/SYSTEM/run-K" if command == "robot-analog" else ""
+                return f"it holds the output of icarl {command} ({name}), not a run: give a run directory{where}"
+    return f"train one with icarl train --out {path}"
+
+
 def load_run(run: Path) -> tuple[Learner, dict]:
     """The saved learner and summary of a run directory; :class:`UserError`
     naming what is missing or broken."""
@@ -131,7 +141,7 @@ def load_run(run: Path) -> tuple[Learner, dict]:
         if (run / PROGRESS).exists():
             raise UserError(f"{run} has no learner state ({state.name}): its run was interrupted; resume it "
                             "with the icarl train command that started it")
-        raise UserError(f"{run} has no learner state ({state.name}): train one with icarl train --out {run}")
+        raise UserError(f"{run} has no learner state ({state.name}): " + _not_a_run(run))
     try:
         learner = Learner.load(state)
     except ValueError as err:
@@ -310,6 +320,8 @@ def render(args: RenderArgs) -> list[TrialResult]:
     config: Config = learner.config
     task = Task.for_case(run["case"], config.task)
     name = args.rig or run["rig"]
+    if args.rig is not None and args.rig not in ("kinematic", "mujoco") and not name.startswith("serial:"):
+        raise UserError(f"unknown rig {args.rig!r}: icarl render films on kinematic or mujoco")
     if name.startswith("serial:"):  # refused before the port is opened and the robot reset
         what = f"--rig {name}" if args.rig else f"{args.run} was trained on {name}, which"
         raise UserError(f"{what} cannot be filmed: a serial robot reports no pose (protocol v1); "

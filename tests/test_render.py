@@ -78,6 +78,19 @@ def test_render_without_learner_state_is_a_one_line_error(tmp_path: Path, capsys
     (tmp_path / "learner.npz").write_bytes(b"not a state")
     assert main(["render", str(tmp_path)]) == 2
     assert "is not a learner state" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("marker,advice", [
+    ("sweep.json", "it holds the output of icarl reproduce (sweep.json), not a run: give a run directory\n"),
+    ("indexed/run-0", "not a run: give a run directory; its runs are {out}/SYSTEM/run-K\n"),
+])
+def test_render_of_another_commands_output_says_so(tmp_path: Path, capsys, marker, advice) -> None:
+    """Not "train one here": icarl train refuses such a directory."""
+    out = tmp_path / "out"
+    (out / marker).parent.mkdir(parents=True, exist_ok=True)
+    (out / marker).mkdir() if "/" in marker else (out / marker).write_text("{}")
+    err = one_line_error(capsys, ["render", str(out)])
+    assert err.endswith(advice.format(out=out)), err
     assert main(["render", str(tmp_path / "nope")]) == 2
     assert "does not exist" in capsys.readouterr().err
     assert not list(tmp_path.glob("*.mp4"))
@@ -172,6 +185,7 @@ def test_the_mp4_writer_takes_the_ends_of_the_fps_range(tmp_path: Path) -> None:
     (["--fps", "1e9"], "--fps must be in [0.01, 1000], got 1000000000.0"),  # the MP4 writer refuses it
     (["--width", "100000", "--height", "100000"], "--width and --height must be even and in [16, 4096]"),
     (["--width", "15"], "--width and --height must be even and in [16, 4096], got 15x480"),
+    (["--rig", "mujocoo"], "unknown rig 'mujocoo': icarl render films on kinematic or mujoco"),
 ])
 def test_bad_flags_are_one_line_errors(run_dir: Path, tmp_path: Path, capsys, flags, message) -> None:
     err = one_line_error(capsys, ["render", str(run_dir), "--out", str(tmp_path / "ep.mp4"), *flags])
