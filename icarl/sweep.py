@@ -378,7 +378,8 @@ class SweepStore:
         lock. (The report's files are not among them: a report may be written
         beside a running sweep.)"""
         remove_stale_temporaries(self.root, lambda name: name == "sweep.json")
-        remove_stale_temporaries(self.cells_dir, lambda name: name.endswith(".npz") and cell_named(name[:-4]) is not None)
+        remove_stale_temporaries(self.cells_dir,
+                                 lambda name: name.endswith(".npz") and cell_named(name[:-4]) is not None)
 
     def has(self, cell: Cell) -> bool:
         return self.path(cell).exists()
