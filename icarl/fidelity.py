@@ -46,7 +46,7 @@ from tqdm import tqdm
 
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import atomic_path, check_lookup, output_dir, path_arg, refuse_others_output, write_json
+from icarl.io import atomic_path, check_lookup, locked_output_dir, path_arg, refuse_others_output, write_json
 from icarl.outline import BodyGeometry
 from icarl import NUMERICS, __version__
 from icarl.recording import Recorder, Track, check_record_not_among, check_record_path, recording_id_for
@@ -323,7 +323,12 @@ def fidelity(args: FidelityArgs) -> dict:
     if args.record is not None:  # before the open-loop maneuvers: refused now, not minutes later
         earlier = f"fidelity-{args.system}-size{args.size}-case{args.case}-seed{args.seed}"  # before the digest
         check_record_path(args.record, recording_id(args, config), earlier_id=earlier)
-    output_dir(args.out)
+    with locked_output_dir(args.out):  # a second comparison, or a run, would write beside this one
+        return _fidelity(args, config)
+
+
+def _fidelity(args: FidelityArgs, config: Config) -> dict:
+    """The comparison of :func:`fidelity`, in its locked directory."""
     task = Task.for_case(args.case, config.task)
     metrics, traces = open_loop(config, task, args)
     report = {

@@ -13,6 +13,7 @@ and so takes none of the flags that describe a sweep.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import time
@@ -21,7 +22,7 @@ from pathlib import Path
 
 from icarl.config import SYSTEMS, Config
 from icarl.errors import UserError
-from icarl.io import check_lookup, output_dir, path_arg, refuse_others_output
+from icarl.io import check_lookup, locked_output_dir, output_dir, path_arg, refuse_others_output
 from icarl.run import MAX_SIZE, MIN_SIZE, check_seed
 from icarl.sweep import Cell, Settings, SweepStore, check_cell_size, check_workers, default_workers, sweep
 
@@ -204,7 +205,10 @@ def report_only(source: Path, out: Path) -> int:
         raise UserError(f"{out} holds a sweep of its own (sweep.json), which the report of {source} would not "
                         "describe: give another --out")
     out = output_dir(out)  # a folder that cannot be written is named before any figure is drawn
-    check_report_paths(out)
-    print(wrote(write_report(out, results)))
+    # Into the sweep's own directory, beside a sweep that may be running there;
+    # into another, as one more writer of it, locked.
+    with contextlib.nullcontext() if os.path.samefile(out, source) else locked_output_dir(out):
+        check_report_paths(out)
+        print(wrote(write_report(out, results)))
     warn_gaps(stored, source)
     return 0

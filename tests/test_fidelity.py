@@ -198,3 +198,16 @@ def test_the_report_records_what_made_it_and_no_figure_of_another(tmp_path):
                  "--no-progress"]) == 0
     assert not (out / "fidelity.png").exists()
     assert json.loads((out / "fidelity.json").read_text())["seed"] == 0
+
+
+def test_a_directory_another_icarl_process_works_in_is_refused(tmp_path, capsys):
+    """As train and reproduce refuse it: two writers would mix their files."""
+    from icarl.io import directory_lock
+
+    out = tmp_path / "out"
+    out.mkdir()
+    with directory_lock(out):  # held by this process's other open file: flock is per open file
+        assert main(["fidelity", "--out", str(out), "--duration", "0.25", "--trials", "0", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{out} is in use by another icarl process" in err, err
+    assert sorted(p.name for p in out.iterdir()) == [".lock"]

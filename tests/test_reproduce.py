@@ -453,6 +453,15 @@ def test_from_into_another_sweeps_directory_is_refused(tiny_sweep, tmp_path):
     assert (other / "results.md").read_bytes() == before
     # into the sweep itself, by another spelling of its path, is its own report
     assert icarl("reproduce", "--from", str(source), "--out", str(source / "cells" / "..")).returncode == 0
+    # into a directory another icarl process works in (a run before its first checkpoint)
+    from icarl.io import directory_lock
+
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    with directory_lock(busy):
+        err = one_line_error(icarl("reproduce", "--from", str(source), "--out", str(busy)))
+    assert f"{busy} is in use by another icarl process" in err
+    assert sorted(p.name for p in busy.iterdir()) == [".lock"]
 
 
 def test_a_report_into_a_folder_that_cannot_be_written_is_a_one_line_error(tiny_sweep, tmp_path):
