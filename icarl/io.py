@@ -282,17 +282,26 @@ OUTPUT_MARKERS = {
 """The files (and folders) by which each command's output directory is known."""
 
 
+def whose_output(path: str | Path, besides: str) -> tuple[str, str] | None:
+    """(command, marker) of the first command other than ``besides`` whose
+    output the directory ``path`` holds (:data:`OUTPUT_MARKERS`), or ``None``."""
+    for other, markers in OUTPUT_MARKERS.items():
+        if other != besides:
+            for name in markers:
+                if (Path(path) / name).exists():
+                    return other, name
+    return None
+
+
 def refuse_others_output(path: str | Path, command: str) -> None:
     """A :class:`UserError` if the directory ``path`` holds the output of
-    another command (:data:`OUTPUT_MARKERS`): a sweep's files in a run's
+    another command (:func:`whose_output`): a sweep's files in a run's
     directory, or a run's in a sweep's, would read as one experiment."""
-    for other, markers in OUTPUT_MARKERS.items():
-        if other == command:
-            continue
-        for name in markers:
-            if (Path(path) / name).exists():
-                raise UserError(f"{path} holds the output of icarl {other} ({name}), not of icarl {command}: "
-                                "give another --out")
+    found = whose_output(path, command)
+    if found is not None:
+        other, name = found
+        raise UserError(f"{path} holds the output of icarl {other} ({name}), not of icarl {command}: "
+                        "give another --out")
 
 
 def ensure_writable_dir(path: str | Path) -> Path:

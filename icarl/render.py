@@ -44,7 +44,7 @@ from tqdm import tqdm
 from icarl.checkpoint import PROGRESS
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import OUTPUT_MARKERS, atomic_path, check_output_file, ensure_writable_dir, path_arg, read_json_object
+from icarl.io import atomic_path, check_output_file, ensure_writable_dir, path_arg, read_json_object, whose_output
 from icarl.learner import Learner
 from icarl.outline import BodyGeometry, outlines
 from icarl.rigs import drawn_geometry, make_rig
@@ -124,12 +124,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def _not_a_run(path: Path) -> str:
     """What to give ``icarl render`` instead of ``path``, a directory with no learner."""
-    for command, markers in OUTPUT_MARKERS.items():
-        for name in markers:
-            if command != "train" and (path / name).exists():
-                where = f"; its runs are {path}/SYSTEM/run-K" if command == "robot-analog" else ""
-                return f"it holds the output of icarl {command} ({name}), not a run: give a run directory{where}"
-    return f"train one with icarl train --out {path}"
+    found = whose_output(path, "train")
+    if found is None:
+        return f"train one with icarl train --out {path}"
+    command, name = found
+    where = f"; its runs are {path}/SYSTEM/run-K" if command == "robot-analog" else ""
+    return f"it holds the output of icarl {command} ({name}), not a run: give a run directory{where}"
 
 
 def load_run(run: Path) -> tuple[Learner, dict]:

@@ -201,13 +201,14 @@ def report_only(source: Path, out: Path) -> int:
         raise UserError(f"{source} holds no sweep (no sweep.json or no cells)")
     results = [store.load(c, settings) for c in stored]
     refuse_others_output(check_lookup(out), "reproduce")
-    if (Path(out) / "sweep.json").exists() and not os.path.samefile(out, source):
+    own = Path(out).exists() and os.path.samefile(out, source)
+    if not own and (Path(out) / "sweep.json").exists():
         raise UserError(f"{out} holds a sweep of its own (sweep.json), which the report of {source} would not "
                         "describe: give another --out")
-    out = output_dir(out)  # a folder that cannot be written is named before any figure is drawn
     # Into the sweep's own directory, beside a sweep that may be running there;
-    # into another, as one more writer of it, locked.
-    with contextlib.nullcontext() if os.path.samefile(out, source) else locked_output_dir(out):
+    # into another, as one more writer of it, locked. (Either way a folder that
+    # cannot be written is named before any figure is drawn.)
+    with contextlib.nullcontext(output_dir(out)) if own else locked_output_dir(out) as out:
         check_report_paths(out)
         print(wrote(write_report(out, results)))
     warn_gaps(stored, source)

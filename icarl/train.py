@@ -195,7 +195,8 @@ def sweep_run_of(args: TrainArgs) -> tuple[TrainArgs, SweepRun]:
         raise UserError("--sweep-run takes its config from the sweep; it takes no --config")
     if not args.rig == "kinematic":
         raise UserError(f"--sweep-run trains on the kinematic rig, as the sweep did, not --rig {args.rig}")
-    settings = SweepStore(check_lookup(directory)).load_settings()
+    store = SweepStore(check_lookup(directory))
+    settings = store.load_settings()
     if settings is None:
         raise UserError(f"--sweep-run: {directory} holds no sweep (no sweep.json)")
     cell = cell_named(name)
@@ -210,7 +211,6 @@ def sweep_run_of(args: TrainArgs) -> tuple[TrainArgs, SweepRun]:
     if not 0 <= run < settings.runs:
         raise UserError(f"--sweep-run: the sweep in {directory} ran runs 0..{settings.runs - 1} of each cell, "
                         f"not {run}")
-    store = SweepStore(directory)
     saved = store.load(cell, settings) if store.has(cell) else None  # damage is named before the run, not after
     args = dataclasses.replace(args, system=cell.system, size=cell.size, case=cell.case, trials=settings.trials,
                                seed=settings.seed, sweep_run=(Path(directory), name, run))
