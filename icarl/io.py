@@ -300,8 +300,10 @@ def refuse_others_output(path: str | Path, command: str) -> None:
     found = whose_output(path, command)
     if found is not None:
         other, name = found
+        # A directory written before these refusals may hold two commands'
+        # output: moving the other's marker aside keeps this command's work.
         raise UserError(f"{path} holds the output of icarl {other} ({name}), not of icarl {command}: "
-                        "give another --out")
+                        f"give another --out, or move {name} out of it if that output was left there")
 
 
 def ensure_writable_dir(path: str | Path) -> Path:

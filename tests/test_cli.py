@@ -450,5 +450,6 @@ def test_a_directory_of_another_commands_output_is_refused(tmp_path, capsys, com
         (out / marker).write_text("{}")
     err = one_line_error(capsys, [*command, "--out", str(out), "--no-progress"])
     assert err == (f"icarl {command[0]}: error: {out} holds the output of icarl {other} ({marker}), not of "
-                   f"icarl {command[0]}: give another --out\n")
+                   f"icarl {command[0]}: give another --out, or move {marker} out of it if that output was "
+                   "left there\n")
     assert sorted(p.name for p in out.iterdir()) == [marker.split("/")[0]]  # nothing written beside it
