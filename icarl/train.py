@@ -599,8 +599,10 @@ def run_command(args: TrainArgs) -> int:
     if summary["aborted"]:
         over = f"last {min(ULTIMATE_WINDOW, completed)} of {completed} completed trials; {summary['aborted']} aborted"
     rate = summary["ultimate_success_rate"]
-    shown = "none, every trial was aborted" if rate is None else f"{rate:.3f} ({over})"
+    shown = "none, every trial was aborted (the learner learned nothing)" if rate is None else f"{rate:.3f} ({over})"
     print(f"ultimate success rate: {shown}; run written to {args.run_dir()}")
+    if rate is None:
+        return 1  # the run is kept, but it is no result: a script must not take it for one
     if sweep is not None:
         matched, line = compare_with_sweep(sweep, summary)
         print(line, file=sys.stderr)

@@ -544,14 +544,18 @@ def test_a_finished_run_with_an_aborted_trial_rates_its_completed_trials(tmp_pat
     assert summary["ultimate_success_rate"] != np.mean(summary["successes"][-50:])  # the two readings differ here
 
 
-def test_a_run_whose_every_trial_aborted_has_no_rate(tmp_path):
+def test_a_run_whose_every_trial_aborted_has_no_rate_and_exits_1(tmp_path, capsys):
+    """The run is kept, but a script must not read it as a finished experiment."""
+    out = tmp_path / "run"
     with emulator() as em, FaultingProxy(em.device, [1, 2]) as proxy:
-        summary = train(TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=2, seed=SEED, progress=False,
-                                  rig=f"serial:{proxy.device}", out=tmp_path / "run"))
+        code = main(["train", "--system", SYSTEM, "--size", str(SIZE), "--case", str(CASE), "--trials", "2",
+                     "--seed", str(SEED), "--no-progress", "--rig", f"serial:{proxy.device}", "--out", str(out)])
+    assert code == 1
+    assert capsys.readouterr().out.endswith(
+        f"ultimate success rate: none, every trial was aborted (the learner learned nothing); run written to {out}\n")
+    summary = json.loads((out / "summary.json").read_text())
     assert summary["outcomes"] == ["aborted", "aborted"] and summary["aborted"] == 2
     assert summary["ultimate_success_rate"] is None and summary["successes"] == [0, 0]
-    saved = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert saved["ultimate_success_rate"] is None
 
 
 def _hand_built_robot(reply_for):
