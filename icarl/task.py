@@ -57,9 +57,10 @@ class Case:
 
     @property
     def input_bounds(self) -> tuple[float, float]:
-        """The range (radians) each learner input can take before the trial
-        fails: +-(hitch limit, goal limit or 180 deg). The learners scale their
-        inputs by these."""
+        """The range (radians) of each learner input, which the learners
+        scale their inputs by: +-(hitch limit, goal limit), beyond which a
+        trial fails; without a goal limit (case 2) the goal angle's is 180
+        deg, where it wraps, not where a trial fails."""
         goal = self.goal_limit_deg if self.goal_limit_deg is not None else 180.0
         return math.radians(self.hitch_limit_deg), math.radians(goal)
 
