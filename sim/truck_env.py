@@ -43,6 +43,7 @@ import math
 import numpy as np
 from dm_control.rl import control
 from dm_control.suite import base
+import dm_env
 from dm_env import specs
 
 from icarl.robot import Outcome
@@ -145,6 +146,19 @@ class Backing(base.Task):
         return 0.0 if self.outcome.ended else None
 
 
+class Environment(control.Environment):
+    """dm_control's environment, but an outcome on the step that reaches a
+    ``time_limit`` keeps the discount 0 of a terminal step: dm_control's own
+    rule gives any step at the limit discount 1, which would report a
+    failure or a success as a truncation to bootstrap from."""
+
+    def step(self, action) -> dm_env.TimeStep:
+        timestep = super().step(action)
+        if timestep.last() and self.task.outcome.ended and timestep.discount != 0.0:
+            timestep = timestep._replace(discount=0.0)
+        return timestep
+
+
 def backing(case: int = 1, config: MujocoConfig | None = None, task: Task | None = None,
             random: int | np.random.RandomState | None = None,
             environment_kwargs: dict | None = None) -> control.Environment:
@@ -152,7 +166,8 @@ def backing(case: int = 1, config: MujocoConfig | None = None, task: Task | None
 
     ``environment_kwargs`` go to ``control.Environment``: a ``time_limit``
     (seconds) there adds dm_control's truncation, which ends an episode
-    with discount 1, to the task's own step cap. The control period is the
+    with discount 1, to the task's own step cap (an outcome on the limit's
+    step still ends with discount 0: :class:`Environment`). The control period is the
     task's (``TaskConfig.control_period``), so they may not set
     ``control_timestep`` or ``n_sub_steps``."""
     environment_kwargs = dict(environment_kwargs or {})
@@ -165,6 +180,6 @@ def backing(case: int = 1, config: MujocoConfig | None = None, task: Task | None
     task = task or Task.for_case(case)
     physics = Physics.for_task(config, task.config.speed, task.steering_angle, task.config.start_distance,
                                task.config.control_period)
-    return control.Environment(
+    return Environment(
         physics, Backing(task, config.noise, config.settle_time, random=random),
         control_timestep=task.config.control_period, **environment_kwargs)

@@ -3,6 +3,7 @@ termination with +-1 reward, and determinism."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import unittest
 
@@ -13,6 +14,7 @@ from dm_control.rl.control import PhysicsError
 from dm_env import test_utils
 
 from icarl.robot import Outcome
+from icarl.task import Task
 from sim.truck_env import Physics, backing, get_model_and_assets
 
 
@@ -173,6 +175,21 @@ def test_a_time_limit_from_environment_kwargs_truncates_with_discount_one():
         ts = env.step([0.0])
         steps += 1
     assert steps == 10 and ts.discount == 1.0 and ts.reward == 0.0 and not env.task.outcome.ended
+
+
+def test_an_outcome_on_the_time_limits_step_keeps_discount_zero():
+    # dm_control alone gives discount 1 at the limit, outcome or not: the
+    # step cap's failure would read as a truncation.
+    base_task = Task.for_case(1)
+    task = Task(base_task.case, dataclasses.replace(base_task.config, max_steps=5))
+    period = task.config.control_period
+    env = backing(task=task, random=0, environment_kwargs={"time_limit": 5 * period})
+    ts, steps = env.reset(), 0
+    while not ts.last():
+        ts = env.step([0.0])
+        steps += 1
+    assert steps == 5 and env.task.outcome is Outcome.FAILURE
+    assert ts.reward == -1.0 and ts.discount == 0.0
 
 
 def test_environment_kwargs_may_not_change_the_control_period():
