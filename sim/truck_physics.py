@@ -107,6 +107,32 @@ def missing_model(path: str | Path) -> str:
     return str(path) if path.is_absolute() else f"{path} (looked for {Path.cwd() / path})"
 
 
+_KINEMATIC_SENSORS = {mujoco.mjtSensor.mjSENS_JOINTPOS, mujoco.mjtSensor.mjSENS_BALLQUAT}
+_FRAME_SENSORS = {mujoco.mjtSensor.mjSENS_FRAMEPOS, mujoco.mjtSensor.mjSENS_FRAMEQUAT,
+                  mujoco.mjtSensor.mjSENS_FRAMEXAXIS, mujoco.mjtSensor.mjSENS_FRAMEYAXIS,
+                  mujoco.mjtSensor.mjSENS_FRAMEZAXIS}
+_KINEMATIC_FRAMES = {mujoco.mjtObj.mjOBJ_UNKNOWN, mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_XBODY,
+                     mujoco.mjtObj.mjOBJ_GEOM, mujoco.mjtObj.mjOBJ_SITE}
+"""What ``mj_kinematics`` brings up to date (``TruckPhysics.step``): joint
+positions, and the frames of bodies, geoms and sites, not those of cameras
+(``mj_camlight``), tendons or centres of mass, whose position-stage sensors
+would read the state before the last step."""
+
+
+def stale_sensor(model: mujoco.MjModel) -> str | None:
+    """The first sensor (``'name' (type)``) that ``mj_kinematics`` and
+    ``mj_sensorPos`` leave stale after a step, or ``None``."""
+    for i in range(model.nsensor):
+        kind = mujoco.mjtSensor(model.sensor_type[i])
+        fresh = kind in _KINEMATIC_SENSORS or (
+            kind in _FRAME_SENSORS and mujoco.mjtObj(model.sensor_objtype[i]) in _KINEMATIC_FRAMES
+            and mujoco.mjtObj(model.sensor_reftype[i]) in _KINEMATIC_FRAMES)
+        if not fresh:
+            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SENSOR, i) or f"#{i}"
+            return f"'{name}' ({kind.name.removeprefix('mjSENS_').lower()})"
+    return None
+
+
 def load_model(path: str | Path = "", timestep: float | None = None) -> mujoco.MjModel:
     """Load and check an MJCF model (default: the packaged one)."""
     path = Path(path) if path else packaged_model()
@@ -120,9 +146,11 @@ def load_model(path: str | Path = "", timestep: float | None = None) -> mujoco.M
     missing = missing_names(model)
     if missing:
         raise ModelError(f"MuJoCo model {path} lacks {', '.join(missing)}")
-    stages = {int(model.sensor_needstage[i]) for i in range(model.nsensor)}
-    if stages - {int(mujoco.mjtStage.mjSTAGE_POS)}:
-        raise ModelError(f"MuJoCo model {path}: the rig reads position-stage sensors only")
+    stale = stale_sensor(model)
+    if stale:
+        raise ModelError(f"MuJoCo model {path}: sensor {stale} would read one physics step late (the rig "
+                         "refreshes sensors by kinematics alone): use jointpos, or frame sensors of sites, "
+                         "bodies or geoms")
     if model.body_mocapid[model.body("goal").id] < 0:
         raise ModelError(f"MuJoCo model {path}: body 'goal' must be a mocap body (mocap=\"true\"), "
                          "which the rig moves to each trial's goal")
@@ -449,8 +477,8 @@ class TruckPhysics(dm_mujoco.Physics):
     def step(self, nstep: int = 1) -> None:
         """Advance ``nstep`` physics steps with the servos running; then bring
         the sensors up to date (after ``mj_step`` they hold pre-step values).
-        Only position-stage sensors are refreshed (``load_model`` checks the
-        model has no others).
+        Only the sensors kinematics brings up to date are refreshed
+        (``load_model`` refuses a model with others: :func:`stale_sensor`).
         Raises ``dm_control.rl.control.PhysicsError`` on divergence."""
         m, d = self.model.ptr, self.data.ptr
         with self.check_invalid_state():
@@ -480,8 +508,9 @@ class TruckPhysics(dm_mujoco.Physics):
                     mujoco.mj_step(m, d, nstep=nstep - ramp)
         if not self.finite():
             raise control.PhysicsError("physics diverged: NaN or infinite state")
-        # Every sensor of the model is a position-stage one (jointpos, frame
-        # sensors of sites), so kinematics is all they need: a fraction of
-        # mj_forward's cost, which would also run collision and the solver.
+        # Every sensor of the model is a joint position or a frame sensor of
+        # a site, body or geom (load_model), so kinematics is all they need:
+        # a fraction of mj_forward's cost, which would also run collision
+        # and the solver.
         mujoco.mj_kinematics(m, d)
         mujoco.mj_sensorPos(m, d)

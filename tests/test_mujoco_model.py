@@ -4,7 +4,9 @@ is found as package data by an installed package."""
 
 from __future__ import annotations
 
+import copy
 import os
+import re
 import subprocess
 import sys
 import zipfile
@@ -15,7 +17,9 @@ import numpy as np
 import pytest
 
 from icarl.errors import UserError
-from sim.truck_physics import METRE_PER_INCH, REQUIRED, ModelError, load_model, missing_names, packaged_model
+from icarl.robot import InitialConditions
+from sim.truck_physics import (METRE_PER_INCH, REQUIRED, ModelError, TruckPhysics, load_model, missing_names,
+                               packaged_model)
 
 ROOT = Path(__file__).resolve().parent.parent
 XML = ROOT / "models" / "truck_trailer.xml"
@@ -91,6 +95,36 @@ def test_missing_and_malformed_models_are_named(tmp_path):
     with pytest.raises(ModelError, match="body 'goal' must be a mocap body"):
         load_model(fixed_goal)
     assert set(REQUIRED) >= {"joint", "sensor", "site"}
+
+
+@pytest.mark.parametrize("sensor,named", [
+    ('<tendonpos name="spin" tendon="rear_differential"/>', "'spin' (tendonpos)"),
+    ('<framepos name="eye" objtype="camera" objname="chase"/>', "'eye' (framepos)"),
+    ('<framepos name="seen" objtype="site" objname="goal" reftype="camera" refname="chase"/>', "'seen' (framepos)"),
+    ('<subtreecom name="com" body="truck"/>', "'com' (subtreecom)"),
+])
+def test_a_sensor_that_kinematics_leaves_stale_is_refused(tmp_path, sensor, named):
+    """The rig refreshes sensors after a step by kinematics alone: these
+    position-stage sensors would then read the state before the step."""
+    model = tmp_path / "extra.xml"
+    model.write_text(XML.read_text().replace("</sensor>", f"  {sensor}\n  </sensor>"))
+    with pytest.raises(ModelError, match=re.escape(f"sensor {named} would read one physics step late")):
+        load_model(model)
+
+
+def test_the_sensors_kinematics_refreshes_are_accepted(tmp_path):
+    model = tmp_path / "extra.xml"
+    model.write_text(XML.read_text().replace("</sensor>", '  <framequat name="q" objtype="body" objname="trailer"/>\n'
+                                             '  <framezaxis name="z" objtype="geom" objname="rear_left_wheel" '
+                                             'reftype="site" refname="hitch"/>\n  </sensor>'))
+    physics = TruckPhysics.load(model)
+    assert physics.model.nsensor == load_model().nsensor + 2
+    physics.place(InitialConditions(0.2, 0.3), 72.0, settle_time=0.1, speed=-5.0)
+    physics.set_steering(0.5)
+    physics.step(10)
+    full = copy.copy(physics.data.ptr)
+    mujoco.mj_forward(physics.model.ptr, full)
+    assert np.array_equal(full.sensordata, physics.data.sensordata)
 
 
 def test_an_installed_wheel_finds_the_model_outside_the_checkout(tmp_path):
