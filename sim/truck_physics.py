@@ -27,12 +27,14 @@ from sim.headless import require_mujoco
 
 require_mujoco()  # before mujoco and dm_control: MUJOCO_GL=egl unless set
 
+import ctypes
 import hashlib
 import math
 from pathlib import Path
 
 import mujoco
 import numpy as np
+from absl import logging
 from dm_control import mujoco as dm_mujoco
 from dm_control.mujoco import wrapper
 from dm_control.rl import control
@@ -42,6 +44,24 @@ from icarl.errors import UserError
 from icarl.robot import InitialConditions, Pose
 from sim import kinematics, models
 from sim.mujoco_config import MujocoConfig, problems
+
+_UNSTABLE = "Nan, Inf or huge value in Q"
+"""How MuJoCo's warnings of an unstable simulation (mjWARN_BADQPOS, BADQVEL,
+BADQACC) begin."""
+
+
+@ctypes.CFUNCTYPE(None, ctypes.c_char_p)
+def _warning(message: bytes) -> None:
+    """MuJoCo's warning callback, in place of dm_control's, which logs every
+    warning: an unstable simulation is not logged, since every stepping of
+    the rig (``check_invalid_state``) turns it into a ``PhysicsError`` that
+    is reported, and logged it added a second line to a one-line error."""
+    text = message.decode(errors="replace")
+    if not text.startswith(_UNSTABLE):
+        logging.warning(text)
+
+
+mujoco.set_mju_user_warning(_warning)  # module-level, like dm_control's: C keeps only a pointer
 
 METRE_PER_INCH = 0.0254
 MODEL_FILE = "truck_trailer.xml"

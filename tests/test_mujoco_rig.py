@@ -7,7 +7,10 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import logging
 import math
+import subprocess
+import sys
 
 import mujoco
 import numpy as np
@@ -182,6 +185,34 @@ def test_a_model_that_diverges_or_sinks_as_it_settles_is_refused(tmp_path, capsy
     assert err.startswith("icarl train: error: the model diverges as it settles on its wheels at mujoco.timestep "
                           "0.005 s (") and "mjWARN_BADQACC" in err and err.count("\n") == 1, err
     assert not (tmp_path / "run" / "summary.json").exists()
+
+
+def test_a_model_that_diverges_as_it_settles_is_one_line_on_the_terminal(tmp_path):
+    """In a process of its own, as a user runs it: MuJoCo's own warning of the
+    instability (which dm_control logs, and pytest's log capture would hide)
+    is not a second line beside the error."""
+    text = MODEL.read_text()
+    for old, new in (('integrator="implicitfast"', 'integrator="Euler"'), ('kp="2" actrange', 'kp="1e5" actrange'),
+                     ('forcerange="-0.3 0.3"', "")):
+        text = text.replace(old, new)
+    unstable, config = tmp_path / "unstable.xml", tmp_path / "c.toml"
+    unstable.write_text(text)
+    config.write_text(f"[mujoco]\nmodel = '{unstable}'\n")
+    done = subprocess.run([sys.executable, "-m", "icarl.cli", "train", "--rig", "mujoco", "--trials", "1",
+                           "--no-progress", "--config", str(config), "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2
+    assert done.stderr.startswith("icarl train: error: the model diverges as it settles") and \
+        done.stderr.count("\n") == 1, done.stderr
+
+
+def test_mujoco_warnings_other_than_an_unstable_simulation_are_still_logged(caplog):
+    from sim import truck_physics
+
+    with caplog.at_level(logging.WARNING):
+        truck_physics._warning(b"Nan, Inf or huge value in QACC at DOF 8. The simulation is unstable. Time = 0.0250.")
+        truck_physics._warning(b"Too many contacts")
+    assert [r.getMessage() for r in caplog.records] == ["Too many contacts"]
 
 
 def test_the_rig_and_the_environment_take_the_same_timesteps():
