@@ -337,11 +337,17 @@ class TruckPhysics(dm_mujoco.Physics):
         radius far from the wheel's, and the rig far from the kinematic
         model."""
         sink = 1.0 - self._rolling_radius_m / self._wheel_radius_m
-        if abs(sink) > MAX_SINK:
-            settled = self.settle_steps(settle_time) * self.timestep()  # what place() ran, not what was asked
+        settled = self.settle_steps(settle_time) * self.timestep()  # what place() ran, not what was asked
+        if sink > MAX_SINK:
             return [f"the wheels sink {100 * sink:.1f} % of their radius into the floor after settling for "
                     f"{settled:g} s (at most {100 * MAX_SINK:g} %): a shorter mujoco.timestep than "
                     f"{self.timestep():g} s, a longer mujoco.settle_time, or stiffer contacts in the model"]
+        if sink < -MAX_SINK:
+            # A timestep or a settle does not lift a model off its wheels:
+            # its parts push it up (an actuator too strong, say), or it bounces.
+            return [f"the axles stand {100 * -sink:.1f} % of the wheel radius too high after settling for "
+                    f"{settled:g} s (at most {100 * MAX_SINK:g} % off the radius): the model does not rest on its "
+                    "wheels; check its actuators' gains and force ranges, or give a longer mujoco.settle_time"]
         return []
 
     def settle_steps(self, settle_time: float) -> int:

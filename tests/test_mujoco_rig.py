@@ -9,6 +9,7 @@ import hashlib
 import json
 import logging
 import math
+import re
 import subprocess
 import sys
 
@@ -168,6 +169,19 @@ def test_a_model_that_diverges_or_sinks_as_it_settles_is_refused(tmp_path, capsy
     assert main(["train", "--rig", "mujoco", "--trials", "1", "--no-progress", "--config", str(config),
                  "--out", str(tmp_path / "run")]) == 2
     assert "into the floor after settling for 0.025 s (at most 5 %)" in capsys.readouterr().err
+    # a model its steering servo lifts off its wheels: no timestep would help
+    lifted = tmp_path / "lifted.xml"
+    text = MODEL.read_text()
+    assert text.count('kp="2" actrange') == 1 and text.count('forcerange="-0.3 0.3"') == 1
+    lifted.write_text(text.replace('kp="2" actrange', 'kp="300" actrange').replace('forcerange="-0.3 0.3"',
+                                                                                  'forcerange="-1e12 1e12"'))
+    config.write_text(f"[mujoco]\nmodel = '{lifted}'\n")
+    assert main(["train", "--rig", "mujoco", "--trials", "1", "--no-progress", "--config", str(config),
+                 "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert re.fullmatch(r"icarl train: error: the axles stand \d+\.\d % of the wheel radius too high after settling "
+                        r"for 0\.1 s \(at most 5 % off the radius\): the model does not rest on its wheels; check its "
+                        r"actuators' gains and force ranges, or give a longer mujoco.settle_time\n", err), err
     unsettled = MujocoRig(Task.for_case(1), MujocoConfig(settle_time=0.0, noise=NoiseConfig(enabled=False)))
     assert unsettled.physics.drive_command(-5.0) == -5.0 * 0.0254 / unsettled.physics._wheel_radius_m  # geometric
     unsettled.close()
