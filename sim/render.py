@@ -40,11 +40,21 @@ def render_views(physics: TruckPhysics, width: int = 320, height: int = 240,
         if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, name) < 0:
             raise ValueError(f"model has no camera named {name!r}")
     frames = {}
+    bring_cameras_up_to_date(physics)
     with renderer(m, width, height) as renderer_:
         for name in cameras:
             renderer_.update_scene(d, camera=name)
             frames[name] = renderer_.render().copy()
     return frames
+
+
+def bring_cameras_up_to_date(physics: TruckPhysics) -> None:
+    """Place the model's cameras and lights for the current state: the rig's
+    refresh after a step (``TruckPhysics.step``) runs kinematics alone, which
+    leaves a tracking camera where it was one physics step before."""
+    m, d = physics.model.ptr, physics.data.ptr
+    mujoco.mj_comPos(m, d)  # the centres of mass that "trackcom" cameras and lights follow
+    mujoco.mj_camlight(m, d)
 
 
 def renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
@@ -100,6 +110,7 @@ class Camera:
             self.close()
             r = self._renderer = renderer(self.physics.model.ptr, width, height)
         camera = self.name if self._ground is None else self._free_camera(width, height)
+        bring_cameras_up_to_date(self.physics)
         r.update_scene(self.physics.data.ptr, camera=camera)
         return r.render().copy()
 

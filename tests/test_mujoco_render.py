@@ -54,6 +54,34 @@ def goal_pixels(frame: np.ndarray) -> np.ndarray:
     return np.argwhere((f[..., 1] - f[..., 0] > 80) & (f[..., 1] - f[..., 2] > 60))
 
 
+def test_the_chase_camera_films_from_where_the_truck_is_now():
+    """After a step the rig refreshes kinematics alone, which does not move
+    the tracking camera: filming places it for the current state first."""
+    import copy
+
+    import mujoco
+
+    from icarl.robot import InitialConditions
+    from icarl.task import Task
+    from sim.mujoco_config import MujocoConfig, NoiseConfig
+    from sim.mujoco_rig import MujocoRig
+    from sim.render import Camera, render_views
+
+    with MujocoRig(Task.for_case(1), MujocoConfig(noise=NoiseConfig(enabled=False))) as rig:
+        rig.reset(InitialConditions(0.2, 0.3))
+        physics = rig.physics
+        camera = Camera(physics, "chase")
+        for film in (lambda: render_views(physics, 32, 24, cameras=("chase",)), lambda: camera.frame(32, 24)):
+            rig.step(0.5)
+            before = physics.data.cam_xpos.copy()
+            film()
+            full = copy.copy(physics.data.ptr)
+            mujoco.mj_forward(physics.model.ptr, full)
+            assert not np.array_equal(before, full.cam_xpos)  # the step left it behind
+            assert np.array_equal(physics.data.cam_xpos, full.cam_xpos)
+        camera.close()
+
+
 def test_the_rig_films_its_goal_marker_at_the_task_s_goal_radius():
     """The model's marker is a 3 in disc; the rig draws it at the task's
     success radius, as the kinematic drawing does."""
