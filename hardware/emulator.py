@@ -11,7 +11,7 @@ would: requests and replies lost (``drop``), reply bytes corrupted
 (``corrupt``), replies sent twice (``duplicate``), replies held back
 (``latency`` seconds with probability ``latency_prob``), garbage bytes before a
 reply (``garbage``), an over-long frame before a reply (``oversize``), and the
-line pulled after the N-th request received (``disconnect_after``).
+line pulled when the N-th request arrives, unanswered (``disconnect_after``).
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ class Faults:
     garbage: float = 0.0
     oversize: float = 0.0
     disconnect_after: int = 0
-    """Pull the line after this many requests received (0: never)."""
+    """Pull the line when this many requests have arrived, the last unanswered (0: never)."""
     faults_after: int = 0
     """Requests served cleanly before any fault applies (lets the handshake through)."""
     seed: int = 0
@@ -359,7 +359,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                        help=f"probability per frame of {name} (default 0)")
     g.add_argument("--latency", type=float, default=0.0, metavar="S", help="seconds a reply is held back")
     g.add_argument("--latency-prob", type=float, default=1.0, metavar="P", help="probability a reply is held back (default 1)")
-    g.add_argument("--disconnect-after", type=int, default=0, metavar="N", help="pull the line after N requests (0: never)")
+    g.add_argument("--disconnect-after", type=int, default=0, metavar="N", help="pull the line when the Nth request arrives, unanswered (0: never)")
     g.add_argument("--faults-after", type=int, default=0, metavar="N", help="first N requests are served cleanly (default 0)")
     g.add_argument("--fault-seed", type=int, default=0, help="seed of the fault draws (default 0)")
     p.set_defaults(handler=run_command)

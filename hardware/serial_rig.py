@@ -9,7 +9,8 @@ the request awaited, so stale and duplicate frames are dropped; frames with a
 bad CRC or length never get past :class:`hardware.protocol.FrameDecoder`.
 
 An I/O error on the port, ``abort_limit`` trials in a row aborted with no
-valid reply between them (a robot gone quiet, not a lossy line), or a run's
+usable reading between them (a robot gone quiet or faulting at every RESET,
+not a lossy line: a STATUS fault reply is no reading), or a run's
 last trials aborted and no answer to a PING after them
 (:meth:`SerialRig.confirm_alive`) raises :class:`icarl.robot.RigDisconnected`:
 the run is saved and can be resumed.
