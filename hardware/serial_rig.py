@@ -230,6 +230,13 @@ class SerialRig(Rig):
                 raise UserError(f"the robot on {self.port_name} answers HELLO, but not with a HELLO_REPLY or STATUS "
                                 f"this host can read ({self._rejections()}): does it speak protocol version "
                                 f"{P.VERSION}?")
+            d = self.stats.decoder
+            if d.crc_errors or d.too_long or d.skipped_bytes or self.stats.stale_or_duplicate:
+                # The usual faults of a first firmware, or a wrong baud rate: not silence.
+                raise UserError(f"the robot on {self.port_name} sends, but no HELLO reply this host can accept "
+                                f"after {self.options.retries + 1} tries ({self._rejections()}, {d.skipped_bytes} "
+                                f"bytes outside frames): check the baud rate ({self.options.baud}), the CRC and "
+                                "that each reply carries its request's SEQ (docs/hardware-protocol.md)")
             raise UserError(f"no robot answers on {self.port_name} (no HELLO reply after "
                             f"{self.options.retries + 1} tries of {self.options.timeout} s; {self._rejections()})")
         if isinstance(reply, P.Status):

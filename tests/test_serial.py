@@ -736,6 +736,28 @@ def test_a_hello_reply_the_host_cannot_read_is_named_not_taken_for_silence():
         stop()
 
 
+@pytest.mark.parametrize("reply_for,counts", [
+    # replies under the robot's own SEQ, not the request's
+    (lambda f: P.HelloReply(P.VERSION, 50000, 1000).encode((f.seq + 7) & 0xFFFF), "2 stale/duplicate"),
+    # a CRC sent high byte first
+    (lambda f: (lambda b: b[:-2] + b[-2:][::-1])(P.HelloReply(P.VERSION, 50000, 1000).encode(f.seq)), "2 CRC errors"),
+    # bytes with no frame in them, as at a wrong baud rate
+    (lambda f: bytes([0x11, 0x22, 0x33]) * 5, "30 bytes outside frames"),
+])
+def test_a_robot_that_answers_wrongly_is_not_called_silent(reply_for, counts):
+    device, stop = _hand_built_robot(reply_for)
+    try:
+        with pytest.raises(UserError) as err:
+            serial_rig(device, timeout=0.2, retries=1)
+    finally:
+        stop()
+    message = str(err.value)
+    assert message.startswith(f"the robot on {device} sends, but no HELLO reply this host can accept after 2 tries (")
+    assert counts in message and message.endswith(
+        "check the baud rate (115200), the CRC and that each reply carries its request's SEQ "
+        "(docs/hardware-protocol.md)")
+
+
 @pytest.mark.parametrize("query,message", [
     ("baud=3000000000", "serial option baud must be in 1..2147483647, got 3000000000"),  # pyserial's OverflowError
     ("retries=1.5", "serial option retries must be a whole number, got '1.5'"),
