@@ -25,6 +25,8 @@ from __future__ import annotations
 import collections
 import enum
 import math
+import os
+import stat
 import time
 import urllib.parse
 from dataclasses import dataclass, field, fields
@@ -158,6 +160,9 @@ class SerialRig(Rig):
         self.last_frame: P.Frame | None = None
         """The last reply frame accepted (for soak checks)."""
         self._pending: collections.deque[P.Frame] = collections.deque()
+        kind = _not_a_device(port)
+        if kind:  # pyserial would name only the ioctl that failed on it
+            raise UserError(f"cannot open serial device {port}: it is {kind}, not a serial device")
         try:
             self._port = serial.Serial(port, self.options.baud, timeout=0.02, write_timeout=1.0, exclusive=True)
         except serial.SerialException as err:
@@ -406,6 +411,19 @@ def _name(codes: type[enum.IntEnum], value: int) -> str:
         return codes(value).name
     except ValueError:
         return str(value)
+
+
+def _not_a_device(port: str) -> str | None:
+    """What ``port`` is, if it exists and is no character device ("a
+    directory", ...); ``None`` for a device, or a name that is not a path."""
+    try:
+        mode = os.stat(port).st_mode
+    except (OSError, ValueError):
+        return None
+    if stat.S_ISCHR(mode):
+        return None
+    return ("a directory" if stat.S_ISDIR(mode) else "a regular file" if stat.S_ISREG(mode)
+            else "a pipe" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode) else "no character device")
 
 
 def _reason(err: Exception) -> str:

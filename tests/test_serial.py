@@ -815,6 +815,17 @@ def test_a_checkpoint_of_the_other_positioning_is_refused_naming_it(tmp_path):
         checkpoint.load(tmp_path, placed)
 
 
+def test_a_port_that_is_no_device_is_named_as_such(tmp_path, capsys):
+    regular, fifo = tmp_path / "robot.txt", tmp_path / "fifo"
+    regular.write_text("")
+    os.mkfifo(fifo)
+    for path, kind in ((regular, "a regular file"), (fifo, "a pipe"), (tmp_path, "a directory")):
+        assert main(["train", "--rig", f"serial:{path}", "--trials", "2", "--out", str(tmp_path / "run"),
+                     "--no-progress"]) == 2
+        assert capsys.readouterr().err == (f"icarl train: error: cannot open serial device {path}: it is {kind}, "
+                                           "not a serial device\n")
+
+
 def test_a_port_that_does_not_open_leaves_no_directory_behind(tmp_path, capsys):
     out = tmp_path / "runs" / "run"
     assert main(["train", "--rig", "serial:/dev/no-such-tty", "--trials", "2", "--out", str(out), "--no-progress"]) == 2
