@@ -40,10 +40,10 @@ require_mujoco()  # before mujoco and dm_control: MUJOCO_GL=egl unless set
 import collections
 import math
 
+import dm_env
 import numpy as np
 from dm_control.rl import control
 from dm_control.suite import base
-import dm_env
 from dm_env import specs
 
 from icarl.robot import Outcome
