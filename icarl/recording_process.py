@@ -151,7 +151,10 @@ def main(read_fd: int, write_fd: int, capture_log: bool = True) -> None:
                 writer.flush(wait=False)
             elif kind == "sync":
                 sync(writer, native_log)
-                replies.send(("synced", ""))
+                try:
+                    replies.send(("synced", ""))
+                except OSError:  # BrokenPipeError: the run is gone, and the trials it sent are still to write
+                    pass
             elif kind == "world":
                 writer.world(*message[1:])
             elif kind == "learner":

@@ -273,6 +273,31 @@ def test_two_rigs_overlaid_in_two_colours(tmp_path: Path) -> None:
     assert not any(p.startswith(("/scalars", "/input/")) for p in paths)  # no learner: no learner views
 
 
+def test_the_writer_writes_what_it_was_sent_after_the_run_is_gone_with_syncs_queued(tmp_path: Path) -> None:
+    """A run that dies (a second Ctrl-C, SIGKILL) while the writer lags still
+    has checkpoint syncs in the writer's inbox: their answers then go
+    nowhere, and the writer must go on writing the trials sent after them."""
+    task = Task.for_case(1)
+    rig = KinematicRig(task)
+    rrd = tmp_path / "run.rrd"
+    recorder = Recorder(rrd, task, recording_id="gone-test")
+    recorder._replies.close()  # the run's end of the answers, as when its process is gone
+    track = Track("rig")
+    for trial in range(6):
+        track.clear()
+        obs = rig.reset(InitialConditions(0.05 * trial, 0.2))
+        while True:
+            track.record(obs, rig)
+            if obs.outcome.ended or obs.step >= 10:
+                break
+            obs = rig.step(task.steering(1.0))
+        recorder.log_world(trial, [track])
+        recorder.request_sync()  # one after every trial, each answered into a closed pipe
+    recorder._conn.close()  # the run's end of the messages: EOF, once the writer has read them all
+    assert recorder._writer.wait(timeout=120) == 0
+    assert sorted({row["trial"] for row in read_entity(rrd, "/world/rig/trailer_path")}) == list(range(6))
+
+
 def _recording_run(tmp_path: Path, rrd: Path) -> subprocess.Popen:
     """A long ``icarl train --record`` run (in a session of its own, with its
     writer), once its first checkpoint is written: with ``--record`` that
