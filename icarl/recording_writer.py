@@ -215,8 +215,8 @@ class Writer:
         recording of this run (its static data is logged afresh), flush, and
         remove the earlier file: the copy now holds it. An earlier file cut
         off inside a message (both processes killed mid-write), which rerun's
-        reader refuses as a whole, is carried over as far as it reads
-        (:func:`salvage`). One that still cannot be read, or holds another
+        reader refuses as a whole, is carried over as far as it reads, up to
+        its last whole trial (:func:`salvage`). One that still cannot be read, or holds another
         run's recording, is kept, renamed ``.unreadable``, with a one-line
         warning saying which trials the new recording holds; so is a cut one
         once its readable part is carried."""
@@ -225,12 +225,12 @@ class Writer:
         carried: set[int] = set()  # the trials whose scalars (logged every trial) are carried
         sent = [0]  # chunks sent before an error, if one comes
 
-        def kept_chunks(reader):  # chunk by chunk: an earlier recording can be large
+        def kept_chunks(reader, limit: int):  # chunk by chunk: an earlier recording can be large
             for chunk in reader.stream():
                 if chunk.is_static or "trial" not in chunk.timeline_names:
                     continue
                 batch = chunk.to_record_batch()
-                kept = batch.filter(pc.less(batch.column("trial"), trials))
+                kept = batch.filter(pc.less(batch.column("trial"), limit))
                 if chunk.entity_path == "/scalars/success":
                     carried.update(kept.column("trial").to_pylist())
                 if kept.num_rows:
@@ -240,12 +240,22 @@ class Writer:
                 elif kept.num_rows:
                     yield from rr.chunk.Chunk.from_record_batch(kept, entity_path=chunk.entity_path)
 
-        def carry_from(path: Path) -> None:
+        def carry_from(path: Path, limit: int = trials) -> None:
             reader = rr.chunk.RrdReader(path)
             ids = sorted(entry.recording_id for entry in reader.recordings())
             if ids != [self.setup.recording_id]:
                 raise ValueError(f"it holds recording {', '.join(ids) or '(none)'}, not {self.setup.recording_id}")
-            self.stream.send_chunks(kept_chunks(reader))
+            self.stream.send_chunks(kept_chunks(reader, limit))
+
+        def whole_trials(path: Path) -> int:
+            """Trials 0..N-1 of a file cut inside a message end with their
+            scalars, logged last of a trial: the trial at the cut may have
+            its world view alone, which is not carried."""
+            last = -1
+            for chunk in rr.chunk.RrdReader(path).stream():
+                if chunk.entity_path == "/scalars/success" and not chunk.is_static:
+                    last = max(last, pc.max(chunk.to_record_batch().column("trial")).as_py())
+            return last + 1
 
         # a killed run's file lacks its footer index, which is expected here
         warnings.filterwarnings("ignore", message="RRD file has no footer")
@@ -259,7 +269,7 @@ class Writer:
                 try:
                     if salvage(previous, copy):
                         carried.clear()
-                        carry_from(copy)
+                        carry_from(copy, min(trials, whole_trials(copy)))
                         salvaged = True
                 except Exception:  # the copy is no recording of this run either
                     salvaged = False

@@ -445,6 +445,29 @@ def test_resume_over_a_recording_cut_inside_a_message_carries_what_reads(tmp_pat
     assert held == carried + list(range(trials_done, 300))
 
 
+def test_a_trial_cut_before_its_scalars_is_not_carried_half_logged(tmp_path: Path) -> None:
+    """A cut inside a trial's world view (logged before its scalars) leaves
+    that trial torn: the resume carries whole trials only."""
+    cmd, rrd, trials_done = _killed_after_first_checkpoint(tmp_path)
+    data = rrd.read_bytes()
+    at = len(data) // 3
+    while True:  # a cut at which the readable part holds a trial's world view but not its scalars
+        cut = _cut_inside_a_message(data, at)
+        rrd.write_bytes(cut)
+        scalars = {row["trial"] for row in read_entity(rrd, "/scalars/success")}
+        torn = {row["trial"] for row in read_entity(rrd, "/world/rig/truck")} - scalars
+        if torn and max(torn) < trials_done:
+            break
+        at = len(cut) - 2000
+        assert at > 0, "no cut leaves a torn trial"
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    for entity in ("/world/rig/truck", "/world/rig/trailer_path", "/scalars/success"):
+        held = {row["trial"] for row in read_entity(rrd, entity)}
+        assert held == scalars | set(range(trials_done, 300)) if entity != "/world/rig/trailer_path" else \
+            held <= scalars | set(range(trials_done, 300)), entity
+
+
 def test_a_recording_cut_inside_a_message_reads_up_to_the_cut(tmp_path: Path) -> None:
     """What a writer killed mid-write leaves: rerun's reader refuses the
     file as a whole; read_entity reads every message before the cut, as the
