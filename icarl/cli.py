@@ -102,7 +102,11 @@ def _flushed(status: int) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
+    """Run the ``icarl`` command ``argv``; without it, the process's own
+    command line, after which stop signals are ignored until the process
+    exits (``icarl.interrupts``): its last line is then the last word."""
+    own = argv is None
+    argv = sys.argv[1:] if own else argv
     try:
         parser = build_parser(_command(argv))  # imports the command's module: numba, rerun, MuJoCo (a second)
         ns = _parse(parser, argv)
@@ -112,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         _say(f"icarl{' ' + _command(argv) if _command(argv) else ''}: interrupted")
         return 130
     try:
-        with stops_as_ctrl_c():  # a scheduler's stop saves what is done, as Ctrl-C does
+        with stops_as_ctrl_c(then_ignore=own):  # a scheduler's stop saves what is done, as Ctrl-C does
             return _flushed(int(ns.handler(ns) or 0))
     except (UserError, ConfigError) as err:
         _say(f"icarl {ns.command}: error: {err}")

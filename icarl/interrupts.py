@@ -10,7 +10,12 @@ process at once, losing what was not yet saved. A signal the command was
 started with ignored stays ignored: ``nohup`` (SIGHUP), and Ctrl-C in a
 background job of a non-interactive shell (SIGINT); SIGTERM still stops
 such a job. Only the first SIGTERM or SIGHUP counts: a shell that closes
-sends its jobs SIGHUP again, which must not cut the saving short.
+sends its jobs SIGHUP again, which must not cut the saving short. Once
+the ``icarl`` command itself has ended (``stops_as_ctrl_c(then_ignore=True)``),
+all three are ignored for the rest of the process: Python's shutdown
+(joining a sweep's worker pool, rerun's and logging's exit handlers, a
+few tenths of a second) would otherwise meet a second signal with a
+traceback after the command's last line, or die of it with another status.
 
 :func:`ctrl_c_deferred` holds any of them back to the end of a block.
 
@@ -59,10 +64,12 @@ def _main_thread() -> bool:
 
 
 @contextlib.contextmanager
-def stops_as_ctrl_c() -> Iterator[None]:
+def stops_as_ctrl_c(then_ignore: bool = False) -> Iterator[None]:
     """While the block runs, SIGTERM and SIGHUP raise ``KeyboardInterrupt``
     as Ctrl-C does, each unless it was ignored (in the main thread;
-    elsewhere, where no signal handler can be set, nothing changes)."""
+    elsewhere, where no signal handler can be set, nothing changes). After
+    it, the handlers are put back as they were, or with ``then_ignore``
+    (the process's own command, which exits next) all three are ignored."""
     global _active, _stopped_by, _pending
     if _active or not _main_thread():
         yield
@@ -79,7 +86,7 @@ def stops_as_ctrl_c() -> Iterator[None]:
         _active = False
         for number, handler in previous.items():
             # None: a handler not set from Python, which cannot be put back as it was
-            signal.signal(number, signal.SIG_DFL if handler is None else handler)
+            signal.signal(number, signal.SIG_IGN if then_ignore else signal.SIG_DFL if handler is None else handler)
 
 
 @contextlib.contextmanager

@@ -257,6 +257,41 @@ def test_sigterm_stops_a_sweep_as_ctrl_c_does(tmp_path):
     assert "Traceback" not in err
 
 
+_LATE_SIGNALS = """
+import atexit, os, signal, sys, time
+
+def late_signals():  # in the interpreter's shutdown, after the command's last line
+    for number in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        os.kill(os.getpid(), number)
+        time.sleep(0.05)
+
+atexit.register(late_signals)
+from icarl import cli
+sys.argv = ["icarl", *sys.argv[1:]]
+sys.exit(cli.main())
+"""
+
+
+@pytest.mark.parametrize("stopped", [False, True])
+def test_signals_after_the_commands_last_line_change_nothing(tmp_path, stopped):
+    """Python's shutdown after a command (joining a sweep's workers, rerun's
+    exit handler) takes tenths of a second: a second Ctrl-C or SIGTERM
+    then printed a traceback after the last line, or killed the process
+    with another status. They are ignored once the command has ended."""
+    out = tmp_path / "run"
+    trials = "1000000" if stopped else "3"
+    proc = subprocess.Popen([sys.executable, "-c", _LATE_SIGNALS, "train", "--trials", trials, "--out", str(out)],
+                            stderr=subprocess.PIPE, text=True)
+    if stopped:
+        _wait_for(proc, "trial/s")
+        proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=120) == (128 + signal.SIGTERM if stopped else 0)
+    err = proc.stderr.read()
+    assert "Traceback" not in err and "Exception ignored" not in err and "KeyboardInterrupt" not in err, err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("icarl train: stopped by SIGTERM: ") if stopped else (out / "summary.json").exists()
+
+
 def test_each_command_lists_the_help_its_own_parser_uses():
     from icarl.cli import COMMANDS, build_parser
 
