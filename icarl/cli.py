@@ -13,7 +13,7 @@ import signal
 import sys
 
 from icarl import __version__
-from icarl.errors import ConfigError, UserError
+from icarl.errors import ConfigError, MachineError, UserError
 from icarl.interrupts import stop_signal, stops_as_ctrl_c
 
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -131,6 +131,9 @@ def main(argv: list[str] | None = None) -> int:
         if number is not None:  # a terminal that hung up fails what is written to it: the stop's doing
             _say(f"icarl {ns.command}: stopped by {signal.Signals(number).name}: {err}")
             return 128 + number
+        _say(f"icarl {ns.command}: error: {err}")
+        return 1
+    except MachineError as err:
         _say(f"icarl {ns.command}: error: {err}")
         return 1
     except MemoryError:  # the machine's too: what was asked for does not fit

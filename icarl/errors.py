@@ -1,4 +1,5 @@
-"""Errors that are the user's to fix: the CLI prints them on one line and exits 2."""
+"""Errors the CLI prints on one line: the user's to fix (exit 2), and the
+machine's (exit 1)."""
 
 
 class UserError(Exception):
@@ -10,3 +11,8 @@ class ConfigError(ValueError):
     (Here, not in ``icarl.config``, which brings in numba: the ``icarl``
     command imports this before anything heavy, so that a Ctrl-C during
     the heavy imports is caught.)"""
+
+
+class MachineError(Exception):
+    """A failure of the machine's, not the input's (a worker process killed
+    by the out-of-memory killer); the message says what was kept."""

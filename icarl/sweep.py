@@ -31,7 +31,7 @@ from tqdm import tqdm
 
 from icarl import NUMERICS
 from icarl.config import MAX_STEPS, Config, validate
-from icarl.errors import UserError
+from icarl.errors import MachineError, UserError
 from icarl.fast import run_fast
 from icarl.interrupts import STOPS, ctrl_c_deferred
 from icarl.io import (atomic_path, is_count, locked_output_dir, read_json_object, read_npz,
@@ -504,7 +504,7 @@ def sweep(
         raise KeyboardInterrupt(f"{len(results)} of {len(cells)} cells saved in {store.root}; "
                                 "rerun the same command to resume") from None
     except WorkerDied:
-        raise UserError(f"a worker process died (killed, or out of memory?); {len(results)} of {len(cells)} cells "
+        raise MachineError(f"a worker process died (killed, or out of memory?); {len(results)} of {len(cells)} cells "
                         f"saved in {store.root}; rerun the same command to resume") from None
     return [results[c] for c in cells]
 

@@ -599,7 +599,7 @@ def test_a_worker_that_dies_stops_the_sweep_with_one_line(tmp_path):
             time.sleep(0.05)
         os.kill(victim, signal.SIGKILL)
         _, err = proc.communicate(timeout=120)
-        assert proc.returncode == 2 and err.count("\n") == 1, err
+        assert proc.returncode == 1 and err.count("\n") == 1, err  # the machine's failure, not the input's
         saved = len(list((out / "cells").glob("*.npz")))
         assert saved < 3
         assert err == (f"icarl reproduce: error: a worker process died (killed, or out of memory?); {saved} of 3 "
