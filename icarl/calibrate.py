@@ -46,7 +46,7 @@ from icarl import NUMERICS
 from icarl.config import SYSTEMS, Config, apply_overrides, validate
 from icarl.errors import UserError
 from icarl.io import (atomic_path, check_lookup, locked_output_dir, path_arg, read_json_object,
-                      refuse_others_output, write_json)
+                      refuse_others_output, remove_stale_temporaries, write_json)
 from icarl.report import PAPER_CASE1
 from icarl.reproduce import parse_sizes, parse_systems
 from icarl.run import check_seed
@@ -219,7 +219,15 @@ def calibrate(args: CalibrateArgs) -> dict[str, Evaluation]:
     # one's systems from the record, and meet its sweeps' locks.
     refuse_others_output(check_lookup(args.out), "calibrate")
     with locked_output_dir(args.out):
+        remove_stale_temporaries(args.out, _written_here)
         return _calibrate(args, _record(args))
+
+
+def _written_here(name: str) -> bool:
+    """Whether a calibration writes a file of this name into its ``--out``
+    (its sweeps clean their own directories)."""
+    return name in (RECORD, "candidates.csv", "calibration.md") or (
+        name.startswith("best-") and name.endswith(".toml"))
 
 
 def _calibrate(args: CalibrateArgs, systems: list[str]) -> dict[str, Evaluation]:

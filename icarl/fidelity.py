@@ -46,7 +46,8 @@ from tqdm import tqdm
 
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import atomic_path, check_lookup, locked_output_dir, path_arg, refuse_others_output, write_json
+from icarl.io import (atomic_path, check_lookup, locked_output_dir, path_arg, refuse_others_output,
+                      remove_stale_temporaries, write_json)
 from icarl.outline import BodyGeometry
 from icarl import NUMERICS, __version__
 from icarl.recording import Recorder, Track, check_record_not_among, check_record_path, recording_id_for
@@ -324,6 +325,7 @@ def fidelity(args: FidelityArgs) -> dict:
         earlier = f"fidelity-{args.system}-size{args.size}-case{args.case}-seed{args.seed}"  # before the digest
         check_record_path(args.record, recording_id(args, config), earlier_id=earlier)
     with locked_output_dir(args.out):  # a second comparison, or a run, would write beside this one
+        remove_stale_temporaries(args.out, ("fidelity.json", "fidelity.png").__contains__)  # a killed one's
         return _fidelity(args, config)
 
 

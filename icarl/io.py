@@ -17,6 +17,7 @@ from typing import Any, Callable, Iterable, Iterator
 import numpy as np
 
 from icarl.errors import UserError
+from icarl.interrupts import ctrl_c_deferred
 
 
 LOCK_NAME = ".lock"
@@ -24,18 +25,19 @@ LOCK_NAME = ".lock"
 
 
 @contextlib.contextmanager
-def directory_lock(directory: str | Path) -> Iterator[None]:
+def directory_lock(directory: str | Path, name: str = LOCK_NAME, wait: bool = False) -> Iterator[None]:
     """Hold an exclusive lock on ``directory`` (which must exist) while the
     block runs: :class:`UserError` if another process holds it, so that two
     runs never write one directory. The lock is released when its holder
-    exits, however it exits; the empty lock file stays."""
-    path = Path(directory) / LOCK_NAME
+    exits, however it exits; the empty lock file stays. ``name`` is the lock
+    file's; with ``wait``, another holder is waited for instead."""
+    path = Path(directory) / name
     try:
         fh = open(path, "a")
     except OSError as err:
         raise UserError(f"cannot write to output directory {directory}: {err.strerror or err}") from None
     try:
-        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.flock(fh, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         fh.close()
         raise UserError(f"{directory} is in use by another icarl process (it holds {path}): "
@@ -89,22 +91,26 @@ def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     holds the old file or the whole new one, never a cut-short or empty
     one); on error remove it."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
-    os.close(fd)
+    tmp = ""
     try:
+        with ctrl_c_deferred():  # a stop between the two would leave the file with no one to remove it
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+            os.close(fd)
         yield Path(tmp)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private to its owner
         _sync_file(tmp)
         os.replace(tmp, path)
         _sync_directory(path.parent)
     except OSError as err:
-        Path(tmp).unlink(missing_ok=True)
-        if err.filename not in (None, tmp):
+        if tmp:
+            Path(tmp).unlink(missing_ok=True)
+        if err.filename not in (None, tmp) or not tmp:
             raise
         # a failed write (a full disk) names no file, or the hidden temporary one
         raise OSError(err.errno, err.strerror or str(err), str(path)) from None
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        if tmp:
+            Path(tmp).unlink(missing_ok=True)
         raise
 
 

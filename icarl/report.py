@@ -25,7 +25,7 @@ from scipy import stats
 
 from icarl.config import SYSTEMS
 from icarl.errors import UserError
-from icarl.io import atomic_path
+from icarl.io import atomic_path, directory_lock, remove_stale_temporaries
 from icarl.metrics import rolling_rate
 from icarl.sweep import Cell, CellResult
 
@@ -182,6 +182,9 @@ def learning_curves(path: Path, results: list[CellResult], case: int) -> bool:
 
 REPORT_FILES = ("results.csv", "results.md", "learning_curves_case1.png", "learning_curves_case2.png")
 """What :func:`write_report` may write into the sweep directory."""
+REPORT_LOCK = ".report.lock"
+"""The lock a report's writer holds in its directory: a report may be
+written beside a running sweep, which holds the directory's own lock."""
 
 
 def check_report_paths(out: Path) -> None:
@@ -194,7 +197,16 @@ def check_report_paths(out: Path) -> None:
 
 
 def write_report(out: Path, results: list[CellResult]) -> list[Path]:
-    """Write results.csv, results.md and the figures into ``out``."""
+    """Write results.csv, results.md and the figures into ``out``; first
+    remove the temporary files of a report's writer killed there
+    (:func:`icarl.io.remove_stale_temporaries`), holding the report's lock
+    (a second report there, seconds long, is waited for)."""
+    with directory_lock(out, REPORT_LOCK, wait=True):
+        remove_stale_temporaries(out, REPORT_FILES.__contains__)
+        return _write_report(out, results)
+
+
+def _write_report(out: Path, results: list[CellResult]) -> list[Path]:
     rows = rows_of(results)
     written = []
     for name, text in (("results.csv", csv_text(rows)), ("results.md", markdown_text(rows))):

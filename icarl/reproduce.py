@@ -156,9 +156,13 @@ def reproduce(args: ReproduceArgs) -> list[Path]:
     elapsed = time.perf_counter() - started
     # The report covers every cell on disk; those of this sweep are in memory already.
     done = {r.cell: r for r in results}
-    merged = store.load_settings()  # this sweep's and the other systems' the directory holds
-    stored = store.stored_cells()
-    written = write_report(args.out, [done.get(c) or store.load(c, merged) for c in stored])
+    try:
+        merged = store.load_settings()  # this sweep's and the other systems' the directory holds
+        stored = store.stored_cells()
+        written = write_report(args.out, [done.get(c) or store.load(c, merged) for c in stored])
+    except KeyboardInterrupt:
+        raise KeyboardInterrupt(f"{len(results)} of {len(results)} cells saved in {args.out}, the report not "
+                                "written; rerun the same command to write it") from None
     others = len(stored) - len(results)  # cells of earlier sweeps into DIR, of other systems or sizes
     covers = f"; the report covers all {len(stored)} cells in {args.out}" if others else ""
     print(f"{cells_done(len(results) - loaded, loaded, args.out)} in {elapsed:.1f} s{covers}; {wrote(written)}")

@@ -501,7 +501,8 @@ def sweep(
             store.prepare(merged)
             run_cells([c for c in cells if c not in results], settings, workers, on_cell, progress, desc)
     except KeyboardInterrupt:
-        raise KeyboardInterrupt(f"{len(results)} of {len(cells)} cells saved in {store.root}; "
+        # Counted on disk: a stop while the saved cells are read back has none in memory yet.
+        raise KeyboardInterrupt(f"{sum(map(store.has, cells))} of {len(cells)} cells saved in {store.root}; "
                                 "rerun the same command to resume") from None
     except WorkerDied:
         raise MachineError(f"a worker process died (killed, or out of memory?); {len(results)} of {len(cells)} cells "

@@ -478,38 +478,42 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path,
     elapsed = time.perf_counter() - started
     # every trial is done: checkpoint them all, since Ctrl-C could still stop what follows
     checkpoint.save(out, identity, learner, snapshot(initial_rng.bit_generator.state))
-    successes = np.array([o is Outcome.SUCCESS for o in outcomes], dtype=int)
-    learner.save(out / LEARNER_STATE)
-    name = "baseline" if args.system == "baseline" else f"{args.system} ICARL"
-    learning_curve(out / LEARNING_CURVE, successes, np.array(lengths),
-                   title=f"{name} size {args.size}, case {args.case}, " + (
-                       f"run {args.sweep_run[2]} of a sweep of seed {args.seed}" if args.sweep_run
-                       else f"seed {args.seed}"))
-    completed = np.array(completed, dtype=int)
-    summary = {
-        # None (JSON null) when every trial was aborted: there is no rate
-        "ultimate_success_rate": ultimate_success_rate(completed) if completed.size else None,
-        "system": args.system,
-        "size": args.size,
-        "case": args.case,
-        "trials": args.trials,
-        "seed": identity["seed"],
-        "rig": args.rig,
-        "outcomes": [o.name.lower() for o in outcomes],
-        "successes": successes.tolist(),
-        "lengths": lengths,
-        "aborted": len(outcomes) - completed.size,
-        "elapsed_s": round(elapsed, 3),
-        "version": __version__,
-        "numerics": NUMERICS,
-        "config": config.to_dict(),
-    }
-    for key in ("model_sha256", "noise_seed", "sweep_run"):
-        if key in identity:
-            summary[key] = identity[key]
-    if progress.resumes:
-        summary["resumes"] = progress.resumes
-    write_json(out / SUMMARY, summary)
+    try:
+        successes = np.array([o is Outcome.SUCCESS for o in outcomes], dtype=int)
+        learner.save(out / LEARNER_STATE)
+        name = "baseline" if args.system == "baseline" else f"{args.system} ICARL"
+        learning_curve(out / LEARNING_CURVE, successes, np.array(lengths),
+                       title=f"{name} size {args.size}, case {args.case}, " + (
+                           f"run {args.sweep_run[2]} of a sweep of seed {args.seed}" if args.sweep_run
+                           else f"seed {args.seed}"))
+        completed = np.array(completed, dtype=int)
+        summary = {
+            # None (JSON null) when every trial was aborted: there is no rate
+            "ultimate_success_rate": ultimate_success_rate(completed) if completed.size else None,
+            "system": args.system,
+            "size": args.size,
+            "case": args.case,
+            "trials": args.trials,
+            "seed": identity["seed"],
+            "rig": args.rig,
+            "outcomes": [o.name.lower() for o in outcomes],
+            "successes": successes.tolist(),
+            "lengths": lengths,
+            "aborted": len(outcomes) - completed.size,
+            "elapsed_s": round(elapsed, 3),
+            "version": __version__,
+            "numerics": NUMERICS,
+            "config": config.to_dict(),
+        }
+        for key in ("model_sha256", "noise_seed", "sweep_run"):
+            if key in identity:
+                summary[key] = identity[key]
+        if progress.resumes:
+            summary["resumes"] = progress.resumes
+        write_json(out / SUMMARY, summary)
+    except KeyboardInterrupt:  # the checkpoint holds every trial: a rerun writes the files
+        raise KeyboardInterrupt(f"all {len(outcomes)} trials and the learner saved in {out}, the run's files not "
+                                "written; rerun the same command to write them") from None
     checkpoint.remove(out)
     return summary
 

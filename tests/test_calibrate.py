@@ -155,6 +155,18 @@ def test_a_second_calibration_into_the_same_out_adds_its_systems_to_the_tables(t
     assert not list(tmp_path.glob("sweeps/*indexed*"))
 
 
+def test_a_calibration_removes_the_temporary_files_of_one_killed_mid_write(tmp_path):
+    from cli_helpers import killed_mid_write
+
+    names = ("calibrate.json", "candidates.csv", "calibration.md", "best-baseline.toml", "notes.txt")
+    for name in names:
+        killed_mid_write(tmp_path / name)
+    calibrate(CalibrateArgs(systems=["baseline"], sizes=[2], candidates=1, runs=1, confirm=1, confirm_runs=1,
+                            trials=5, workers=1, out=tmp_path, progress=False))
+    left = [p.name for p in tmp_path.glob("*.tmp")]
+    assert len(left) == 1 and left[0].startswith(".notes.txt."), left  # no calibration's file
+
+
 def test_a_calibration_stopped_before_any_cell_does_not_hold_its_out(tmp_path):
     """A first call with a mistaken setting, stopped (or refused) before any
     sweep saved a cell, leaves only its record: the corrected call replaces

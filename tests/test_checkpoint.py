@@ -278,6 +278,29 @@ def test_checkpoints_alternate_slots_so_a_crash_mid_write_keeps_the_last_one(tmp
     assert len(done.outcomes) == 4 and np.array_equal(loaded.v, learner.v - 1.0)
 
 
+def test_a_stop_as_the_temporary_file_is_made_leaves_none(tmp_path, monkeypatch):
+    """A Ctrl-C or SIGTERM right after ``mkstemp`` made the file, before the
+    block that removes it on error, left it behind."""
+    import os
+    import signal
+    import tempfile
+
+    from icarl.io import atomic_path
+
+    made = tempfile.mkstemp
+
+    def stopped_after(*args, **kwargs):
+        made_now = made(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGINT)
+        return made_now
+
+    monkeypatch.setattr(tempfile, "mkstemp", stopped_after)
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_path(tmp_path / "summary.json") as tmp:
+            tmp.write_text("{}")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_ctrl_c_deferred_takes_effect_at_the_end_of_the_block_unless_an_error_leaves_it():
     import os
     import signal
@@ -537,3 +560,27 @@ def test_a_checkpoint_of_an_earlier_icarl_is_named_as_such(tmp_path):
     # with the noise off the seeding makes no difference, and is not part of the run
     config.mujoco.noise.enabled = False
     assert "noise_seed" not in run_identity(a, config)
+
+
+def test_a_stop_while_a_finished_run_is_written_says_so_and_a_rerun_writes_it(tmp_path, capsys, monkeypatch):
+    """A stop after the last trial's checkpoint, while the learner, the
+    figure and the summary were written, said only "interrupted"."""
+    import icarl.train
+
+    out, whole = tmp_path / "run", tmp_path / "whole"
+    drawn = icarl.train.learning_curve
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(icarl.train, "learning_curve", stopped)
+    assert main(["train", "--trials", "20", "--no-progress", "--out", str(out)]) == 130
+    assert capsys.readouterr().err.endswith(f"icarl train: interrupted: all 20 trials and the learner saved in "
+                                            f"{out}, the run's files not written; rerun the same command to write "
+                                            "them\n")
+    assert not (out / "summary.json").exists()
+    monkeypatch.setattr(icarl.train, "learning_curve", drawn)
+    assert main(["train", "--trials", "20", "--no-progress", "--out", str(out)]) == 0
+    assert main(["train", "--trials", "20", "--no-progress", "--out", str(whole)]) == 0
+    resumed, uninterrupted = (json.loads((d / "summary.json").read_text()) for d in (out, whole))
+    assert resumed["outcomes"] == uninterrupted["outcomes"] and resumed["lengths"] == uninterrupted["lengths"]

@@ -186,9 +186,14 @@ def test_the_report_records_what_made_it_and_no_figure_of_another(tmp_path):
     from sim.truck_physics import packaged_model
 
     out = tmp_path / "out"
+    out.mkdir()
+    from cli_helpers import killed_mid_write
+
+    for name in ("fidelity.json", "fidelity.png"):  # a comparison killed while writing them left these
+        killed_mid_write(out / name)
     assert main(["fidelity", "--out", str(out), "--duration", "0.5", "--trials", "0", "--seed", "4",
                  "--no-progress"]) == 0
-    assert (out / "fidelity.png").exists()
+    assert (out / "fidelity.png").exists() and not list(out.glob("*.tmp"))
     data = json.loads((out / "fidelity.json").read_text())
     assert (data["version"], data["numerics"], data["seed"]) == (__version__, NUMERICS, 4)
     assert data["config"] == Config.defaults("indexed").to_dict()

@@ -357,17 +357,64 @@ def test_a_damaged_cell_stops_a_resumed_sweep_before_it_computes(tiny_sweep, tmp
 def test_a_sweep_removes_the_temporary_files_of_a_sweep_killed_mid_write(tiny_sweep, tmp_path):
     out = copy_of(tiny_sweep, tmp_path)
     for path in (out / "cells" / "case1-baseline-size03.npz", out / "sweep.json", out / "results.csv",
-                 out / "cells" / "checkpoint-learner-0.npz"):
+                 out / "learning_curves_case1.png", out / "notes.txt", out / "cells" / "checkpoint-learner-0.npz"):
         killed_mid_write(path)
     temporaries = lambda: sorted(p.relative_to(out).as_posix() for p in out.rglob("*.tmp"))  # noqa: E731
-    assert len(temporaries()) == 4
+    assert len(temporaries()) == 6
     r = icarl("reproduce", *TINY, "--out", str(out), "--no-progress")
     assert r.returncode == 0, r.stderr
-    # a report may be written beside a running sweep, and a file in cells/ of
-    # another name is not a cell's: neither temporary is the sweep's to remove
+    # the report's are removed by the report's writer (a report may be written
+    # beside a running sweep, so they are not the sweep's); a file in cells/ of
+    # another name is not a cell's, and notes.txt is no one's
     left = temporaries()
-    assert len(left) == 2 and left[0].startswith(".results.csv.") and left[1].startswith(
+    assert len(left) == 2 and left[0].startswith(".notes.txt.") and left[1].startswith(
         "cells/.checkpoint-learner-0.npz."), left
+
+
+def test_a_report_removes_the_temporary_files_of_a_report_killed_mid_write(tiny_sweep, tmp_path):
+    """A report killed while writing (``reproduce --from``, or a sweep's
+    report after its last cell) left its temporary files for good: neither
+    a sweep nor a later report removed them."""
+    out = copy_of(tiny_sweep, tmp_path)
+    elsewhere = tmp_path / "report"
+    elsewhere.mkdir()
+    for directory in (out, elsewhere):
+        for name in ("results.csv", "results.md", "learning_curves_case1.png", "notes.txt"):
+            killed_mid_write(directory / name)
+    for args in (["--from", str(out)], ["--from", str(out), "--out", str(elsewhere)]):
+        r = icarl("reproduce", *args)
+        assert r.returncode == 0, r.stderr
+    for directory in (out, elsewhere):
+        left = [p.name for p in directory.glob("*.tmp")]
+        assert len(left) == 1 and left[0].startswith(".notes.txt."), left
+
+
+def test_a_stop_while_the_report_is_written_says_every_cell_is_saved(tiny_sweep, tmp_path, capsys, monkeypatch):
+    """A stop after the last cell, in the report, said only "interrupted"."""
+    import icarl.report
+
+    out = copy_of(tiny_sweep, tmp_path)
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(icarl.report, "write_report", stopped)
+    assert main(["reproduce", *TINY, "--out", str(out), "--no-progress"]) == 130
+    assert capsys.readouterr().err == (f"icarl reproduce: interrupted: 1 of 1 cells saved in {out}, the report not "
+                                       "written; rerun the same command to write it\n")
+
+
+def test_a_stop_while_the_saved_cells_are_read_counts_them_as_saved(tiny_sweep, tmp_path, capsys, monkeypatch):
+    """They were counted from memory, which holds none until all are read."""
+    out = copy_of(tiny_sweep, tmp_path)
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(SweepStore, "load", stopped)
+    assert main(["reproduce", *TINY, "--out", str(out), "--no-progress"]) == 130
+    assert capsys.readouterr().err == (f"icarl reproduce: interrupted: 1 of 1 cells saved in {out}; "
+                                       "rerun the same command to resume\n")
 
 
 def test_files_that_are_not_cell_names_are_passed_over(tiny_sweep, tmp_path):
