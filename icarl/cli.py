@@ -6,6 +6,7 @@ bring in MuJoCo, dm_control, rerun and OpenCV, which take about 1.5 s."""
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
 import select
@@ -88,10 +89,18 @@ def _stdout_closed() -> bool:
     return closed
 
 
+_THE_USERS = {errno.EACCES, errno.EPERM, errno.ENAMETOOLONG, errno.ENOENT, errno.ENOTDIR, errno.EISDIR,
+              errno.ELOOP}
+"""The errors of a path that are the user's to fix (bad input, exit 2), not
+the machine's: its permissions, a name too long, a folder missing."""
+
+
 def _flushed(status: int) -> int:
     """``status``, once standard output is flushed: what is still in its
     buffer (a short output, ``--version``) would otherwise meet a closed
     pipe at the interpreter's exit, with a message and status 120."""
+    if sys.stdout is None:  # started with it closed (`icarl budget >&-`): print wrote nothing, nothing to flush
+        return status
     try:
         sys.stdout.flush()
     except BrokenPipeError:
@@ -131,6 +140,9 @@ def main(argv: list[str] | None = None) -> int:
         if number is not None:  # a terminal that hung up fails what is written to it: the stop's doing
             _say(f"icarl {ns.command}: stopped by {signal.Signals(number).name}: {err}")
             return 128 + number
+        if err.errno in _THE_USERS and err.filename is not None:  # a path given that no check caught
+            _say(f"icarl {ns.command}: error: cannot use {err.filename}: {err.strerror}")
+            return 2
         _say(f"icarl {ns.command}: error: {err}")
         return 1
     except MachineError as err:

@@ -318,6 +318,10 @@ def fidelity(args: FidelityArgs) -> dict:
     """Run the comparison; write and return the report."""
     validate(args)
     config = Config.load(args.config, args.system)
+    period = config.task.control_period
+    if round(args.duration / period) < 1:  # no step: both rigs would agree perfectly, on nothing
+        raise UserError(f"--duration {args.duration:g} s is less than half a control period ({period:g} s): "
+                        "the maneuvers would run no step")
     check_model("mujoco", config)
     check_geometry(config)
     refuse_others_output(check_lookup(args.out), "fidelity")

@@ -163,10 +163,18 @@ def unused_name(path: Path) -> Path:
     return candidate
 
 
+def unreadable(path: str | Path, err: OSError) -> UserError:
+    """The error of a file that is there but may not be read (its
+    permissions, a directory in its place): not a damaged file, which the
+    readers' callers advise deleting, and which this may well not be."""
+    return UserError(f"cannot read {path}: {err.strerror or err}")
+
+
 def read_npz(path: str | Path, names: Iterable[str], optional: Iterable[str] = ()) -> dict[str, np.ndarray]:
     """The arrays ``names`` of the ``.npz`` file at ``path``, and those of
     ``optional`` that it has. Raises
-    ``FileNotFoundError`` if there is no file, and ``ValueError`` saying what
+    ``FileNotFoundError`` if there is no file, :func:`unreadable`'s error
+    if it may not be read, and ``ValueError`` saying what
     is wrong (empty, not a valid .npz file, an array missing) otherwise:
     numpy's own message for a file that is not a zip archive advises
     ``allow_pickle=``, which is the wrong advice for a damaged file."""
@@ -184,6 +192,8 @@ def read_npz(path: str | Path, names: Iterable[str], optional: Iterable[str] = (
             return {name: data[name] for name in (*names, *optional) if name in data.files}
     except FileNotFoundError:
         raise
+    except (PermissionError, IsADirectoryError) as err:
+        raise unreadable(path, err) from None
     except ValueError as err:
         if "allow_pickle" in str(err):  # numpy's word for "not a zip file", or an object array
             raise ValueError("not a valid .npz file") from None
@@ -201,10 +211,13 @@ def read_npz(path: str | Path, names: Iterable[str], optional: Iterable[str] = (
 
 
 def read_json_object(path: Path) -> dict[str, Any]:
-    """The JSON object in the file at ``path``. Raises ``ValueError`` saying
-    what is wrong (unreadable, not JSON, not an object) otherwise."""
+    """The JSON object in the file at ``path``. Raises :func:`unreadable`'s
+    error if it may not be read, and ``ValueError`` saying what is wrong
+    (missing, not JSON, not an object) otherwise."""
     try:
         data = json.loads(path.read_text())
+    except (PermissionError, IsADirectoryError) as err:
+        raise unreadable(path, err) from None
     except (OSError, UnicodeDecodeError, ValueError) as err:  # json's errors are ValueErrors
         raise ValueError(f"not readable JSON ({err})") from None
     except RecursionError:  # arrays or objects nested thousands deep
@@ -241,15 +254,20 @@ def output_dir(path: str | Path) -> Path:
         raise UserError(f"cannot write to output directory {path}: {err.strerror or err}") from None
 
 
-def check_lookup(path: str | Path) -> Path:
-    """``path``, or a :class:`UserError` naming it as an output directory if
-    the system cannot even look it up (a name too long, a folder on the way
-    that cannot be searched): ``Path.exists`` raises then."""
+def check_lookup(path: str | Path, what: str = "output directory", to: str = "write to") -> Path:
+    """``path``, or a :class:`UserError` naming it (as an output directory,
+    or ``what``, which the command cannot ``to``) if the system cannot even
+    look it up or, for a directory, look inside it (a name too long, a
+    folder on the way, or the directory itself, that cannot be searched):
+    ``Path.exists`` raises then."""
     path = Path(path)
     try:
-        path.exists()
+        if path.is_dir():
+            (path / LOCK_NAME).exists()  # the directory's own search permission
+        else:
+            path.exists()
     except OSError as err:
-        raise UserError(f"cannot write to output directory {path}: {err.strerror or err}") from None
+        raise UserError(f"cannot {to} {what} {path}: {err.strerror or err}") from None
     return path
 
 

@@ -337,12 +337,13 @@ class SweepStore:
         what :meth:`check` returned."""
         try:
             self.cells_dir.mkdir(parents=True, exist_ok=True)
-            write_json(self.root / "sweep.json", {
-                "numerics": settings.numerics, "runs": settings.runs, "trials": settings.trials, "seed": settings.seed,
-                "configs": {s: c.to_dict() for s, c in sorted(settings.configs.items())},
-            })
         except OSError as err:
             raise UserError(f"cannot write to output directory {self.root}: {err.strerror or err}") from None
+        # (a full disk here is the machine's failure, not the input's: icarl.cli)
+        write_json(self.root / "sweep.json", {
+            "numerics": settings.numerics, "runs": settings.runs, "trials": settings.trials, "seed": settings.seed,
+            "configs": {s: c.to_dict() for s, c in sorted(settings.configs.items())},
+        })
 
     def load_settings(self) -> Settings | None:
         path = self.root / "sweep.json"
@@ -419,8 +420,10 @@ class SweepStore:
             raise UserError(f"corrupt cell file {path} ({err}); delete it and rerun the sweep to recompute "
                             "that cell") from None
         if cell.system not in settings.configs:
-            raise UserError(f"{self.root / 'sweep.json'} holds no {cell.system} config to check cell file {path} "
-                            f"against: rerun the sweep with {cell.system} among --systems, or delete the cell")
+            where = self.root / "sweep.json"
+            has = f"{where} holds no" if where.exists() else f"{self.root} has no sweep.json, so no"
+            raise UserError(f"{has} {cell.system} config to check cell file {path} against: rerun the sweep with "
+                            f"{cell.system} among --systems, or delete the cell")
         max_steps = settings.configs[cell.system].task.max_steps
         if lengths.max(initial=0) > max_steps:
             raise UserError(f"corrupt cell file {path} (lengths past the sweep's task.max_steps ({max_steps})); "

@@ -195,7 +195,7 @@ def sweep_run_of(args: TrainArgs) -> tuple[TrainArgs, SweepRun]:
         raise UserError("--sweep-run takes its config from the sweep; it takes no --config")
     if not args.rig == "kinematic":
         raise UserError(f"--sweep-run trains on the kinematic rig, as the sweep did, not --rig {args.rig}")
-    store = SweepStore(check_lookup(directory))
+    store = SweepStore(check_lookup(directory, "sweep directory", "read"))
     settings = store.load_settings()
     if settings is None:
         raise UserError(f"--sweep-run: {directory} holds no sweep (no sweep.json)")

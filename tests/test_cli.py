@@ -159,16 +159,61 @@ def test_a_finished_run_is_not_overwritten_by_another(tmp_path):
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["outcomes"] == json.loads(first)["outcomes"]
 
 
+def _files_of_at_most_200_bytes() -> None:
+    import resource
+
+    resource.setrlimit(resource.RLIMIT_FSIZE, (200, 200))  # Python ignores SIGXFSZ: writes fail with EFBIG
+
+
 def test_a_failing_file_system_is_one_line_exit_1(tmp_path):
-    """An OSError past the input checks (here: the figure's place is taken
-    by a directory) is the machine's problem: one line, exit 1."""
+    """An OSError past the input checks (here: a file size limit, as a full
+    disk) is the machine's problem: one line, exit 1."""
+    out = tmp_path / "run"
+    r = icarl("train", "--system", "baseline", "--size", "4", "--trials", "3", "--out", str(out), "--no-progress",
+              preexec_fn=_files_of_at_most_200_bytes)
+    assert r.returncode == 1, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("icarl train: error: [Errno 27] File too large"), lines
+    assert "Traceback" not in r.stderr
+    sweep = tmp_path / "sweep"  # sweep.json was reported as an output directory that cannot be written (exit 2)
+    r = icarl("reproduce", "--cases", "1", "--systems", "baseline", "--sizes", "2", "--runs", "2", "--trials", "5",
+              "--no-progress", "--out", str(sweep), preexec_fn=_files_of_at_most_200_bytes)
+    assert r.returncode == 1 and r.stderr.startswith("icarl reproduce: error: [Errno 27] File too large"), r.stderr
+
+
+def test_a_path_in_the_way_past_the_input_checks_is_one_line_exit_2(tmp_path):
+    """The figure's place taken by a directory: the user's to fix, named."""
     out = tmp_path / "run"
     (out / "learning_curve.png").mkdir(parents=True)
     r = icarl("train", "--system", "baseline", "--size", "4", "--trials", "3", "--out", str(out), "--no-progress")
-    assert r.returncode == 1, r.stderr
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("icarl train: error:") and "learning_curve.png" in lines[0]
-    assert "Traceback" not in r.stderr
+    assert r.returncode == 2, r.stderr
+    assert r.stderr == f"icarl train: error: cannot use {out / 'learning_curve.png'}: Is a directory\n"
+
+
+_LONG = "a" * 300  # longer than a file name may be
+
+
+@pytest.mark.parametrize("args", [
+    ["render", _LONG],
+    ["reproduce", "--from", _LONG],
+    ["train", "--trials", "3", "--record", _LONG + ".rrd"],
+    ["train", "--sweep-run", _LONG, "case1-direct-size05", "0"],
+])
+def test_a_path_the_system_cannot_look_up_is_one_line_exit_2(tmp_path, args):
+    """These exited 1 with Python's errno, as the machine's failure."""
+    r = icarl(*args, "--no-progress", cwd=tmp_path) if args[0] != "render" else icarl(*args, cwd=tmp_path)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "File name too long" in r.stderr, r.stderr
+    assert "[Errno" not in r.stderr
+    if "--sweep-run" in args:  # read, not written
+        assert r.stderr.startswith(f"icarl train: error: cannot read sweep directory {_LONG}: "), r.stderr
+
+
+@pytest.mark.parametrize("args", [["budget"], ["train", "--trials", "3", "--no-progress", "--out", "run"]])
+def test_a_closed_standard_output_is_no_error(tmp_path, args):
+    """`icarl budget >&-`: Python's sys.stdout is None, and the final flush
+    raised AttributeError with a traceback, exit 1, after the work was done."""
+    r = icarl(*args, cwd=tmp_path, preexec_fn=lambda: os.close(1))
+    assert r.returncode == 0 and r.stderr == "", r.stderr
 
 
 def test_unknown_option_before_any_command():

@@ -287,6 +287,32 @@ def test_damaged_cell_file_is_a_one_line_error_when_resuming_and_from(tiny_sweep
     assert victim.read_bytes() == damaged  # reported, not replaced
 
 
+def test_a_cell_file_that_may_not_be_read_is_not_called_corrupt(tiny_sweep, tmp_path):
+    """Unreadable (its permissions; here a directory in its place, which
+    root meets too) is no damage: the advice to delete it could lose a
+    good file. So for the sweep description."""
+    out = copy_of(tiny_sweep, tmp_path)
+    victim = out / "cells" / "case1-baseline-size02.npz"
+    victim.unlink()
+    victim.mkdir()
+    for argv in (["reproduce", "--from", str(out)], ["reproduce", *TINY, "--out", str(out), "--no-progress"]):
+        assert one_line_error(icarl(*argv)) == f"icarl reproduce: error: cannot read {victim}: Is a directory\n"
+    out = copy_of(tiny_sweep, tmp_path / "b")
+    (out / "sweep.json").unlink()
+    (out / "sweep.json").mkdir()
+    assert one_line_error(icarl("reproduce", "--from", str(out))) == (
+        f"icarl reproduce: error: cannot read {out / 'sweep.json'}: Is a directory\n")
+
+
+def test_cells_of_a_system_without_a_sweep_json_say_it_is_missing(tiny_sweep, tmp_path):
+    """The message said the missing sweep.json "holds no baseline config"."""
+    out = copy_of(tiny_sweep, tmp_path)
+    (out / "sweep.json").unlink()
+    err = one_line_error(icarl("reproduce", *TINY[:3], "indexed", *TINY[4:], "--out", str(out), "--no-progress"))
+    assert err.startswith(f"icarl reproduce: error: {out} has no sweep.json, so no baseline config to check cell "
+                          f"file {out / 'cells' / 'case1-baseline-size02.npz'} against: "), err
+
+
 def test_a_cell_of_another_sweep_is_refused_not_mixed(tiny_sweep, tmp_path):
     """A cell file copied in from a sweep of another config or seed, or left
     from a sweep of other runs whose sweep.json was lost."""
