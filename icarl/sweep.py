@@ -290,12 +290,19 @@ class _pool:
     def __exit__(self, *exc: object) -> None:
         if self.executor is None:
             return
-        if exc[0] is not None:
-            self.executor.shutdown(wait=False, cancel_futures=True)
+        if exc[0] is None:
+            self.executor.shutdown(wait=True)
+            return
+        # A second stop is held back to the end: one between the cancelling
+        # and the terminating left a worker at its job, for the exit to wait on.
+        with ctrl_c_deferred():
             for process in multiprocessing.active_children():
                 if process.pid in self.worker_pids:
                     process.terminate()  # a job under way could run for minutes
-        self.executor.shutdown(wait=True)
+            # The pool's thread joined here, not at the interpreter's exit:
+            # there CPython 3.11 could wake it through the pipe it was closing,
+            # with "Exception ignored ... Bad file descriptor" after the last line.
+            self.executor.shutdown(wait=True, cancel_futures=True)
 
 
 # -- storage ----------------------------------------------------------------
