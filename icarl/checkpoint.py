@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from icarl.config import MAX_STEPS, config_difference
-from icarl.io import is_count, read_json_object, read_npz, write_json
+from icarl.errors import UserError
+from icarl.io import is_count, read_json_object, read_npz, unreadable, write_json
 from icarl.learner import Learner
 from icarl.rigs import rig_difference
 from icarl.robot import Outcome
@@ -78,7 +79,7 @@ def _free_slot(run_dir: Path) -> str:
     count, every checkpoint 50 trials apart would fall in the same one)."""
     try:
         current = read_json_object(run_dir / PROGRESS).get("learner_file")
-    except (OSError, ValueError):  # none yet, or damaged: no slot to keep
+    except (OSError, ValueError, UserError):  # none yet, damaged or unreadable: no slot to keep
         current = None
     return SLOTS[1] if current == SLOTS[0] else SLOTS[0]
 
@@ -141,6 +142,8 @@ def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | 
             raise _corrupt(path, problem)
     except KeyError as err:
         raise _corrupt(path, f"it has no {err}") from None
+    except (PermissionError, IsADirectoryError) as err:  # there, but not to be read: no damage to delete
+        raise unreadable(err.filename or slot, err) from None
     except OSError as err:
         raise _corrupt(path, f"cannot read its learner file: {err.strerror or err}") from None
     learner = Learner.load(slot)

@@ -6,7 +6,6 @@ bring in MuJoCo, dm_control, rerun and OpenCV, which take about 1.5 s."""
 from __future__ import annotations
 
 import argparse
-import errno
 import importlib
 import os
 import select
@@ -14,7 +13,7 @@ import signal
 import sys
 
 from icarl import __version__
-from icarl.errors import ConfigError, MachineError, UserError
+from icarl.errors import USERS_ERRNOS, ConfigError, MachineError, UserError
 from icarl.interrupts import stop_signal, stops_as_ctrl_c
 
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -89,12 +88,6 @@ def _stdout_closed() -> bool:
     return closed
 
 
-_THE_USERS = {errno.EACCES, errno.EPERM, errno.ENAMETOOLONG, errno.ENOENT, errno.ENOTDIR, errno.EISDIR,
-              errno.ELOOP}
-"""The errors of a path that are the user's to fix (bad input, exit 2), not
-the machine's: its permissions, a name too long, a folder missing."""
-
-
 def _flushed(status: int) -> int:
     """``status``, once standard output is flushed: what is still in its
     buffer (a short output, ``--version``) would otherwise meet a closed
@@ -140,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         if number is not None:  # a terminal that hung up fails what is written to it: the stop's doing
             _say(f"icarl {ns.command}: stopped by {signal.Signals(number).name}: {err}")
             return 128 + number
-        if err.errno in _THE_USERS and err.filename is not None:  # a path given that no check caught
+        if err.errno in USERS_ERRNOS and err.filename is not None:  # a path given that no check caught
             _say(f"icarl {ns.command}: error: cannot use {err.filename}: {err.strerror}")
             return 2
         _say(f"icarl {ns.command}: error: {err}")

@@ -1,6 +1,14 @@
 """Errors the CLI prints on one line: the user's to fix (exit 2), and the
 machine's (exit 1)."""
 
+import errno
+
+USERS_ERRNOS = frozenset({errno.EACCES, errno.EPERM, errno.ENAMETOOLONG, errno.ENOENT, errno.ENOTDIR,
+                          errno.EISDIR, errno.ELOOP})
+"""The errors of a path that are the user's to fix (bad input, exit 2), not
+the machine's (a full disk, a failing one): its permissions, a name too
+long, a folder missing or in the way."""
+
 
 class UserError(Exception):
     """Bad input (flags, files, devices); the message names the problem."""

@@ -320,7 +320,7 @@ def fidelity(args: FidelityArgs) -> dict:
     config = Config.load(args.config, args.system)
     period = config.task.control_period
     if round(args.duration / period) < 1:  # no step: both rigs would agree perfectly, on nothing
-        raise UserError(f"--duration {args.duration:g} s is less than half a control period ({period:g} s): "
+        raise UserError(f"--duration {args.duration:g} s rounds to no whole control period ({period:g} s): "
                         "the maneuvers would run no step")
     check_model("mujoco", config)
     check_geometry(config)

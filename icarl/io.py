@@ -10,6 +10,7 @@ import fcntl
 import json
 import os
 import re
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
@@ -22,6 +23,9 @@ from icarl.interrupts import ctrl_c_deferred
 
 LOCK_NAME = ".lock"
 """The file in a run or sweep directory that a process working in it holds a lock on."""
+REPORT_LOCK_NAME = ".report.lock"
+"""The lock a sweep report's writer holds in its directory (``icarl.report``):
+a report may be written beside a running sweep, which holds the other."""
 
 
 @contextlib.contextmanager
@@ -30,14 +34,21 @@ def directory_lock(directory: str | Path, name: str = LOCK_NAME, wait: bool = Fa
     block runs: :class:`UserError` if another process holds it, so that two
     runs never write one directory. The lock is released when its holder
     exits, however it exits; the empty lock file stays. ``name`` is the lock
-    file's; with ``wait``, another holder is waited for instead."""
+    file's; with ``wait``, another holder is waited for instead, saying so
+    on standard error."""
     path = Path(directory) / name
     try:
         fh = open(path, "a")
     except OSError as err:
         raise UserError(f"cannot write to output directory {directory}: {err.strerror or err}") from None
     try:
-        fcntl.flock(fh, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if not wait:
+                raise
+            print(f"waiting for another icarl process to release {path}", file=sys.stderr)
+            fcntl.flock(fh, fcntl.LOCK_EX)
     except BlockingIOError:
         fh.close()
         raise UserError(f"{directory} is in use by another icarl process (it holds {path}): "
@@ -104,9 +115,9 @@ def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     except OSError as err:
         if tmp:
             Path(tmp).unlink(missing_ok=True)
-        if err.filename not in (None, tmp) or not tmp:
+        if tmp and err.filename not in (None, tmp):
             raise
-        # a failed write (a full disk) names no file, or the hidden temporary one
+        # a failed write (a full disk) names no file, or the hidden temporary one (made or not)
         raise OSError(err.errno, err.strerror or str(err), str(path)) from None
     except BaseException:
         if tmp:
@@ -286,7 +297,8 @@ def locked_output_dir(path: str | Path) -> Iterator[Path]:
             yield path
         except BaseException:
             try:
-                if created and set(os.listdir(path)) <= {LOCK_NAME}:
+                if created and set(os.listdir(path)) <= {LOCK_NAME, REPORT_LOCK_NAME}:
+                    (path / REPORT_LOCK_NAME).unlink(missing_ok=True)  # a report's, which stopped
                     (path / LOCK_NAME).unlink(missing_ok=True)  # still held: no one else can be using it
                     for directory in created:
                         directory.rmdir()

@@ -25,7 +25,7 @@ from scipy import stats
 
 from icarl.config import SYSTEMS
 from icarl.errors import UserError
-from icarl.io import atomic_path, directory_lock, remove_stale_temporaries
+from icarl.io import REPORT_LOCK_NAME, atomic_path, directory_lock, remove_stale_temporaries
 from icarl.metrics import rolling_rate
 from icarl.sweep import Cell, CellResult
 
@@ -182,9 +182,6 @@ def learning_curves(path: Path, results: list[CellResult], case: int) -> bool:
 
 REPORT_FILES = ("results.csv", "results.md", "learning_curves_case1.png", "learning_curves_case2.png")
 """What :func:`write_report` may write into the sweep directory."""
-REPORT_LOCK = ".report.lock"
-"""The lock a report's writer holds in its directory: a report may be
-written beside a running sweep, which holds the directory's own lock."""
 
 
 def check_report_paths(out: Path) -> None:
@@ -201,7 +198,7 @@ def write_report(out: Path, results: list[CellResult]) -> list[Path]:
     remove the temporary files of a report's writer killed there
     (:func:`icarl.io.remove_stale_temporaries`), holding the report's lock
     (a second report there, seconds long, is waited for)."""
-    with directory_lock(out, REPORT_LOCK, wait=True):
+    with directory_lock(out, REPORT_LOCK_NAME, wait=True):
         remove_stale_temporaries(out, REPORT_FILES.__contains__)
         return _write_report(out, results)
 

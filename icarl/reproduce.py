@@ -162,7 +162,7 @@ def reproduce(args: ReproduceArgs) -> list[Path]:
         written = write_report(args.out, [done.get(c) or store.load(c, merged) for c in stored])
     except KeyboardInterrupt:
         raise KeyboardInterrupt(f"{len(results)} of {len(results)} cells saved in {args.out}, the report not "
-                                "written; rerun the same command to write it") from None
+                                "wholly written; rerun the same command to write it") from None
     others = len(stored) - len(results)  # cells of earlier sweeps into DIR, of other systems or sizes
     covers = f"; the report covers all {len(stored)} cells in {args.out}" if others else ""
     print(f"{cells_done(len(results) - loaded, loaded, args.out)} in {elapsed:.1f} s{covers}; {wrote(written)}")

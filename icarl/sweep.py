@@ -31,7 +31,7 @@ from tqdm import tqdm
 
 from icarl import NUMERICS
 from icarl.config import MAX_STEPS, Config, validate
-from icarl.errors import MachineError, UserError
+from icarl.errors import USERS_ERRNOS, MachineError, UserError
 from icarl.fast import run_fast
 from icarl.interrupts import STOPS, ctrl_c_deferred
 from icarl.io import (atomic_path, is_count, locked_output_dir, read_json_object, read_npz,
@@ -345,8 +345,9 @@ class SweepStore:
         try:
             self.cells_dir.mkdir(parents=True, exist_ok=True)
         except OSError as err:
+            if err.errno not in USERS_ERRNOS:  # a full disk: the machine's failure, not the input's
+                raise
             raise UserError(f"cannot write to output directory {self.root}: {err.strerror or err}") from None
-        # (a full disk here is the machine's failure, not the input's: icarl.cli)
         write_json(self.root / "sweep.json", {
             "numerics": settings.numerics, "runs": settings.runs, "trials": settings.trials, "seed": settings.seed,
             "configs": {s: c.to_dict() for s, c in sorted(settings.configs.items())},

@@ -513,7 +513,7 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path,
         write_json(out / SUMMARY, summary)
     except KeyboardInterrupt:  # the checkpoint holds every trial: a rerun writes the files
         raise KeyboardInterrupt(f"all {len(outcomes)} trials and the learner saved in {out}, the run's files not "
-                                "written; rerun the same command to write them") from None
+                                "all written; rerun the same command to write them") from None
     checkpoint.remove(out)
     return summary
 

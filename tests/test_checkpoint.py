@@ -301,6 +301,21 @@ def test_a_stop_as_the_temporary_file_is_made_leaves_none(tmp_path, monkeypatch)
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_temporary_file_that_cannot_be_made_is_named_by_the_file_it_stands_for(tmp_path):
+    """The hidden name, longer than the file's, can be too long: the error
+    named it, as if the user had given it."""
+    import errno
+
+    from icarl.io import atomic_path
+
+    path = tmp_path / ("a" * 248 + ".mp4")  # a name that fits; .NAME.XXXXXXXX.mp4 does not
+    with pytest.raises(OSError) as raised:
+        with atomic_path(path, suffix=".mp4"):
+            pass
+    assert (raised.value.errno, raised.value.filename) == (errno.ENAMETOOLONG, str(path))
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_ctrl_c_deferred_takes_effect_at_the_end_of_the_block_unless_an_error_leaves_it():
     import os
     import signal
@@ -576,11 +591,38 @@ def test_a_stop_while_a_finished_run_is_written_says_so_and_a_rerun_writes_it(tm
     monkeypatch.setattr(icarl.train, "learning_curve", stopped)
     assert main(["train", "--trials", "20", "--no-progress", "--out", str(out)]) == 130
     assert capsys.readouterr().err.endswith(f"icarl train: interrupted: all 20 trials and the learner saved in "
-                                            f"{out}, the run's files not written; rerun the same command to write "
-                                            "them\n")
+                                            f"{out}, the run's files not all written; rerun the same command to "
+                                            "write them\n")
     assert not (out / "summary.json").exists()
     monkeypatch.setattr(icarl.train, "learning_curve", drawn)
     assert main(["train", "--trials", "20", "--no-progress", "--out", str(out)]) == 0
     assert main(["train", "--trials", "20", "--no-progress", "--out", str(whole)]) == 0
     resumed, uninterrupted = (json.loads((d / "summary.json").read_text()) for d in (out, whole))
     assert resumed["outcomes"] == uninterrupted["outcomes"] and resumed["lengths"] == uninterrupted["lengths"]
+
+
+def test_a_checkpoint_file_that_may_not_be_read_is_not_called_corrupt(tmp_path, capsys):
+    """Its learner file, or the checkpoint itself, unreadable (a directory
+    in its place: root meets that too): the advice to delete the checkpoint
+    would lose every finished trial."""
+    a = args(tmp_path, "run")
+    partial_run(a, 3)
+    argv = ["train", "--system", a.system, "--size", str(a.size), "--trials", str(a.trials), "--seed", str(a.seed),
+            "--out", str(a.run_dir()), "--no-progress"]
+    path = a.run_dir() / checkpoint.PROGRESS
+    slot = a.run_dir() / json.loads(path.read_text())["learner_file"]
+    kept = slot.read_bytes()
+    slot.unlink()
+    slot.mkdir()
+    assert main(argv) == 2
+    assert capsys.readouterr().err == f"icarl train: error: cannot read {slot}: Is a directory\n"
+    slot.rmdir()
+    slot.write_bytes(kept)
+    text = path.read_text()
+    path.unlink()
+    path.mkdir()
+    assert main(argv) == 2
+    assert capsys.readouterr().err == f"icarl train: error: cannot read {path}: Is a directory\n"
+    path.rmdir()
+    path.write_text(text)
+    assert main(argv) == 0  # the run goes on from its checkpoint

@@ -89,7 +89,7 @@ def test_closed_loop_success_rates_agree_within_10_points(report):
     (["--duration", "1e9"], "--duration must be positive and at most 3600 s, got 1000000000.0"),
     (["--duration", "nan"], "--duration must be positive and at most 3600 s, got nan"),
     # ran no step, and reported perfect agreement
-    (["--duration", "0.01"], "--duration 0.01 s is less than half a control period (0.05 s): the maneuvers would"),
+    (["--duration", "0.01"], "--duration 0.01 s rounds to no whole control period (0.05 s): the maneuvers would"),
     (["--trials", "-1"], "--trials must be non-negative, got -1"),
     (["--train-trials", "0"], "--train-trials must be at least 1, got 0"),
     (["--seed", "-2"], "--seed must be non-negative, got -2"),

@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -415,6 +416,56 @@ def test_a_report_removes_the_temporary_files_of_a_report_killed_mid_write(tiny_
         assert len(left) == 1 and left[0].startswith(".notes.txt."), left
 
 
+def test_a_report_waits_for_another_and_says_so(tiny_sweep, tmp_path):
+    import fcntl
+
+    out = copy_of(tiny_sweep, tmp_path)
+    with open(out / ".report.lock", "a") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)  # another process's report under way
+        proc = subprocess.Popen([sys.executable, "-m", "icarl.cli", "reproduce", "--from", str(out)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            ready, _, _ = select.select([proc.stderr], [], [], 60)
+            assert ready, "no word in 60 s"
+            line = proc.stderr.readline()  # the command waits: it has said so, and not yet written
+            assert line == f"waiting for another icarl process to release {out / '.report.lock'}\n"
+            assert proc.poll() is None
+        except AssertionError:
+            proc.kill()
+            raise
+    assert proc.wait(timeout=120) == 0 and proc.stdout.read().startswith("wrote ")
+
+
+def test_a_report_into_a_new_directory_stopped_before_it_wrote_leaves_none(tiny_sweep, tmp_path, monkeypatch):
+    import icarl.report
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(icarl.report, "_write_report", stopped)
+    new = tmp_path / "new" / "report"
+    assert main(["reproduce", "--from", str(tiny_sweep), "--out", str(new)]) == 130
+    assert not (tmp_path / "new").exists()
+
+
+def test_a_full_disk_as_the_cells_folder_is_made_is_the_machines_failure(tmp_path, capsys, monkeypatch):
+    import errno
+    import pathlib
+
+    made = pathlib.Path.mkdir
+
+    def full(self, *args, **kwargs):
+        if self.name == "cells":
+            raise OSError(errno.ENOSPC, "No space left on device", str(self))
+        return made(self, *args, **kwargs)
+
+    monkeypatch.setattr(pathlib.Path, "mkdir", full)
+    out = tmp_path / "sweep"
+    assert main(["reproduce", *TINY, "--out", str(out), "--no-progress"]) == 1
+    assert capsys.readouterr().err == (f"icarl reproduce: error: [Errno 28] No space left on device: "
+                                       f"'{out / 'cells'}'\n")
+
+
 def test_a_stop_while_the_report_is_written_says_every_cell_is_saved(tiny_sweep, tmp_path, capsys, monkeypatch):
     """A stop after the last cell, in the report, said only "interrupted"."""
     import icarl.report
@@ -427,7 +478,7 @@ def test_a_stop_while_the_report_is_written_says_every_cell_is_saved(tiny_sweep,
     monkeypatch.setattr(icarl.report, "write_report", stopped)
     assert main(["reproduce", *TINY, "--out", str(out), "--no-progress"]) == 130
     assert capsys.readouterr().err == (f"icarl reproduce: interrupted: 1 of 1 cells saved in {out}, the report not "
-                                       "written; rerun the same command to write it\n")
+                                       "wholly written; rerun the same command to write it\n")
 
 
 def test_a_stop_while_the_saved_cells_are_read_counts_them_as_saved(tiny_sweep, tmp_path, capsys, monkeypatch):
