@@ -305,15 +305,6 @@ def test_a_cell_file_that_may_not_be_read_is_not_called_corrupt(tiny_sweep, tmp_
         f"icarl reproduce: error: cannot read {out / 'sweep.json'}: Is a directory\n")
 
 
-def test_cells_of_a_system_without_a_sweep_json_say_it_is_missing(tiny_sweep, tmp_path):
-    """The message said the missing sweep.json "holds no baseline config"."""
-    out = copy_of(tiny_sweep, tmp_path)
-    (out / "sweep.json").unlink()
-    err = one_line_error(icarl("reproduce", *TINY[:3], "indexed", *TINY[4:], "--out", str(out), "--no-progress"))
-    assert err.startswith(f"icarl reproduce: error: {out} has no sweep.json, so no baseline config to check cell "
-                          f"file {out / 'cells' / 'case1-baseline-size02.npz'} against: "), err
-
-
 def test_a_cell_of_another_sweep_is_refused_not_mixed(tiny_sweep, tmp_path):
     """A cell file copied in from a sweep of another config or seed, or left
     from a sweep of other runs whose sweep.json was lost."""
@@ -366,7 +357,8 @@ def test_a_cell_whose_system_sweep_json_lost_is_named_before_any_work(tmp_path):
     (out / "sweep.json").unlink()
     (out / "cells" / "case1-baseline-size02.npz").unlink()
     err = one_line_error(icarl("reproduce", *TINY, "--out", str(out), "--no-progress"))
-    assert (f"{out / 'sweep.json'} holds no indexed config to check cell file "
+    # (said to be missing, not to hold no indexed config)
+    assert (f"{out} has no sweep.json, so no indexed config to check cell file "
             f"{out / 'cells' / 'case1-indexed-size02.npz'} against") in err
     assert not (out / "cells" / "case1-baseline-size02.npz").exists()  # nothing computed
     assert main(["reproduce", *both, "--out", str(out), "--no-progress"]) == 0  # with it, it is checked
