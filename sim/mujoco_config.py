@@ -17,6 +17,12 @@ import math
 from dataclasses import dataclass, field
 
 
+MAX_NOISE_DEG = 360.0
+"""The largest noise std and sensor range (degrees): a full turn."""
+MIN_RANGE_DEG = 1e-6
+"""The smallest sensor range (degrees)."""
+
+
 @dataclass
 class NoiseConfig:
     """The seeded sensor noise model (``sim.sensor_noise``). MuJoCo stores a
@@ -81,15 +87,18 @@ def problems(config: MujocoConfig) -> list[str]:
     if not 0 <= config.settle_time <= MAX_SETTLE_TIME:
         out.append(f"mujoco.settle_time must be in [0, {MAX_SETTLE_TIME:g}] s, got {config.settle_time}")
     n = config.noise
+    # Past these, a reading is noise alone, and the arithmetic of the noise
+    # overflows (a std of 1e308) or an ADC bin has no width (a range of 5e-324).
     for name in ("hitch_std_deg", "goal_std_deg"):
         value = getattr(n, name)
-        if not (value >= 0 and math.isfinite(value)):
-            out.append(f"mujoco.noise.{name} must be a non-negative number, got {value}")
+        if not 0 <= value <= MAX_NOISE_DEG:
+            out.append(f"mujoco.noise.{name} must be a non-negative number, at most {MAX_NOISE_DEG:g}, got {value}")
     if not 0 <= n.bits <= 24:
         out.append(f"mujoco.noise.bits must be in [0, 24], got {n.bits}")
     for name in ("hitch_range_deg", "goal_range_deg"):
-        if not (getattr(n, name) > 0 and math.isfinite(getattr(n, name))):
-            out.append(f"mujoco.noise.{name} must be positive and finite, got {getattr(n, name)}")
+        if not MIN_RANGE_DEG <= getattr(n, name) <= MAX_NOISE_DEG:
+            out.append(f"mujoco.noise.{name} must be in [{MIN_RANGE_DEG:g}, {MAX_NOISE_DEG:g}] (positive and finite), "
+                       f"got {getattr(n, name)}")
     if not 0 <= n.latency_periods <= MAX_LATENCY_PERIODS:
         out.append(f"mujoco.noise.latency_periods must be in [0, {MAX_LATENCY_PERIODS}], got {n.latency_periods}")
     if not 0 <= n.seed < 2**32:  # one 32-bit word: a run's seed follows it in the generator's seed

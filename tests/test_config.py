@@ -69,7 +69,10 @@ def test_round_trip_through_dict():
     ("[learner]\neligibility_increment = 1e308\n", "learner.eligibility_increment must be positive and at most"),
     ("[learner.sigma]\nstart = 1e308\n", "learner.sigma must be at most 1000000"),
     ("[kinematic]\nsubsteps = 9223372036854775807\n", "kinematic.substeps must be in [1, 10000]"),
-    ("[mujoco.noise]\nhitch_range_deg = inf\n", "mujoco.noise.hitch_range_deg must be positive and finite"),
+    ("[mujoco.noise]\nhitch_range_deg = inf\n", "mujoco.noise.hitch_range_deg must be in [1e-06, 360] (positive"),
+    # a traceback in the noise's arithmetic: an overflow, a division by zero
+    ("[mujoco.noise]\nhitch_std_deg = 1e308\n", "mujoco.noise.hitch_std_deg must be a non-negative number, at most"),
+    ("[mujoco.noise]\ngoal_range_deg = 5e-324\n", "mujoco.noise.goal_range_deg must be in [1e-06, 360]"),
     ("[mujoco]\ntimestep = 1e-300\n", "mujoco.timestep must be at least 1e-06 s"),
     ("[mujoco]\nsettle_time = 1e9\n", "mujoco.settle_time must be in [0, 60] s"),
     ("[mujoco.noise]\nlatency_periods = 100000000000\n", "mujoco.noise.latency_periods must be in [0, 1000]"),
