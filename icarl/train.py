@@ -578,9 +578,10 @@ def check_model(rig: str, config: Config) -> None:
     """On the MuJoCo rig, a model file that cannot be read is reported as
     such before a run or its comparison with earlier runs begins."""
     if rig == "mujoco" and rig_model_digest(rig, config) is None:
-        from sim.truck_physics import missing_model
+        from sim.truck_physics import missing_model, model_file_problem, packaged_model
 
-        raise UserError(f"MuJoCo model not found: {missing_model(config.mujoco.model)}")
+        raise UserError(model_file_problem(config.mujoco.model or packaged_model())
+                        or f"MuJoCo model not found: {missing_model(config.mujoco.model)}")
 
 
 def rig_model_digest(rig: str, config: Config) -> str | None:

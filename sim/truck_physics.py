@@ -77,6 +77,18 @@ REQUIRED = {
 }
 """Names the rig needs in a model, by MuJoCo object type."""
 
+SENSOR_WIRING = {
+    "hitch_angle": ("jointpos", "joint", "hitch"),
+    "steering_angle": ("jointpos", "joint", "steering"),
+    "hitch_pos": ("framepos", "site", "hitch"),
+    "truck_xaxis": ("framexaxis", "site", "hitch"),
+    "trailer_pos": ("framepos", "site", "trailer_reference"),
+    "trailer_xaxis": ("framexaxis", "site", "trailer_reference"),
+    "goal_pos": ("framepos", "site", "goal"),
+}
+"""What the rig reads each required sensor as: (type, object type, object),
+in the world frame."""
+
 MAX_SINK = 0.05
 """The most a wheel may sink into the floor as the rig settles, a fraction
 of its radius (settling the default 0.1 s, the packaged model sinks 0.25 %
@@ -120,6 +132,38 @@ def missing_names(model: mujoco.MjModel) -> list[str]:
     return out
 
 
+def miswired_sensor(model: mujoco.MjModel) -> str | None:
+    """The first required sensor that is not what the rig reads it as
+    (:data:`SENSOR_WIRING`), said so, or ``None``: a framequat read as a
+    position, or a sensor of another object, would give wrong readings, not
+    an error."""
+    for name, (kind, objtype, objname) in SENSOR_WIRING.items():
+        i = model.sensor(name).id
+        has_kind = mujoco.mjtSensor(model.sensor_type[i]).name.removeprefix("mjSENS_").lower()
+        has_type = mujoco.mjtObj(model.sensor_objtype[i]).name.removeprefix("mjOBJ_").lower()
+        has_name = mujoco.mj_id2name(model, model.sensor_objtype[i], model.sensor_objid[i])
+        if (has_kind, has_type, has_name) != (kind, objtype, objname):
+            return (f"sensor '{name}' is a {has_kind} of {has_type} '{has_name}', where the rig reads a {kind} "
+                    f"of {objtype} '{objname}'")
+        if model.sensor_refid[i] >= 0:
+            return f"sensor '{name}' is measured in the frame of another object, where the rig reads world frames"
+    return None
+
+
+def model_file_problem(path: str | Path) -> str | None:
+    """Why there is no model file to read at ``path`` (missing, a
+    directory, a name too long), said so; ``None`` if there is one."""
+    path = Path(path)
+    try:
+        if path.is_file():
+            return None
+        if path.exists():
+            return f"MuJoCo model {path} is {'a directory' if path.is_dir() else 'no regular file'}, not a model file"
+    except OSError as err:  # a name too long
+        return f"cannot read MuJoCo model {path}: {err.strerror or err}"
+    return f"MuJoCo model not found: {missing_model(path)}"
+
+
 def missing_model(path: str | Path) -> str:
     """``path`` as a message names a model file not found: a relative path
     with the place looked in (the current directory, not the config file's)."""
@@ -156,8 +200,9 @@ def stale_sensor(model: mujoco.MjModel) -> str | None:
 def load_model(path: str | Path = "", timestep: float | None = None) -> mujoco.MjModel:
     """Load and check an MJCF model (default: the packaged one)."""
     path = Path(path) if path else packaged_model()
-    if not path.is_file():
-        raise ModelError(f"MuJoCo model not found: {missing_model(path)}")
+    problem = model_file_problem(path)
+    if problem:
+        raise ModelError(problem)
     try:
         model = mujoco.MjModel.from_xml_path(str(path))
     except ValueError as err:
@@ -166,6 +211,9 @@ def load_model(path: str | Path = "", timestep: float | None = None) -> mujoco.M
     missing = missing_names(model)
     if missing:
         raise ModelError(f"MuJoCo model {path} lacks {', '.join(missing)}")
+    miswired = miswired_sensor(model)
+    if miswired:
+        raise ModelError(f"MuJoCo model {path}: {miswired}")
     stale = stale_sensor(model)
     if stale:
         raise ModelError(f"MuJoCo model {path}: sensor {stale} would read one physics step late (the rig "

@@ -97,6 +97,39 @@ def test_missing_and_malformed_models_are_named(tmp_path):
     assert set(REQUIRED) >= {"joint", "sensor", "site"}
 
 
+@pytest.mark.parametrize("ours,theirs,problem", [
+    ('<framepos name="goal_pos" objtype="site" objname="goal"/>',
+     '<framequat name="goal_pos" objtype="site" objname="goal"/>',
+     "sensor 'goal_pos' is a framequat of site 'goal', where the rig reads a framepos of site 'goal'"),
+    ('<jointpos name="hitch_angle" joint="hitch"/>', '<framepos name="hitch_angle" objtype="site" objname="hitch"/>',
+     "sensor 'hitch_angle' is a framepos of site 'hitch', where the rig reads a jointpos of joint 'hitch'"),
+    ('<jointpos name="hitch_angle" joint="hitch"/>', '<jointpos name="hitch_angle" joint="steering"/>',
+     "sensor 'hitch_angle' is a jointpos of joint 'steering', where the rig reads a jointpos of joint 'hitch'"),
+    ('<framexaxis name="trailer_xaxis" objtype="site" objname="trailer_reference"/>',
+     '<framezaxis name="trailer_xaxis" objtype="site" objname="trailer_reference"/>',
+     "sensor 'trailer_xaxis' is a framezaxis of site 'trailer_reference', where the rig reads a framexaxis"),
+    ('<framepos name="goal_pos" objtype="site" objname="goal"/>',
+     '<framepos name="goal_pos" objtype="site" objname="goal" reftype="site" refname="hitch"/>',
+     "sensor 'goal_pos' is measured in the frame of another object, where the rig reads world frames"),
+])
+def test_a_required_sensor_wired_otherwise_is_refused(tmp_path, ours, theirs, problem):
+    """Each loaded, and the rig read a goal angle of pi, or the hitch site's
+    x position as the hitch angle: wrong readings, no error."""
+    model = tmp_path / "miswired.xml"
+    assert XML.read_text().count(ours) == 1
+    model.write_text(XML.read_text().replace(ours, theirs))
+    with pytest.raises(ModelError, match=re.escape(problem)):
+        load_model(model)
+
+
+def test_a_model_path_that_is_no_file_says_what_it_is(tmp_path):
+    (tmp_path / "dir.xml").mkdir()
+    with pytest.raises(ModelError, match=re.escape(f"MuJoCo model {tmp_path / 'dir.xml'} is a directory, not a model")):
+        load_model(tmp_path / "dir.xml")
+    with pytest.raises(ModelError, match="cannot read MuJoCo model .*: File name too long"):
+        load_model(tmp_path / ("a" * 300 + ".xml"))
+
+
 @pytest.mark.parametrize("sensor,named", [
     ('<tendonpos name="spin" tendon="rear_differential"/>', "'spin' (tendonpos)"),
     ('<framepos name="eye" objtype="camera" objname="chase"/>', "'eye' (framepos)"),
