@@ -334,6 +334,7 @@ def render(args: RenderArgs) -> list[TrialResult]:
     rng = np.random.default_rng(args.seed)
     out = args.out_path()
     results: list[TrialResult] = []
+    stopped = False
     with atomic_path(video_path(out), suffix=".mp4") as tmp:
         writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), args.fps, (args.width, args.height))
         try:
@@ -362,11 +363,20 @@ def render(args: RenderArgs) -> list[TrialResult]:
                         writer.write(frame[0])
                         bar.update()
 
-                    results.append(run_trial(rig, learner, task, task.sample_initial(rng), on_step=on_step))
-                    for _ in range(hold_frames(args.fps)):
-                        writer.write(frame[0])
+                    try:
+                        results.append(run_trial(rig, learner, task, task.sample_initial(rng), on_step=on_step))
+                        for _ in range(hold_frames(args.fps)):
+                            writer.write(frame[0])
+                    except KeyboardInterrupt:
+                        if not results:  # nothing filmed whole: no video
+                            raise
+                        stopped = True  # the episodes filmed are kept, as every command keeps what it finished
+                        break
         finally:
             writer.release()
+    if stopped:
+        raise KeyboardInterrupt(f"{len(results)} of {args.episodes} episodes written to {out} (the video ends "
+                                f"where episode {len(results) + 1} was stopped)")
     return results
 
 

@@ -327,3 +327,32 @@ def test_a_pose_of_diverged_physics_leaves_the_view_as_it_was() -> None:
     assert not view.follow(Pose(nan, nan, nan, nan, nan, nan, -72.0, 0.0))
     assert np.array_equal(view.visible()[0], before[0]) and np.array_equal(view.visible()[1], before[1])
     assert view.draw(start, np.zeros((0, 2))).shape == (240, 320, 3)
+
+
+def test_a_stopped_render_keeps_the_episodes_it_filmed(run_dir: Path, tmp_path: Path, capsys, monkeypatch) -> None:
+    """SIGTERM (or Ctrl-C) in episode 18 of 50 lost the 17 filmed, against
+    every command's rule of keeping what it finished; in the first, there is
+    nothing to keep."""
+    import icarl.render
+
+    filmed = icarl.render.run_trial
+    calls = []
+
+    def stopped_in_the_third(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return filmed(*args, **kwargs)
+
+    monkeypatch.setattr(icarl.render, "run_trial", stopped_in_the_third)
+    out = tmp_path / "kept.mp4"
+    argv = ["render", str(run_dir), "--episodes", "5", "--no-progress", "--width", "64", "--height", "48"]
+    assert main([*argv, "--out", str(out)]) == 130
+    assert capsys.readouterr().err == (f"icarl render: interrupted: 2 of 5 episodes written to {out} (the video ends "
+                                       "where episode 3 was stopped)\n")
+    assert cv2.VideoCapture(str(out)).get(cv2.CAP_PROP_FRAME_COUNT) > 2 * hold_frames(20.0)  # two episodes held
+    calls[:] = [1, 1]  # the next call is the third: the first episode's
+    none = tmp_path / "none.mp4"
+    assert main([*argv, "--out", str(none)]) == 130
+    assert capsys.readouterr().err == "icarl render: interrupted\n"
+    assert not none.exists() and list(tmp_path.iterdir()) == [out]
