@@ -59,13 +59,13 @@ def test_the_chase_camera_films_from_where_the_truck_is_now():
     the tracking camera: filming places it for the current state first."""
     import copy
 
-    import mujoco
-
     from icarl.robot import InitialConditions
     from icarl.task import Task
     from sim.mujoco_config import MujocoConfig, NoiseConfig
     from sim.mujoco_rig import MujocoRig
     from sim.render import Camera, render_views
+
+    import mujoco  # after sim, which picks the rendering backend (EGL) before mujoco is imported
 
     with MujocoRig(Task.for_case(1), MujocoConfig(noise=NoiseConfig(enabled=False))) as rig:
         rig.reset(InitialConditions(0.2, 0.3))
