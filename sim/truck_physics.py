@@ -27,9 +27,11 @@ from sim.headless import require_mujoco
 
 require_mujoco()  # before mujoco and dm_control: MUJOCO_GL=egl unless set
 
+import contextlib
 import ctypes
 import hashlib
 import math
+from collections.abc import Iterator
 from pathlib import Path
 
 import mujoco
@@ -50,14 +52,22 @@ _UNSTABLE = "Nan, Inf or huge value in Q"
 BADQACC) begin."""
 
 
+_checked = {"depth": 0, "said": ""}
+"""Inside ``TruckPhysics.check_invalid_state`` (``depth``), and MuJoCo's
+last warning there (``said``)."""
+
+
 @ctypes.CFUNCTYPE(None, ctypes.c_char_p)
 def _warning(message: bytes) -> None:
     """MuJoCo's warning callback, in place of dm_control's, which logs every
-    warning: an unstable simulation is not logged, since every stepping of
-    the rig (``check_invalid_state``) turns it into a ``PhysicsError`` that
-    is reported, and logged it added a second line to a one-line error."""
+    warning. One raised inside the rig's check (every stepping of it) is
+    not logged but kept for the ``PhysicsError`` that the check raises and
+    the rig reports: logged, it added lines to a one-line error. Nor is an
+    unstable simulation's, for the same reason."""
     text = message.decode(errors="replace")
-    if not text.startswith(_UNSTABLE):
+    if _checked["depth"]:
+        _checked["said"] = text.strip()
+    elif not text.startswith(_UNSTABLE):
         logging.warning(text)
 
 
@@ -242,6 +252,32 @@ def _yaw(xaxis: np.ndarray) -> float:
 
 class TruckPhysics(dm_mujoco.Physics):
     """Physics of the truck-and-trailer model with named accessors."""
+
+    @contextlib.contextmanager
+    def check_invalid_state(self) -> Iterator[None]:
+        """dm_control's check, its ``PhysicsError`` carrying MuJoCo's own
+        words for the last warning, which is then not logged (:func:`_warning`)."""
+        _checked["depth"] += 1
+        if _checked["depth"] == 1:
+            _checked["said"] = ""
+        try:
+            with super().check_invalid_state():
+                yield
+        except control.PhysicsError as err:
+            if not _checked["said"] or _checked["depth"] > 1:  # the outermost check says it, once
+                raise
+            raise control.PhysicsError(f"{err} ({_checked['said']})") from None
+        finally:
+            _checked["depth"] -= 1
+
+    def after_reset(self) -> None:
+        """dm_control's, whose ``PhysicsError`` the construction of a
+        physics logs as a warning: passed over here, since the rig's first
+        checked stepping (``place``) meets the same state and reports it."""
+        try:
+            super().after_reset()
+        except control.PhysicsError:
+            pass
 
     slew_rate = math.radians(400.0)
     """Steering servo slew rate, rad/s; ``inf``: instant setpoint."""
@@ -491,7 +527,12 @@ class TruckPhysics(dm_mujoco.Physics):
         then is put exactly in the drawn pose, rolling at ``speed`` in/s with
         straight steering (the kinematic rig's motion at that instant), and
         the drive is set to hold that speed. Raises
-        ``dm_control.rl.control.PhysicsError`` if the settle diverges."""
+        ``dm_control.rl.control.PhysicsError`` if the settle diverges, or
+        MuJoCo warns of the model at the pose."""
+        with self.check_invalid_state():  # the pose's computation included: a singular model warns there first
+            self._place(initial, start_distance, settle_time, speed)
+
+    def _place(self, initial: InitialConditions, start_distance: float, settle_time: float, speed: float) -> None:
         state = np.zeros(kinematics.STATE_SIZE)
         goal = kinematics.place(state, initial.hitch_angle, initial.goal_angle, start_distance,
                                 self.trailer_length())

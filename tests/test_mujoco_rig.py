@@ -198,6 +198,7 @@ def test_a_model_that_diverges_or_sinks_as_it_settles_is_refused(tmp_path, capsy
     err = capsys.readouterr().err
     assert err.startswith("icarl train: error: the model diverges as it settles on its wheels at mujoco.timestep "
                           "0.005 s (") and "mjWARN_BADQACC" in err and err.count("\n") == 1, err
+    assert "(Nan, Inf or huge value in QACC at DOF" in err and err.count("Nan, Inf") == 1, err  # MuJoCo's words
     assert not (tmp_path / "run" / "summary.json").exists()
 
 
@@ -227,6 +228,27 @@ def test_mujoco_warnings_other_than_an_unstable_simulation_are_still_logged(capl
         truck_physics._warning(b"Nan, Inf or huge value in QACC at DOF 8. The simulation is unstable. Time = 0.0250.")
         truck_physics._warning(b"Too many contacts")
     assert [r.getMessage() for r in caplog.records] == ["Too many contacts"]
+
+
+def test_a_mujoco_warning_in_a_checked_step_goes_into_the_error_not_the_log(caplog):
+    """A singular model (negative armature) logged MuJoCo's warning of it,
+    and dm_control's line saying the state is invalid, beside the error."""
+    from dm_control.rl import control
+
+    from sim import truck_physics
+
+    physics = truck_physics.TruckPhysics.load()
+    try:
+        with caplog.at_level(logging.WARNING):
+            with pytest.raises(control.PhysicsError) as raised:
+                with physics.check_invalid_state():
+                    with physics.check_invalid_state():  # nested, as a reset's settle is: said once
+                        truck_physics._warning(b"Too many contacts")
+                        physics.data.ptr.warning[mujoco.mjtWarning.mjWARN_CONTACTFULL].number += 1
+        assert str(raised.value).endswith("mjWARN_CONTACTFULL (Too many contacts)"), raised.value
+        assert caplog.records == []
+    finally:
+        physics.free()
 
 
 def test_the_rig_and_the_environment_take_the_same_timesteps():
