@@ -114,7 +114,10 @@ class Backing(base.Task):
             # truck never had.
             raise control.PhysicsError("the physics diverged at the last step: call reset() "
                                        "to start a new episode")
-        action = np.asarray(action, dtype=np.float64)
+        given = np.asarray(action)
+        if given.dtype.kind not in "biuf":  # None became NaN, and "0.1" a number
+            raise ValueError(f"steering action must be a number (shape (1,)), got {action!r}")
+        action = given.astype(np.float64)
         if action.size != 1:  # (dm_control's set_control would refuse it too)
             raise ValueError(f"steering action must hold one value (shape (1,)), got shape {action.shape}")
         steering = float(action.reshape(-1)[0])

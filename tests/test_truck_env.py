@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import unittest
 
 import dm_env
@@ -115,6 +116,17 @@ def test_a_non_finite_action_is_named():
         assert "steering action is not finite" in str(err)
     else:
         raise AssertionError("a NaN action was accepted")
+
+
+def test_an_action_that_is_not_a_number_is_named():
+    """None was said to be NaN, "0.1" steered, and "x", 1j or a dict gave
+    numpy's or Python's own words, or a TypeError."""
+    env = backing(random=0)
+    env.reset()
+    for action in (None, [None], "0.1", ["x"], [1j], {"a": 1}):
+        with pytest.raises(ValueError, match=re.escape("steering action must be a number (shape (1,)), got")):
+            env.step(action)
+    assert not env.step([True]).first() and not env.step(np.array([1], np.int8)).first()  # numbers, any kind
 
 
 def test_an_action_that_is_not_one_value_is_refused():
