@@ -210,3 +210,14 @@ def test_a_different_experiment_names_what_differs_in_good_grammar(kinematic_out
     assert "holds a finished run of another experiment (trials differs): give another --out" in err
     err = one_line_error(capsys, [*KINEMATIC, "--size", "3", "--seed", "1", "--out", str(kinematic_out)])
     assert "holds a finished run of another experiment (size, seed differ): give another --out" in err
+
+
+def test_a_robot_analog_removes_the_temporary_files_of_one_killed_mid_write(kinematic_out, tmp_path):
+    from cli_helpers import killed_mid_write
+
+    out = Path(shutil.copytree(kinematic_out, tmp_path / "out"))
+    for name in ("robot_analog.json", "robot_analog.png", "notes.txt"):
+        killed_mid_write(out / name)
+    assert main([*KINEMATIC, "--out", str(out)]) == 0  # the runs reused, the report written again
+    left = [p.name for p in out.glob("*.tmp")]
+    assert len(left) == 1 and left[0].startswith(".notes.txt."), left
