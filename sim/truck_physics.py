@@ -529,32 +529,30 @@ class TruckPhysics(dm_mujoco.Physics):
         the drive is set to hold that speed. Raises
         ``dm_control.rl.control.PhysicsError`` if the settle diverges, or
         MuJoCo warns of the model at the pose."""
-        with self.check_invalid_state():  # the pose's computation included: a singular model warns there first
-            self._place(initial, start_distance, settle_time, speed)
-
-    def _place(self, initial: InitialConditions, start_distance: float, settle_time: float, speed: float) -> None:
         state = np.zeros(kinematics.STATE_SIZE)
         goal = kinematics.place(state, initial.hitch_angle, initial.goal_angle, start_distance,
                                 self.trailer_length())
         m, d = self.model.ptr, self.data.ptr
         mujoco.mj_resetData(m, d)
-        self.set_goal(*goal)
-        self._target = 0.0
-        self.set_speed(0.0)
-        d.ctrl[self._steer_act] = 0.0
-        self._put(state, self._wheel_radius_m)
-        if settle_time > 0:
-            # Checked as step() is: a divergence here would leave MuJoCo's
-            # warning count raised, and hide every later one from the check.
-            with self.check_invalid_state():
+        # Checked as step() is (a divergence would leave MuJoCo's warning count
+        # raised, and hide every later one from the check), the pose's
+        # computation included, where a singular model warns first; from
+        # after the reset, which zeroes the counts the check compares.
+        with self.check_invalid_state():
+            self.set_goal(*goal)
+            self._target = 0.0
+            self.set_speed(0.0)
+            d.ctrl[self._steer_act] = 0.0
+            self._put(state, self._wheel_radius_m)
+            if settle_time > 0:
                 mujoco.mj_step(m, d, nstep=self.settle_steps(settle_time))
-            if not self.finite():
-                raise control.PhysicsError("physics diverged while settling: NaN or infinite state")
-            self._rolling_radius_m = float(d.qpos[self._root_qpos + 2])
-            self._put(state, self._rolling_radius_m)
-        self._roll(state, speed)
-        self.set_speed(speed)
-        mujoco.mj_forward(m, d)
+                if not self.finite():
+                    raise control.PhysicsError("physics diverged while settling: NaN or infinite state")
+                self._rolling_radius_m = float(d.qpos[self._root_qpos + 2])
+                self._put(state, self._rolling_radius_m)
+            self._roll(state, speed)
+            self.set_speed(speed)
+            mujoco.mj_forward(m, d)
 
     def _roll(self, state: np.ndarray, speed: float) -> None:
         """Velocities of the kinematic model at ``state``, steering straight.
