@@ -342,6 +342,20 @@ def refuse_others_output(path: str | Path, command: str) -> None:
                         f"give another --out, or move {name} out of it if that output was left there")
 
 
+@contextlib.contextmanager
+def report_lock(directory: str | Path, names: Iterable[str]) -> Iterator[None]:
+    """While the block writes the files ``names`` into ``directory``, hold
+    its report lock (:data:`REPORT_LOCK_NAME`; another report being written
+    there is waited for), having first removed the temporary files a killed
+    writer of them left: for a writer that holds no lock of the directory's
+    own (a sweep's report, which may be written beside the running sweep;
+    a robot analog's, whose runs hold the locks)."""
+    names = frozenset(names)
+    with directory_lock(directory, REPORT_LOCK_NAME, wait=True):
+        remove_stale_temporaries(directory, names.__contains__)
+        yield
+
+
 def ensure_writable_dir(path: str | Path) -> Path:
     """Create ``path`` if needed and prove a file can be written in it;
     raises ``OSError`` naming the problem."""

@@ -25,7 +25,7 @@ from scipy import stats
 
 from icarl.config import SYSTEMS
 from icarl.errors import UserError
-from icarl.io import REPORT_LOCK_NAME, atomic_path, directory_lock, remove_stale_temporaries
+from icarl.io import atomic_path, report_lock
 from icarl.metrics import rolling_rate
 from icarl.sweep import Cell, CellResult
 
@@ -194,12 +194,10 @@ def check_report_paths(out: Path) -> None:
 
 
 def write_report(out: Path, results: list[CellResult]) -> list[Path]:
-    """Write results.csv, results.md and the figures into ``out``; first
-    remove the temporary files of a report's writer killed there
-    (:func:`icarl.io.remove_stale_temporaries`), holding the report's lock
-    (a second report there, seconds long, is waited for)."""
-    with directory_lock(out, REPORT_LOCK_NAME, wait=True):
-        remove_stale_temporaries(out, REPORT_FILES.__contains__)
+    """Write results.csv, results.md and the figures into ``out``, holding
+    its report lock (:func:`icarl.io.report_lock`: a second report there,
+    seconds long, is waited for, and a killed one's temporaries removed)."""
+    with report_lock(out, REPORT_FILES):
         return _write_report(out, results)
 
 

@@ -44,8 +44,8 @@ import numpy as np
 from icarl import checkpoint
 from icarl.config import Config
 from icarl.errors import UserError
-from icarl.io import (REPORT_LOCK_NAME, atomic_path, check_lookup, directory_lock, output_dir, path_arg,
-                      refuse_others_output, remove_stale_temporaries, write_json)
+from icarl.io import (atomic_path, check_lookup, output_dir, path_arg, refuse_others_output, report_lock,
+                      write_json)
 from icarl.rigs import RIG_HELP, check_rig
 from icarl.run import SUMMARY, check_seed, check_size
 from icarl.train import TrainArgs, check_model, read_finished_run, run_identity, train
@@ -219,10 +219,7 @@ def robot_analog(args: AnalogArgs) -> dict:
               "seed": args.seed, "alpha": args.alpha, "rig": args.rig, **block_stats(successes, args.block, args.alpha),
               "successes": {s: [[None if math.isnan(v) else int(v) for v in run] for run in a]
                             for s, a in successes.items()}}
-    # Its own lock for its own files, which a killed writer's temporaries of
-    # are removed under: the runs below hold locks of their own, not --out's.
-    with directory_lock(args.out, REPORT_LOCK_NAME, wait=True):
-        remove_stale_temporaries(args.out, ("robot_analog.json", "robot_analog.png").__contains__)
+    with report_lock(args.out, ("robot_analog.json", "robot_analog.png")):  # the runs hold the locks, not --out
         figure(Path(args.out) / "robot_analog.png", report)
         write_json(Path(args.out) / "robot_analog.json", report)
     return report
