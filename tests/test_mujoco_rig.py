@@ -458,3 +458,28 @@ def test_runs_of_other_seeds_draw_independent_noise(tmp_path, capsys):
         with MujocoRig(task, config.mujoco, seed=rig_seed) as rig:
             by_rig[rig_seed] = [run_trial(rig, learner, task, task.sample_initial(rng)).steps for _ in range(2)]
     assert lengths == by_rig[4] != by_rig[None]
+
+
+def test_a_warning_as_the_rig_is_placed_is_found_after_an_earlier_one(monkeypatch):
+    """The check compared MuJoCo's warning counts with those from before the
+    reset zeroed them: after a trial that warned, a warning at the pose went
+    unseen."""
+    from dm_control.rl import control
+
+    from sim.truck_physics import TruckPhysics
+
+    physics = TruckPhysics.load()
+    try:
+        warnings = physics.data.ptr.warning
+        warnings[mujoco.mjtWarning.mjWARN_BADQACC].number = 5  # left by an earlier trial's divergence
+        put = physics._put
+
+        def warning_at_the_pose(*args):
+            put(*args)
+            warnings[mujoco.mjtWarning.mjWARN_BADQACC].number += 1
+
+        monkeypatch.setattr(physics, "_put", warning_at_the_pose)
+        with pytest.raises(control.PhysicsError, match="mjWARN_BADQACC"):
+            physics.place(InitialConditions(0.0, 0.0), 72.0)
+    finally:
+        physics.free()
