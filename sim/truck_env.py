@@ -39,6 +39,7 @@ require_mujoco()  # before mujoco and dm_control: MUJOCO_GL=egl unless set
 
 import collections
 import math
+import numbers
 
 import dm_env
 import numpy as np
@@ -170,7 +171,8 @@ def backing(case: int = 1, config: MujocoConfig | None = None, task: Task | None
     ``environment_kwargs`` go to ``control.Environment``: a ``time_limit``
     (seconds) there adds dm_control's truncation, which ends an episode
     with discount 1, to the task's own step cap (an outcome on the limit's
-    step still ends with discount 0: :class:`Environment`). The control period is the
+    step still ends with discount 0: :class:`Environment`); it must be
+    positive (``math.inf``, the default, sets none). The control period is the
     task's (``TaskConfig.control_period``), so they may not set
     ``control_timestep`` or ``n_sub_steps``."""
     environment_kwargs = dict(environment_kwargs or {})
@@ -179,6 +181,12 @@ def backing(case: int = 1, config: MujocoConfig | None = None, task: Task | None
         raise ValueError(f"environment_kwargs may not set {' or '.join(fixed)}: the control period is the "
                          "task's (TaskConfig.control_period)")
     environment_kwargs.setdefault("time_limit", math.inf)
+    limit = environment_kwargs["time_limit"]
+    # dm_control takes any of these: NaN never truncates, and 0 or less
+    # truncates the first step.
+    if isinstance(limit, bool) or not isinstance(limit, numbers.Real) or not limit > 0:
+        raise ValueError(f"environment_kwargs time_limit must be a positive number of seconds (or math.inf), "
+                         f"got {limit!r}")
     config = config or MujocoConfig(noise=NoiseConfig(enabled=False))
     task = task or Task.for_case(case)
     physics = Physics.for_task(config, task.config.speed, task.steering_angle, task.config.start_distance,

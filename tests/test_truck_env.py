@@ -204,6 +204,19 @@ def test_an_outcome_on_the_time_limits_step_keeps_discount_zero():
     assert ts.reward == -1.0 and ts.discount == 0.0
 
 
+def test_a_time_limit_that_is_not_a_positive_number_is_refused():
+    # dm_control would take each: NaN never truncates, 0 or -1 truncates the
+    # first step, and a string fails inside its division.
+    for limit in (math.nan, 0, -1.0, "10", True, None):
+        try:
+            backing(random=0, environment_kwargs={"time_limit": limit})
+        except ValueError as err:
+            assert "time_limit" in str(err) and repr(limit) in str(err)
+        else:
+            raise AssertionError(f"time_limit {limit!r} was accepted")
+    assert backing(random=0, environment_kwargs={"time_limit": math.inf}).reset().first()
+
+
 def test_environment_kwargs_may_not_change_the_control_period():
     for key, value in (("control_timestep", 0.01), ("n_sub_steps", 5)):
         try:
