@@ -67,12 +67,14 @@ as ``PATH.unreadable`` (see :meth:`icarl.recording_writer.Writer._carry`).
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import functools
 import hashlib
 import json
 import math
 import os
+import signal
 import stat
 import subprocess
 import sys
@@ -82,7 +84,7 @@ import warnings
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 import pyarrow as pa
@@ -91,6 +93,7 @@ from icarl.errors import UserError
 from icarl.io import check_output_file, unused_name
 from icarl.learner import Learner
 from icarl.outline import BodyGeometry
+from icarl.recording_process import STOPS
 from icarl.recording_writer import Resume, WriterSetup, salvage
 from icarl.robot import Observation, Outcome, Rig
 from icarl.task import Task
@@ -355,14 +358,15 @@ class Recorder:
         from_parent, to_child = os.pipe()  # (read end, write end)
         from_child, to_parent = os.pipe()
         _widen(to_child)
-        self._writer = subprocess.Popen(
-            [sys.executable, "-c", "from icarl.recording_process import main; "
-             f"main({from_parent}, {to_parent}, capture_log={'RUST_LOG' not in os.environ})"],
-            pass_fds=(from_parent, to_parent), stdin=subprocess.DEVNULL,
-            # one thread is all the writer's numpy needs (idle BLAS threads would spin on the
-            # run's cores); the SDK's own errors would repeat the one line the run reports
-            env={"RUST_LOG": "error", **os.environ, "OPENBLAS_NUM_THREADS": "1"},
-        )
+        with _stops_blocked():
+            self._writer = subprocess.Popen(
+                [sys.executable, "-c", "from icarl.recording_process import main; "
+                 f"main({from_parent}, {to_parent}, capture_log={'RUST_LOG' not in os.environ})"],
+                pass_fds=(from_parent, to_parent), stdin=subprocess.DEVNULL,
+                # one thread is all the writer's numpy needs (idle BLAS threads would spin on the
+                # run's cores); the SDK's own errors would repeat the one line the run reports
+                env={"RUST_LOG": "error", **os.environ, "OPENBLAS_NUM_THREADS": "1"},
+            )
         os.close(from_parent)
         os.close(to_parent)
         self._conn = Connection(to_child, readable=False)
@@ -566,6 +570,21 @@ PIPE_BYTES = 1 << 20
 user), from 64 KiB (under two trials: one takes about 40 KB at the
 defaults), so that the run does not wait while the writer's interpreter
 starts (its inbox thread then drains the pipe: :mod:`icarl.recording_process`)."""
+
+
+@contextlib.contextmanager
+def _stops_blocked() -> Iterator[None]:
+    """Hold :data:`STOPS` back in this thread while the writer is
+    started: it inherits them blocked, and they stay so until its ``main``
+    ignores them. Without this a Ctrl-C in its first tenth of a second
+    (its interpreter starting) killed it, and the recording lost the
+    trials of a resume. Here they are only held: they reach the run as
+    soon as the writer is started."""
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, STOPS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
 
 def _widen(fd: int) -> None:

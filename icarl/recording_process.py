@@ -23,6 +23,9 @@ import threading
 from multiprocessing.connection import Connection
 from typing import BinaryIO
 
+STOPS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""The stop signals the writer leaves to the run (:func:`main`)."""
+
 
 class Inbox:
     """The run's messages, read off the pipe by a thread as they come."""
@@ -125,8 +128,9 @@ def main(read_fd: int, write_fd: int, capture_log: bool = True) -> None:
     # Ctrl-C, and a hangup or terminate sent to the whole process group (a
     # closed terminal, `timeout`, a batch scheduler), are the run's to act on:
     # the writer finishes what it was sent and closes the file on EOF.
-    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        signal.signal(signum, signal.SIG_IGN)
+    for signum in STOPS:
+        signal.signal(signum, signal.SIG_IGN)  # (which also drops one held back since the start)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOPS)  # the run started this process with them blocked
     inbox = Inbox(read_fd)
     native_log = capture_native_log() if capture_log else None
     replies = Connection(write_fd, readable=False)

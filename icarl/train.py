@@ -468,12 +468,12 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path,
     except KeyboardInterrupt:
         if not saved:
             raise
-        raise KeyboardInterrupt(f"{len(outcomes)} finished trials and the learner saved in {out}; "
+        raise KeyboardInterrupt(f"{_finished(len(outcomes))} and the learner saved in {out}; "
                                 "rerun the same command to resume") from None
     except RigDisconnected as err:
         again = (f" ({undone} aborted trial{'s' if undone > 1 else ''} before it will be run again)"
                  if undone else "")
-        raise UserError(f"{err}; {len(outcomes)} finished trials and the learner saved in {out}{again}; "
+        raise UserError(f"{err}; {_finished(len(outcomes))} and the learner saved in {out}{again}; "
                         "rerun the same command to resume") from None
     elapsed = time.perf_counter() - started
     # every trial is done: checkpoint them all, since Ctrl-C could still stop what follows
@@ -516,6 +516,10 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path,
                                 "all written; rerun the same command to write them") from None
     checkpoint.remove(out)
     return summary
+
+
+def _finished(trials: int) -> str:
+    return f"{trials} finished trial{'' if trials == 1 else 's'}"
 
 
 def run_identity(args: TrainArgs, config: Config, sweep: SweepRun | None = None) -> dict:

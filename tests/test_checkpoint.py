@@ -626,3 +626,21 @@ def test_a_checkpoint_file_that_may_not_be_read_is_not_called_corrupt(tmp_path, 
     path.rmdir()
     path.write_text(text)
     assert main(argv) == 0  # the run goes on from its checkpoint
+
+
+def test_a_stop_after_one_trial_says_trial_not_trials(tmp_path, monkeypatch, capsys):
+    import icarl.train
+
+    real_run_trial, calls = icarl.train.run_trial, []
+
+    def run_trial(*args, **kwargs):
+        calls.append(None)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_run_trial(*args, **kwargs)
+
+    monkeypatch.setattr(icarl.train, "run_trial", run_trial)
+    out = tmp_path / "run"
+    assert main(["train", "--trials", "10", "--out", str(out), "--no-progress"]) == 130
+    assert capsys.readouterr().err == (f"icarl train: interrupted: 1 finished trial and the learner saved in "
+                                       f"{out}; rerun the same command to resume\n")

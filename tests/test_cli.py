@@ -257,7 +257,8 @@ def test_interrupted_run_leaves_no_summary(tmp_path, stop):
     assert done > 0
     last = proc.stderr.read().strip().splitlines()[-1]
     how = "interrupted" if stop == signal.SIGINT else f"stopped by {signal.Signals(stop).name}"
-    assert last == (f"icarl train: {how}: {done} finished trials and the learner saved in {out}; "
+    trials = "1 finished trial" if done == 1 else f"{done} finished trials"
+    assert last == (f"icarl train: {how}: {trials} and the learner saved in {out}; "
                     "rerun the same command to resume")
 
 

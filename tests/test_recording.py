@@ -1054,6 +1054,25 @@ def test_the_writer_outlives_a_terminate_or_hangup_sent_to_the_process_group(tmp
     assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == list(range(6))
 
 
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_the_writer_outlives_a_stop_that_comes_as_it_starts(tmp_path: Path, signum) -> None:
+    """Ctrl-C or a terminate sent to the process group in the writer's first
+    tenth of a second, while its interpreter starts: that killed it, and the
+    recording lost those trials for good."""
+    config = Config.load(None, "indexed")
+    task, learner, rng = setup("indexed", 4, 1, config, 0)
+    rig = KinematicRig(task, config.kinematic)
+    rrd = tmp_path / "run.rrd"
+    with Recorder(rrd, task, learner=learner, recording_id="start-signal-test") as recorder:
+        os.kill(recorder._writer.pid, signum)  # before its interpreter has imported anything
+        for _ in range(3):
+            recorder.end_trial(run_trial(rig, learner, task, task.sample_initial(rng),
+                                         on_step=recorder.trial_hook(rig)))
+        recorder.sync()
+        assert recorder._writer.poll() is None
+    assert [row["trial"] for row in read_entity(rrd, "/scalars/success")] == [0, 1, 2]
+
+
 def test_a_recording_that_cannot_be_moved_aside_is_a_one_line_error(tmp_path: Path, monkeypatch) -> None:
     """A folder that takes no renames (chattr +i): resuming, and replacing an
     unreadable file, each say so naming --record instead of a raw errno."""
