@@ -25,6 +25,7 @@ Unknown keys and values of the wrong type are rejected with a
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import tomllib
@@ -266,23 +267,51 @@ def validate(config: Config) -> None:
     """Reject values that type-check but make no sense. Every check is
     written so that NaN fails it, and infinities fail where they would
     overflow or stall a run (``tau`` alone may be ``inf``: a constant schedule)."""
-    lc, tc, kc = config.learner, config.task, config.kinematic
+    for message in problems(config):
+        raise ConfigError(message)
+
+
+def problems(config: Config) -> list[str]:
+    """What :func:`validate` finds wrong, table by table."""
+    return [*learner_problems(config.learner), *task_problems(config.task),
+            *kinematic_problems(config.kinematic), *mujoco_problems(config.mujoco)]
+
+
+def check(obj: Any, prefix: str = "") -> None:
+    """What loading a file checks, for a :class:`Config` built in Python, or
+    its ``learner.`` or ``kinematic.`` table (``prefix``): each value's type,
+    as TOML loading checks it (an int stands for a float), then its range
+    (:func:`validate`). The learner and the kinematic rig check theirs as
+    they are made."""
+    _check_types(obj, prefix)
+    found = {"": problems, "learner.": learner_problems, "kinematic.": kinematic_problems}[prefix](obj)
+    for message in found:
+        raise ConfigError(message)
+
+
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _check_types(obj: Any, prefix: str) -> None:
+    hints = _hints(type(obj))
+    for f in dataclasses.fields(obj):
+        value, where = getattr(obj, f.name), f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            _check_types(value, where + ".")
+        else:
+            _checked(value, hints[f.name], where)
+
+
+def learner_problems(lc: LearnerConfig) -> list[str]:
+    """What :func:`validate` finds wrong in the ``learner`` table."""
     checks = [
         (0.0 <= lc.eligibility_decay <= 1.0, "learner.eligibility_decay must be in [0, 1]"),
         *((_positive(getattr(lc, name), MAX_SCALE), f"learner.{name} must be positive and at most {MAX_SCALE:.0f}")
           for name in ("eligibility_increment", "initial_output_weight", "initial_input_weight", "gamma")),
         (1 <= lc.log_every <= MAX_STEPS, f"learner.log_every must be in [1, {MAX_STEPS}]"),
         (1 <= lc.log_length <= MAX_LOG_LENGTH, f"learner.log_length must be in [1, {MAX_LOG_LENGTH}]"),
-        (_positive(tc.goal_radius), "task.goal_radius must be positive and finite"),
-        (tc.goal_radius < tc.start_distance <= MAX_DISTANCE,
-         f"task.start_distance must exceed task.goal_radius and be at most {MAX_DISTANCE:.0f}"),
-        (1 <= tc.max_steps <= MAX_STEPS, f"task.max_steps must be in [1, {MAX_STEPS}]"),
-        (_positive(tc.control_period, MAX_CONTROL_PERIOD),
-         f"task.control_period must be positive and at most {MAX_CONTROL_PERIOD:.0f} s"),
-        (math.isfinite(tc.speed) and tc.speed < 0, "task.speed must be negative and finite (in/s: the rig backs)"),
-        (0 < tc.steering_angle_deg < 90, "task.steering_angle_deg must be in (0, 90)"),
-        (1 <= kc.substeps <= MAX_SUBSTEPS, f"kinematic.substeps must be in [1, {MAX_SUBSTEPS}]"),
-        (_positive(kc.wheelbase) and _positive(kc.trailer_length), "kinematic lengths must be positive and finite"),
     ]
     for name in ("sigma", "alpha", "input_neighborhood", "output_neighborhood", "beta"):
         sched = getattr(lc, name)
@@ -298,7 +327,28 @@ def validate(config: Config) -> None:
         sched = getattr(lc, name)
         checks.append((sched.start <= MAX_WIDTH and sched.end <= MAX_WIDTH,
                        f"learner.{name} must be at most {MAX_WIDTH:g}"))
-    checks.extend((False, message) for message in mujoco_problems(config.mujoco))
-    for ok, message in checks:
-        if not ok:
-            raise ConfigError(message)
+    return [message for ok, message in checks if not ok]
+
+
+def task_problems(tc: TaskConfig) -> list[str]:
+    """What :func:`validate` finds wrong in the ``task`` table."""
+    checks = [
+        (_positive(tc.goal_radius), "task.goal_radius must be positive and finite"),
+        (tc.goal_radius < tc.start_distance <= MAX_DISTANCE,
+         f"task.start_distance must exceed task.goal_radius and be at most {MAX_DISTANCE:.0f}"),
+        (1 <= tc.max_steps <= MAX_STEPS, f"task.max_steps must be in [1, {MAX_STEPS}]"),
+        (_positive(tc.control_period, MAX_CONTROL_PERIOD),
+         f"task.control_period must be positive and at most {MAX_CONTROL_PERIOD:.0f} s"),
+        (math.isfinite(tc.speed) and tc.speed < 0, "task.speed must be negative and finite (in/s: the rig backs)"),
+        (0 < tc.steering_angle_deg < 90, "task.steering_angle_deg must be in (0, 90)"),
+    ]
+    return [message for ok, message in checks if not ok]
+
+
+def kinematic_problems(kc: KinematicConfig) -> list[str]:
+    """What :func:`validate` finds wrong in the ``kinematic`` table."""
+    checks = [
+        (1 <= kc.substeps <= MAX_SUBSTEPS, f"kinematic.substeps must be in [1, {MAX_SUBSTEPS}]"),
+        (_positive(kc.wheelbase) and _positive(kc.trailer_length), "kinematic lengths must be positive and finite"),
+    ]
+    return [message for ok, message in checks if not ok]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from sim.jit import step_kernel
 
+from icarl.config import check
 from icarl.learner import Learner, Params, act, learn
 from icarl.task import Task, bang_bang, judge
 from sim import kinematics
@@ -108,6 +109,13 @@ def run_fast(
     if not learner.learning or learner.t != 0:
         raise ValueError("run_fast needs a learner between trials (t = 0) that is learning")
     kc = kinematic or KinematicConfig()
+    check(kc, "kinematic.")
+    initials = np.ascontiguousarray(initials, dtype=np.float64)
+    if initials.ndim != 2 or initials.shape[1] != 2:
+        raise ValueError(f"initials must hold one (hitch, goal) row per trial, shape (n, 2), "
+                         f"not shape {initials.shape}")
+    if not np.isfinite(initials).all():
+        raise ValueError("initials must be finite angles (radians)")
     tc = task.config
     learner.check_cache()
     n = initials.shape[0]
@@ -115,7 +123,7 @@ def run_fast(
     lengths = np.zeros(n, dtype=np.int64)
     run_trials(
         np.zeros(kinematics.STATE_SIZE), learner.params, *learner.kernel_arrays(), learner.trial,
-        np.ascontiguousarray(initials, dtype=np.float64), task_values(task, kc), tc.max_steps, kc.substeps,
+        initials, task_values(task, kc), tc.max_steps, kc.substeps,
         outcomes, lengths,
     )
     learner.trial += n

@@ -34,7 +34,7 @@ import numpy as np
 from sim.jit import compiling, inline_step_kernel, kernel, step_kernel
 
 from icarl import network
-from icarl.config import SYSTEMS, Config, ConfigError, validate
+from icarl.config import SYSTEMS, Config, ConfigError, check, validate
 from icarl.io import atomic_path, read_npz
 
 BASELINE, DIRECT, INDEXED = 0, 1, 2
@@ -186,6 +186,17 @@ def clear_trial(e: np.ndarray, e_time: np.ndarray) -> None:
     e_time[:] = 0
 
 
+def _reading(value: object, name: str) -> float:
+    """A reading for :meth:`Learner.act` as a float, or ``ValueError`` naming it."""
+    given = np.asarray(value)
+    if given.dtype.kind not in "iuf" or given.size != 1:
+        raise ValueError(f"{name} reading must be one number (radians), got {value!r}")
+    number = float(given.reshape(-1)[0])
+    if not math.isfinite(number):
+        raise ValueError(f"{name} reading is not finite: {number}")
+    return number
+
+
 _ARRAYS = ("w_hitch", "w_goal", "w_grid", "v", "e", "e_time", "log")
 """The learner's state: what is saved, copied and compared."""
 
@@ -220,13 +231,20 @@ class Learner:
         config: Config,
         rng: np.random.Generator,
     ) -> None:
+        from icarl.run import MAX_SIZE, MIN_SIZE  # (icarl.run imports this module)
+
         if system not in SYSTEMS:
             raise ConfigError(f"unknown system {system!r}: choose one of {', '.join(SYSTEMS)}")
-        if size < 2:
-            raise ConfigError(f"size must be at least 2, got {size}")
+        if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or not MIN_SIZE <= size <= MAX_SIZE:
+            raise ConfigError(f"size must be a whole number in {MIN_SIZE}..{MAX_SIZE}, got {size!r}")
+        bounds = tuple(input_bounds)
+        if len(bounds) != 2 or not all(isinstance(b, (int, float, np.integer, np.floating)) and not isinstance(b, bool)
+                                       and 0 < b < math.inf for b in bounds):
+            raise ConfigError(f"input_bounds must be two positive finite numbers (radians), got {input_bounds!r}")
+        check(config.learner, "learner.")
         self.system = system
-        self.size = size
-        self.input_bounds = (float(input_bounds[0]), float(input_bounds[1]))
+        self.size = int(size)
+        self.input_bounds = (float(bounds[0]), float(bounds[1]))
         self.config = config
         self.trial = 0
         self.t = 0
@@ -265,7 +283,15 @@ class Learner:
     # -- the step-by-step interface -------------------------------------
 
     def act(self, hitch_angle: float, goal_angle: float) -> float:
-        """Select and fire for one step; return the output value."""
+        """Select and fire for one step on the two readings (radians: numbers,
+        or arrays of one value such as a dm_control observation's); return
+        the output value. A reading that is not a finite number raises
+        ``ValueError`` and changes nothing: NaN would select a neuron, go
+        into the state log and, at the next failure, turn the input map's
+        weights to NaN for the rest of the run."""
+        if not (isinstance(hitch_angle, float) and isinstance(goal_angle, float)
+                and math.isfinite(hitch_angle) and math.isfinite(goal_angle)):
+            hitch_angle, goal_angle = _reading(hitch_angle, "hitch_angle"), _reading(goal_angle, "goal_angle")
         if self.t == 0:
             self.check_cache()
         output, _ = act(self.params, *self.kernel_arrays(), self.t, hitch_angle, goal_angle)

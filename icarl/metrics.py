@@ -12,11 +12,13 @@ ULTIMATE_WINDOW = 50
 """The ultimate success rate is the success rate over a run's last 50 trials."""
 
 
-def completed_successes(outcomes: Iterable[Outcome]) -> np.ndarray:
-    """1 for a success and 0 for a failure, per completed trial in order.
-    Aborted trials (a serial fault, a physics error) are left out: they were
-    never judged, and the learner was not updated from them."""
-    return np.array([o is Outcome.SUCCESS for o in outcomes if o is not Outcome.ABORTED], dtype=int)
+def completed_successes(outcomes: Iterable[Outcome | int]) -> np.ndarray:
+    """1 for a success and 0 for a failure, per completed trial in order, of
+    :class:`Outcome` members or their integer codes (``icarl.fast.run_fast``'s
+    outcome array). Aborted trials (a serial fault, a physics error) are left
+    out: they were never judged, and the learner was not updated from them."""
+    codes = [o if isinstance(o, Outcome) else Outcome(o) for o in outcomes]
+    return np.array([o is Outcome.SUCCESS for o in codes if o is not Outcome.ABORTED], dtype=int)
 
 
 def ultimate_success_rate(successes: np.ndarray, window: int = ULTIMATE_WINDOW) -> float:

@@ -43,7 +43,16 @@ first observation (step 0).
 **Step.** :meth:`Rig.step` applies one steering angle (radians, positive
 turns the truck's heading counter-clockwise when driving forward) for one
 control period at the task's constant speed, and returns the next observation.
-Calling ``step`` after the trial has ended is an error.
+An angle beyond the rig's steering range (the task's +-steering angle on
+the kinematic rig, the servo's on the MuJoCo rig) is clipped to it; one
+that is not finite aborts the trial. Calling ``step`` after the trial has
+ended, or before the first ``reset``, is an error.
+
+**Observations a rig of your own makes.** ``Observation.outcome`` may be
+given as the integer code (it is stored as the :class:`Outcome`). The
+learner refuses a reading that is not a finite number (``ValueError``), and
+the trial loop then drops the trial, as it drops any trial whose rig
+raises: report a reading the rig cannot make as an aborted trial.
 
 **A lost rig.** A rig that cannot go on (a serial link lost, a robot that no
 longer answers) raises :class:`RigDisconnected`; the run is saved to resume.
@@ -93,6 +102,12 @@ class Observation:
     step: int
     outcome: Outcome = Outcome.RUNNING
     message: str = ""
+
+    def __post_init__(self) -> None:
+        # A rig may give the integer code (a protocol's decoder would): the
+        # trial loop compares members, and code 1 is not Outcome.SUCCESS.
+        if type(self.outcome) is not Outcome:
+            object.__setattr__(self, "outcome", Outcome(self.outcome))
 
 
 class Pose(NamedTuple):

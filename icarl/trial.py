@@ -32,15 +32,23 @@ def run_trial(
     initial: InitialConditions,
     on_step: StepHook | None = None,
 ) -> TrialResult:
-    """Run one trial from ``initial`` and update ``learner`` from its signal."""
-    obs = rig.reset(initial)
-    if on_step is not None:
-        on_step(obs)
-    while obs.outcome is Outcome.RUNNING:
-        output = learner.act(obs.hitch_angle, obs.goal_angle)
-        obs = rig.step(task.steering(output))
+    """Run one trial from ``initial`` and update ``learner`` from its signal.
+    If the rig, the hook or the learner raises while the trial runs (a
+    driver fault, a bad reading), the trial is dropped as an aborted one
+    would be (no update) and the error goes on: the learner is then ready
+    for a new trial."""
+    try:
+        obs = rig.reset(initial)
         if on_step is not None:
             on_step(obs)
+        while obs.outcome is Outcome.RUNNING:
+            output = learner.act(obs.hitch_angle, obs.goal_angle)
+            obs = rig.step(task.steering(output))
+            if on_step is not None:
+                on_step(obs)
+    except BaseException:
+        learner.abort_trial()
+        raise
     if obs.outcome is Outcome.ABORTED:
         learner.abort_trial()
     else:

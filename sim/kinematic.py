@@ -8,6 +8,7 @@ contract.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,11 +36,13 @@ class KinematicRig(Rig):
 
     def __init__(self, task: Task, config: KinematicConfig | None = None) -> None:
         self.task = task
+        from icarl.config import check  # (icarl.config imports this module)
+
         self.config = config or KinematicConfig()
-        if self.config.substeps < 1:
-            raise ValueError("substeps must be at least 1")
+        check(self.config, "kinematic.")  # as a config file's would be: ConfigError naming the key
         self.state = np.zeros(kinematics.STATE_SIZE)
-        self.goal = (0.0, 0.0)
+        self.goal: tuple[float, float] | None = None  # until the first reset()
+        self._steering_limit = task.steering_angle
         self._steps = 0
         self._outcome = Outcome.ABORTED  # no trial yet: stepping is an error
 
@@ -55,14 +58,23 @@ class KinematicRig(Rig):
         return self._observe()
 
     def step(self, steering_angle: float) -> Observation:
+        """One control period at ``steering_angle`` (radians), clipped to the
+        task's +-steering angle as the MuJoCo rig's servo clips it; one that
+        is not finite aborts the trial, as on the MuJoCo rig."""
         if self._outcome.ended:
-            raise RuntimeError("step() after the trial ended; call reset() first")
+            raise RuntimeError("step() after the trial ended; call reset() first" if self.goal is not None
+                               else "step() before the first reset(); call reset() first")
+        self._steps += 1
+        if not math.isfinite(steering_angle):
+            self._outcome = Outcome.ABORTED
+            return Observation(math.nan, math.nan, self._steps, Outcome.ABORTED,
+                               f"steering angle is not finite: {steering_angle}")
+        limit = self._steering_limit
         tc, kc = self.task.config, self.config
         kinematics.drive(
-            self.state, steering_angle, tc.speed, tc.control_period,
+            self.state, min(max(float(steering_angle), -limit), limit), tc.speed, tc.control_period,
             kc.wheelbase, kc.trailer_length, kc.substeps,
         )
-        self._steps += 1
         return self._observe()
 
     def _observe(self) -> Observation:
@@ -73,4 +85,6 @@ class KinematicRig(Rig):
         return Observation(hitch, goal, self._steps, self._outcome)
 
     def pose(self) -> Pose:
+        if self.goal is None:
+            raise RuntimeError("pose() before the first reset(): the rig is not placed yet")
         return Pose(*kinematics.pose(self.state, self.config.trailer_length), *self.goal)

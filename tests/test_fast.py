@@ -58,3 +58,21 @@ def test_fast_path_refuses_a_learner_it_would_misuse():
     with pytest.raises(ValueError, match="between trials"):
         run_fast(learner, task, initials)
     assert learner.trial == 0
+
+
+def test_fast_path_refuses_initials_and_a_kinematic_config_it_would_misread():
+    """Transposed initials ran 2 trials instead of 500; 1-D ones failed in
+    numba's typing; NaN ran trials on NaN; a trailer of length 0 divided by 0."""
+    from icarl.config import ConfigError
+    from sim.kinematic import KinematicConfig
+
+    config = Config.defaults("indexed")
+    task, learner, rng = setup("indexed", 5, 1, config, 2)
+    initials = task.sample_initials(rng, 500)
+    for bad, match in ((initials.T, r"shape \(n, 2\), not shape \(2, 500\)"), (initials[:, 0], "not shape"),
+                       (np.full((3, 2), np.nan), "finite")):
+        with pytest.raises(ValueError, match=match):
+            run_fast(learner, task, bad)
+    with pytest.raises(ConfigError, match="kinematic lengths"):
+        run_fast(learner, task, initials, KinematicConfig(trailer_length=0.0))
+    assert learner.trial == 0

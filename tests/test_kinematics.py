@@ -179,13 +179,47 @@ def test_goal_angle_wraps_behind_the_trailer():
 
 def test_step_after_end_is_an_error():
     rig = KinematicRig(Task.for_case(1))
-    with pytest.raises(RuntimeError):
+    with pytest.raises(RuntimeError, match="before the first reset"):
         rig.step(0.0)
+    with pytest.raises(RuntimeError, match="before the first reset"):
+        rig.pose()
     obs = rig.reset(InitialConditions(0.0, 0.0))
     while not obs.outcome.ended:
         obs = rig.step(0.0)
     with pytest.raises(RuntimeError):
         rig.step(0.0)
+
+
+def test_steering_beyond_the_range_is_clipped_and_a_non_finite_one_aborts():
+    """As the MuJoCo rig's servo does: past 90 deg, tan(phi) would turn the
+    truck the other way; NaN would end the trial as a failure to learn from."""
+    task = Task.for_case(1)
+    start = InitialConditions(0.1, -0.2)
+    limit = task.steering_angle
+    for beyond, at in ((2.0, limit), (10.0, limit), (-3.0, -limit)):
+        a, b = KinematicRig(task), KinematicRig(task)
+        a.reset(start), b.reset(start)
+        assert a.step(beyond) == b.step(at)
+        assert a.pose() == b.pose()
+    rig = KinematicRig(task)
+    rig.reset(start)
+    for bad in (math.nan, math.inf):
+        rig.reset(start)
+        obs = rig.step(bad)
+        assert obs.outcome is Outcome.ABORTED and "steering angle is not finite" in obs.message
+        with pytest.raises(RuntimeError, match="after the trial ended"):
+            rig.step(0.0)
+
+
+def test_a_kinematic_config_built_in_python_is_checked_as_a_file_would_be():
+    from icarl.config import ConfigError
+
+    for config, key in ((KinematicConfig(trailer_length=0.0), "kinematic lengths"),
+                        (KinematicConfig(wheelbase=-7.0), "kinematic lengths"),
+                        (KinematicConfig(substeps=0), "kinematic.substeps"),
+                        (KinematicConfig(substeps=2.5), "'kinematic.substeps' must be int")):
+        with pytest.raises(ConfigError, match=key):
+            KinematicRig(Task.for_case(1), config)
 
 
 def test_substeps_config_changes_nothing_visible():

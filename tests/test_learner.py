@@ -1,5 +1,6 @@
 """The learners as wholes: which updates run when, persistence, determinism."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -160,8 +161,27 @@ def test_load_words_a_damaged_file_for_a_user(tmp_path):
 def test_invalid_system_and_size():
     with pytest.raises(ConfigError, match="unknown system"):
         make("fancy")
-    with pytest.raises(ConfigError, match="at least 2"):
-        make("indexed", size=1)
+    for size in (1, 101, 8.0, True):
+        with pytest.raises(ConfigError, match=r"size must be a whole number in 2\.\.100"):
+            make("indexed", size=size)
+
+
+def test_a_learner_built_in_python_checks_its_config_as_a_file_would_be():
+    """Each of these was taken, then failed deep in a kernel (a division by
+    zero), ran a learner whose weights grew to 1e13, or was saved to a file
+    that ``Learner.load`` refuses."""
+    config = Config.defaults("indexed")
+    rng = np.random.default_rng(0)
+    bad = {"log_every": 0, "eligibility_decay": 2.0, "sigma": Schedule(1.0, 0.1, 0.0), "log_every ": 2.5,
+           "gamma": "1"}
+    for key, value in bad.items():
+        learner = dataclasses.replace(config.learner, **{key.strip(): value})
+        with pytest.raises(ConfigError, match=f"learner.{key.strip()}"):
+            Learner("indexed", 8, (1.0, 1.0), dataclasses.replace(config, learner=learner), rng)
+    for bounds in ((0.0, 0.0), (1.0,), (1.0, math.inf), (1.0, math.nan)):
+        with pytest.raises(ConfigError, match="input_bounds must be two positive finite numbers"):
+            Learner("indexed", 8, bounds, config, rng)
+    assert Learner("indexed", np.int64(8), (1, 1), config, rng).size == 8
 
 
 def test_setup_is_deterministic_and_seed_dependent():

@@ -61,3 +61,13 @@ def test_a_cell_is_summed_up_over_each_runs_last_50_trials_with_a_95_percent_t_i
     assert one.ultimate_success_rate == pytest.approx(0.2) and np.isnan(one.ci95_low) and np.isnan(one.ci95_high)
     assert csv_text([one]).splitlines()[1] == "1,indexed,8,1,60,0.200000,nan,nan"
     assert "| 20.00 |" in markdown_text([one])  # no ± for a single run
+
+
+def test_integer_outcome_codes_count_as_their_members():
+    """``run_fast`` returns int8 codes: they are not the members, but count as them."""
+    members = [Outcome.SUCCESS, Outcome.FAILURE, Outcome.ABORTED, Outcome.SUCCESS]
+    codes = np.array([int(o) for o in members], dtype=np.int8)
+    np.testing.assert_array_equal(completed_successes(codes), completed_successes(members))
+    assert completed_successes(codes).tolist() == [1, 0, 1]
+    with pytest.raises(ValueError, match="not a valid Outcome"):
+        completed_successes(["success"])
