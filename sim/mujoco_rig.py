@@ -45,6 +45,8 @@ class MujocoRig(Rig):
         self.substeps = round(task.config.control_period / self.physics.timestep())  # whole: for_task checked
         self.noise = SensorNoise(self.config.noise, seed)
         self._camera = None
+        self._closed = False
+        self._placed = False  # until the first reset()
         self._steps = 0
         self._outcome = Outcome.ABORTED  # no trial yet: stepping is an error
 
@@ -55,6 +57,8 @@ class MujocoRig(Rig):
         self.noise.rng.bit_generator.state = state
 
     def reset(self, initial: InitialConditions) -> Observation:
+        self._check_open()
+        self._placed = True
         self.noise.reset()
         self._steps = 0
         try:
@@ -65,8 +69,10 @@ class MujocoRig(Rig):
         return self._observe()
 
     def step(self, steering_angle: float) -> Observation:
+        self._check_open()
         if self._outcome.ended:
-            raise RuntimeError("step() after the trial ended; call reset() first")
+            raise RuntimeError("step() after the trial ended; call reset() first" if self._placed
+                               else "step() before the first reset(); call reset() first")
         self._steps += 1
         if not math.isfinite(steering_angle):
             return self._abort(f"steering angle is not finite: {steering_angle}")
@@ -90,6 +96,7 @@ class MujocoRig(Rig):
         return Observation(hitch_read, goal_read, self._steps, self._outcome)
 
     def pose(self) -> Pose:
+        self._check_open()
         return self.physics.pose()
 
     def render_frame(self, width: int, height: int) -> np.ndarray:
@@ -104,6 +111,7 @@ class MujocoRig(Rig):
         self._top_camera().aim(centre, half)
 
     def _top_camera(self):
+        self._check_open()
         if self._camera is None:
             from sim.render import Camera
 
@@ -112,7 +120,14 @@ class MujocoRig(Rig):
         return self._camera
 
     def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
         if self._camera is not None:
             self._camera.close()
             self._camera = None
         self.physics.free()
+
+    def _check_open(self) -> None:
+        if self._closed:  # (its physics is freed: MuJoCo's data is gone)
+            raise RuntimeError("the MuJoCo rig is closed")

@@ -116,7 +116,7 @@ class Backing(base.Task):
             raise control.PhysicsError("the physics diverged at the last step: call reset() "
                                        "to start a new episode")
         given = np.asarray(action)
-        if given.dtype.kind not in "biuf":  # None became NaN, and "0.1" a number
+        if given.dtype.kind not in "iuf":  # None became NaN, "0.1" a number, and True 1 rad
             raise ValueError(f"steering action must be a number (shape (1,)), got {action!r}")
         action = given.astype(np.float64)
         if action.size != 1:  # (dm_control's set_control would refuse it too)
@@ -163,10 +163,15 @@ class Environment(control.Environment):
         return timestep
 
 
-def backing(case: int = 1, config: MujocoConfig | None = None, task: Task | None = None,
+def backing(case: int | None = None, config: MujocoConfig | None = None, task: Task | None = None,
             random: int | np.random.RandomState | None = None,
             environment_kwargs: dict | None = None) -> control.Environment:
-    """The backing environment for ``case`` (or a given :class:`Task`).
+    """The backing environment for ``case`` (default 1), or a given
+    :class:`Task` (a ``case`` given with it must be the task's).
+
+    ``config`` defaults to the MuJoCo defaults with the sensor noise off
+    (ground-truth observations); a ``MujocoConfig`` given has its own
+    ``noise``, which is on by default.
 
     ``environment_kwargs`` go to ``control.Environment``: a ``time_limit``
     (seconds) there adds dm_control's truncation, which ends an episode
@@ -175,6 +180,8 @@ def backing(case: int = 1, config: MujocoConfig | None = None, task: Task | None
     positive (``math.inf``, the default, sets none). The control period is the
     task's (``TaskConfig.control_period``), so they may not set
     ``control_timestep`` or ``n_sub_steps``."""
+    if task is not None and case is not None and case != task.case.number:
+        raise ValueError(f"case {case} was given with a task of case {task.case.number}: give one of them")
     environment_kwargs = dict(environment_kwargs or {})
     fixed = sorted({"control_timestep", "n_sub_steps"} & environment_kwargs.keys())
     if fixed:
@@ -188,7 +195,7 @@ def backing(case: int = 1, config: MujocoConfig | None = None, task: Task | None
         raise ValueError(f"environment_kwargs time_limit must be a positive number of seconds (or math.inf), "
                          f"got {limit!r}")
     config = config or MujocoConfig(noise=NoiseConfig(enabled=False))
-    task = task or Task.for_case(case)
+    task = task or Task.for_case(1 if case is None else case)
     physics = Physics.for_task(config, task.config.speed, task.steering_angle, task.config.start_distance,
                                task.config.control_period)
     return Environment(

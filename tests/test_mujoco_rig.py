@@ -310,6 +310,19 @@ def test_a_task_beyond_the_model_is_refused_not_capped():
     rig.close()
 
 
+def test_a_rig_before_its_first_reset_and_after_close_says_so():
+    rig = MujocoRig(Task.for_case(1), quiet())
+    with pytest.raises(RuntimeError, match="before the first reset"):
+        rig.step(0.0)
+    rig.reset(InitialConditions(0.0, 0.0))
+    rig.close()
+    rig.close()  # (twice is no error)
+    for use in (lambda: rig.reset(InitialConditions(0.0, 0.0)), lambda: rig.step(0.0), rig.pose,
+                lambda: rig.render_frame(8, 8)):
+        with pytest.raises(RuntimeError, match="the MuJoCo rig is closed"):
+            use()
+
+
 def test_icarl_train_runs_on_the_mujoco_rig(tmp_path, capsys):
     assert main(["train", "--rig", "mujoco", "--trials", "2", "--no-progress", "--out", str(tmp_path / "run")]) == 0
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())

@@ -123,10 +123,18 @@ def test_an_action_that_is_not_a_number_is_named():
     numpy's or Python's own words, or a TypeError."""
     env = backing(random=0)
     env.reset()
-    for action in (None, [None], "0.1", ["x"], [1j], {"a": 1}):
+    for action in (None, [None], "0.1", ["x"], [1j], {"a": 1}, True, [False]):  # (True steered 1 rad)
         with pytest.raises(ValueError, match=re.escape("steering action must be a number (shape (1,)), got")):
             env.step(action)
-    assert not env.step([True]).first() and not env.step(np.array([1], np.int8)).first()  # numbers, any kind
+    assert not env.step([1]).first() and not env.step(np.array([1], np.int8)).first()  # numbers, any kind
+
+
+def test_a_case_given_with_a_task_of_another_case_is_refused():
+    with pytest.raises(ValueError, match="case 2 was given with a task of case 1"):
+        backing(case=2, task=Task.for_case(1))
+    assert backing(case=2, random=0).task.task.case.number == 2
+    assert backing(case=1, task=Task.for_case(1), random=0).task.task.case.number == 1
+    assert backing(task=Task.for_case(2), random=0).task.task.case.number == 2
 
 
 def test_an_action_that_is_not_one_value_is_refused():
