@@ -307,48 +307,59 @@ def _check_types(obj: Any, prefix: str) -> None:
 def learner_problems(lc: LearnerConfig) -> list[str]:
     """What :func:`validate` finds wrong in the ``learner`` table."""
     checks = [
-        (0.0 <= lc.eligibility_decay <= 1.0, "learner.eligibility_decay must be in [0, 1]"),
-        *((_positive(getattr(lc, name), MAX_SCALE), f"learner.{name} must be positive and at most {MAX_SCALE:.0f}")
+        (0.0 <= lc.eligibility_decay <= 1.0, "learner.eligibility_decay must be in [0, 1]",
+         _got(lc.eligibility_decay)),
+        *((_positive(getattr(lc, name), MAX_SCALE), f"learner.{name} must be positive and at most {MAX_SCALE:.0f}",
+           _got(getattr(lc, name)))
           for name in ("eligibility_increment", "initial_output_weight", "initial_input_weight", "gamma")),
-        (1 <= lc.log_every <= MAX_STEPS, f"learner.log_every must be in [1, {MAX_STEPS}]"),
-        (1 <= lc.log_length <= MAX_LOG_LENGTH, f"learner.log_length must be in [1, {MAX_LOG_LENGTH}]"),
+        (1 <= lc.log_every <= MAX_STEPS, f"learner.log_every must be in [1, {MAX_STEPS}]", _got(lc.log_every)),
+        (1 <= lc.log_length <= MAX_LOG_LENGTH, f"learner.log_length must be in [1, {MAX_LOG_LENGTH}]",
+         _got(lc.log_length)),
     ]
     for name in ("sigma", "alpha", "input_neighborhood", "output_neighborhood", "beta"):
         sched = getattr(lc, name)
-        checks.append((sched.tau > 0, f"learner.{name}.tau must be positive"))
+        ends = _got(start=sched.start, end=sched.end)
+        checks.append((sched.tau > 0, f"learner.{name}.tau must be positive", _got(sched.tau)))
         checks.append((0 <= sched.start < math.inf and 0 <= sched.end < math.inf,
-                       f"learner.{name} must be non-negative and finite"))
-    checks.append((lc.sigma.start <= MAX_SCALE and lc.sigma.end <= MAX_SCALE,
-                   f"learner.sigma must be at most {MAX_SCALE:.0f}"))
-    for name in ("alpha", "beta"):  # a rate past 1 overshoots: beta mixes, alpha moves weights past the input
-        sched = getattr(lc, name)
-        checks.append((sched.start <= 1 and sched.end <= 1, f"learner.{name} must be in [0, 1]"))
-    for name in ("input_neighborhood", "output_neighborhood"):
-        sched = getattr(lc, name)
-        checks.append((sched.start <= MAX_WIDTH and sched.end <= MAX_WIDTH,
-                       f"learner.{name} must be at most {MAX_WIDTH:g}"))
-    return [message for ok, message in checks if not ok]
+                       f"learner.{name} must be non-negative and finite", ends))
+        if name == "sigma":
+            checks.append((sched.start <= MAX_SCALE and sched.end <= MAX_SCALE,
+                           f"learner.sigma must be at most {MAX_SCALE:.0f}", ends))
+        elif name in ("alpha", "beta"):  # a rate past 1 overshoots: beta mixes, alpha moves weights past the input
+            checks.append((sched.start <= 1 and sched.end <= 1, f"learner.{name} must be in [0, 1]", ends))
+        else:
+            checks.append((sched.start <= MAX_WIDTH and sched.end <= MAX_WIDTH,
+                           f"learner.{name} must be at most {MAX_WIDTH:g}", ends))
+    return [f"{message}, {got}" for ok, message, got in checks if not ok]
 
 
 def task_problems(tc: TaskConfig) -> list[str]:
     """What :func:`validate` finds wrong in the ``task`` table."""
     checks = [
-        (_positive(tc.goal_radius), "task.goal_radius must be positive and finite"),
+        (_positive(tc.goal_radius), "task.goal_radius must be positive and finite", _got(tc.goal_radius)),
         (tc.goal_radius < tc.start_distance <= MAX_DISTANCE,
-         f"task.start_distance must exceed task.goal_radius and be at most {MAX_DISTANCE:.0f}"),
-        (1 <= tc.max_steps <= MAX_STEPS, f"task.max_steps must be in [1, {MAX_STEPS}]"),
+         f"task.start_distance must exceed task.goal_radius and be at most {MAX_DISTANCE:.0f}",
+         _got(start_distance=tc.start_distance, goal_radius=tc.goal_radius)),
+        (1 <= tc.max_steps <= MAX_STEPS, f"task.max_steps must be in [1, {MAX_STEPS}]", _got(tc.max_steps)),
         (_positive(tc.control_period, MAX_CONTROL_PERIOD),
-         f"task.control_period must be positive and at most {MAX_CONTROL_PERIOD:.0f} s"),
-        (math.isfinite(tc.speed) and tc.speed < 0, "task.speed must be negative and finite (in/s: the rig backs)"),
-        (0 < tc.steering_angle_deg < 90, "task.steering_angle_deg must be in (0, 90)"),
+         f"task.control_period must be positive and at most {MAX_CONTROL_PERIOD:.0f} s", _got(tc.control_period)),
+        (math.isfinite(tc.speed) and tc.speed < 0, "task.speed must be negative and finite (in/s: the rig backs)",
+         _got(tc.speed)),
+        (0 < tc.steering_angle_deg < 90, "task.steering_angle_deg must be in (0, 90)", _got(tc.steering_angle_deg)),
     ]
-    return [message for ok, message in checks if not ok]
+    return [f"{message}, {got}" for ok, message, got in checks if not ok]
 
 
 def kinematic_problems(kc: KinematicConfig) -> list[str]:
     """What :func:`validate` finds wrong in the ``kinematic`` table."""
     checks = [
-        (1 <= kc.substeps <= MAX_SUBSTEPS, f"kinematic.substeps must be in [1, {MAX_SUBSTEPS}]"),
-        (_positive(kc.wheelbase) and _positive(kc.trailer_length), "kinematic lengths must be positive and finite"),
+        (1 <= kc.substeps <= MAX_SUBSTEPS, f"kinematic.substeps must be in [1, {MAX_SUBSTEPS}]", _got(kc.substeps)),
+        (_positive(kc.wheelbase) and _positive(kc.trailer_length), "kinematic lengths must be positive and finite",
+         _got(wheelbase=kc.wheelbase, trailer_length=kc.trailer_length)),
     ]
-    return [message for ok, message in checks if not ok]
+    return [f"{message}, {got}" for ok, message, got in checks if not ok]
+
+
+def _got(*value: object, **values: object) -> str:
+    """'got 2.0', or 'got start 1.5, end 0.1': the values a refusal quotes."""
+    return "got " + (", ".join(f"{key} {v!r}" for key, v in values.items()) if values else repr(value[0]))

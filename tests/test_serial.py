@@ -383,7 +383,7 @@ def test_a_control_period_past_the_protocol_is_named(tmp_path, capsys):
     config = tmp_path / "slow.toml"
     config.write_text("[task]\ncontrol_period = 5000.0\n")  # 5e9 us: past the protocol's u32
     assert main(["emulate", "--config", str(config)]) == 2
-    assert capsys.readouterr().err == f"icarl emulate: error: {config}: task.control_period must be positive and at most 60 s\n"
+    assert capsys.readouterr().err == f"icarl emulate: error: {config}: task.control_period must be positive and at most 60 s, got 5000.0\n"
 
 
 def test_a_stopped_emulator_leaves_a_newer_emulators_link(tmp_path):
