@@ -168,6 +168,18 @@ def block_stats(successes: dict[str, np.ndarray], block: int, alpha: float) -> d
 
 
 def figure(path: Path, report: dict) -> None:
+    """Write the figure of ``report`` (:func:`draw`) as a PNG at ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig = draw(report)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=100)
+    plt.close(fig)
+
+
+def draw(report: dict):
+    """The figure of ``report``: both systems' block means, significant
+    blocks starred."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -179,8 +191,8 @@ def figure(path: Path, report: dict) -> None:
     def means(system: str) -> list[float]:
         return [math.nan if r[f"{system}_mean"] is None else r[f"{system}_mean"] for r in rows]
 
-    ax.plot(x, means("baseline"), "o-", label="baseline, size 8")
-    ax.plot(x, means("indexed"), "s-", label="indexed ICARL, size 8")
+    ax.plot(x, means("baseline"), "o-", label=f"baseline, size {report['size']}")
+    ax.plot(x, means("indexed"), "s-", label=f"indexed ICARL, size {report['size']}")
     for r in rows:
         if r["significant"]:
             ax.annotate("*", (r["trials"][1], max(r["baseline_mean"], r["indexed_mean"]) + 0.03), ha="center")
@@ -191,9 +203,7 @@ def figure(path: Path, report: dict) -> None:
     ax.legend(loc="lower right")
     ax.set_title(f"physical-robot analog on the {report['rig']} rig, case 1 (* p < 0.05)", fontsize=10)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=100)
-    plt.close(fig)
+    return fig
 
 
 def validate(args: AnalogArgs) -> None:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from icarl.cli import main
-from icarl.robot_analog import AnalogArgs, block_stats, robot_analog
+from icarl.robot_analog import AnalogArgs, block_stats, draw, robot_analog
 from cli_helpers import one_line_error
 
 
@@ -110,6 +110,15 @@ def test_nearly_constant_blocks_give_scipys_t_without_its_warning(recwarn):
     row = block_stats({"baseline": base, "indexed": idx}, 10, 0.05)["blocks"][0]
     assert row["significant"] and row["t"] < 0
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
+
+
+def test_the_figure_names_the_size_that_ran():
+    """Its legend said size 8 whatever --size was."""
+    report = {"size": 4, "block": 10, "runs": 2, "rig": "kinematic",
+              **block_stats({"baseline": np.zeros((2, 20)), "indexed": np.ones((2, 20))}, 10, 0.05)}
+    fig = draw(report)
+    labels = [text.get_text() for text in fig.axes[0].get_legend().get_texts()]
+    assert labels == ["baseline, size 4", "indexed ICARL, size 4"]
 
 
 def test_short_experiment_runs_and_resumes(tmp_path, capsys):
