@@ -156,6 +156,7 @@ class SerialRig(Rig):
         self._seq = 0
         self._step = 0
         self._aborts_in_a_row = 0
+        self._silent_in_a_row = 0  # of those, the ones the robot did not answer
         self._ended = True
         self.last_frame: P.Frame | None = None
         """The last reply frame accepted (for soak checks)."""
@@ -263,7 +264,7 @@ class SerialRig(Rig):
     def _observe(self, reply: P.Message | None, what: str) -> Observation:
         if reply is None:
             return self._abort(f"no valid reply to {what} after {self.options.retries + 1} tries "
-                               f"(timeout {self._timeout_for(what)} s; {self._rejections()})")
+                               f"(timeout {self._timeout_for(what)} s; {self._rejections()})", silent=True)
         if isinstance(reply, P.Status):
             return self._abort(f"robot reported {_name(P.TrialStatus, reply.status)} "
                                f"with fault {_name(P.FaultCode, reply.fault)} on {what}")
@@ -281,7 +282,7 @@ class SerialRig(Rig):
             return self._abort(f"robot reported RUNNING at step {reply.step} on {what}, the task's cap is "
                                f"{self.task.config.max_steps} steps")
         self._check_bounds(reply, outcome)
-        self._aborts_in_a_row = 0
+        self._aborts_in_a_row = self._silent_in_a_row = 0
         self._ended = outcome.ended
         return Observation(reply.hitch_angle, reply.goal_angle, reply.step, outcome)
 
@@ -308,13 +309,24 @@ class SerialRig(Rig):
                 f"against this task's case {t.case.number} bounds (hitch +-{math.degrees(t.hitch_limit):g} deg, "
                 f"goal {goal_bound}): is the robot set up for another case?")
 
-    def _abort(self, message: str) -> Observation:
+    def _abort(self, message: str, silent: bool = False) -> Observation:
+        """Abort the trial; ``silent``: for want of a reply. ``abort_limit``
+        aborts in a row lose the robot. If it answered each of them (a
+        fault, a bad reading), they were trials it could not run, not an
+        outage: they stay aborted trials of the run rather than being run
+        again on resume (a robot that cannot place some starts would meet
+        the same starts on every resume, and never get past them)."""
         self.stats.aborted_trials += 1
         self._aborts_in_a_row += 1
+        self._silent_in_a_row += silent
         self._ended = True
         if self._aborts_in_a_row >= self.options.abort_limit:
+            answered = self._silent_in_a_row == 0
+            hint = ("; it answered each (kept as aborted trials): raise abort_limit for a robot that cannot "
+                    "run some starts" if answered else "")
             raise RigDisconnected(f"robot on {self.port_name} lost: {self._aborts_in_a_row} trials in a row "
-                                  f"aborted, last: {message}")
+                                  f"aborted (abort_limit {self.options.abort_limit}), last: {message}{hint}",
+                                  replay=not answered)
         return Observation(math.nan, math.nan, self._step, Outcome.ABORTED, message)
 
     def _timeout_for(self, what: str) -> float:

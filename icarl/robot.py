@@ -147,7 +147,14 @@ def wrap_angle(angle: float) -> float:
 class RigDisconnected(Exception):
     """The rig cannot go on (a serial link lost, a robot that no longer
     answers). Unlike an aborted trial this ends the run: the trainer saves the
-    learner and the finished trials so that the same command resumes it."""
+    learner and the finished trials so that the same command resumes it.
+    ``replay``: the trials aborted just before it were the outage that lost
+    the rig, and are run again on resume; ``False`` keeps them as aborted
+    trials of the run (a robot that answered each with a fault)."""
+
+    def __init__(self, message: str, *, replay: bool = True) -> None:
+        super().__init__(message)
+        self.replay = replay
 
 
 class Rig(abc.ABC):

@@ -430,7 +430,8 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path,
                 # A lost robot also undoes the aborted trials just before
                 # it: a robot that went quiet aborts trials until the abort
                 # limit calls it lost, and they are that outage, not trials
-                # (the learner did not learn from them).
+                # (the learner did not learn from them). Not when the rig
+                # says they were trials it could not run (``replay``).
                 try:
                     problem = sync_recording()
                     # Written whole: a second Ctrl-C (an impatient user, a
@@ -438,7 +439,7 @@ def _train(args: TrainArgs, config: Config, identity: dict, out: Path,
                     with ctrl_c_deferred():
                         if running:
                             learner.restore_state(learned)
-                        if isinstance(err, RigDisconnected) and streak is not None:
+                        if isinstance(err, RigDisconnected) and err.replay and streak is not None:
                             undone = len(outcomes) - streak[0]
                             del outcomes[streak[0]:], lengths[streak[0]:]
                             learner.restore_state(streak[3])  # as learned, with the state log of then

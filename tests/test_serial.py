@@ -838,3 +838,37 @@ def test_a_port_that_does_not_open_leaves_no_directory_behind(tmp_path, capsys):
     assert main(["robot-analog", "--rig", "serial:/dev/no-such-tty", "--runs", "2", "--trials", "10", "--block", "5",
                  "--out", str(analog), "--no-progress"]) == 2
     assert list(analog.iterdir()) == []
+
+
+def test_a_robot_that_answers_a_fault_at_each_of_its_last_starts_keeps_them_as_aborted_trials(tmp_path):
+    """RESETs 3 to 5 answered with POSITIONING_FAILED, abort_limit 3: the
+    robot is lost, but it answered each, so those were trials it could not
+    run, not an outage. They stay aborted trials (replayed, the same starts
+    would meet a robot that cannot place them on every resume), only the
+    trial under way is run again, and the resumed run is the run of a robot
+    that faulted at RESETs 3 and 4 alone."""
+    trials = 8
+    link = tmp_path / "robot"
+
+    def args(out: str) -> TrainArgs:
+        return TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=trials, seed=SEED, progress=False,
+                         rig=f"serial:{link}?abort_limit=3", out=tmp_path / out)
+
+    with emulator() as em, FaultingProxy(em.device, [3, 4]) as proxy:
+        link.symlink_to(proxy.device)
+        want = train(args("want"))
+    link.unlink()
+    with emulator() as em, FaultingProxy(em.device, [3, 4, 5]) as proxy:
+        link.symlink_to(proxy.device)
+        with pytest.raises(UserError, match=r"3 trials in a row aborted \(abort_limit 3\)") as err:
+            train(args("run"))
+    link.unlink()
+    assert "it answered each (kept as aborted trials): raise abort_limit" in str(err.value)
+    assert "run again" not in str(err.value) and "4 finished trials and the learner saved" in str(err.value)
+    with emulator() as em:
+        em.emulator.link(link)
+        resumed = train(args("run"))
+    assert want["outcomes"][2:4] == ["aborted", "aborted"]
+    assert resumed["outcomes"] == want["outcomes"] and resumed["lengths"] == want["lengths"]
+    a, b = np.load(tmp_path / "run" / "learner.npz"), np.load(tmp_path / "want" / "learner.npz")
+    assert all(np.array_equal(a[k], b[k]) for k in a.files if k != "meta")
