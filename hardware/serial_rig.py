@@ -157,6 +157,9 @@ class SerialRig(Rig):
         self._step = 0
         self._aborts_in_a_row = 0
         self._silent_in_a_row = 0  # of those, the ones the robot did not answer
+        tc = task.config
+        self._soonest_success = math.floor((tc.start_distance - tc.goal_radius)
+                                           / (2.0 * abs(tc.speed) * tc.control_period))
         self._ended = True
         self.last_frame: P.Frame | None = None
         """The last reply frame accepted (for soak checks)."""
@@ -244,7 +247,10 @@ class SerialRig(Rig):
                                 f"bytes outside frames): check the baud rate ({self.options.baud}), the CRC and "
                                 "that each reply carries its request's SEQ (docs/hardware-protocol.md)")
             raise UserError(f"no robot answers on {self.port_name} (no HELLO reply after "
-                            f"{self.options.retries + 1} tries of {self.options.timeout} s; {self._rejections()})")
+                            f"{self.options.retries + 1} tries of {self.options.timeout} s; {self._rejections()}): "
+                            "check the port and that the robot is on; one still placing a start for a run "
+                            f"stopped just now answers once it is placed (up to reset_timeout, "
+                            f"{self.options.reset_timeout:g} s): wait, then rerun")
         if isinstance(reply, P.Status):
             raise UserError(f"robot on {self.port_name} refused HELLO({P.VERSION}): "
                             f"{_name(P.TrialStatus, reply.status)} with fault {_name(P.FaultCode, reply.fault)}")
@@ -270,8 +276,11 @@ class SerialRig(Rig):
                                f"with fault {_name(P.FaultCode, reply.fault)} on {what}")
         if reply.step != self._step:
             return self._abort(f"robot reported step {reply.step} on {what}, expected {self._step}")
-        if reply.status not in _STATUS_OUTCOME or not (math.isfinite(reply.hitch_angle) and math.isfinite(reply.goal_angle)):
+        if reply.status not in _STATUS_OUTCOME:
             return self._abort(f"robot sent an unusable reading (status {reply.status}) on {what}")
+        if not (math.isfinite(reply.hitch_angle) and math.isfinite(reply.goal_angle)):
+            return self._abort(f"robot sent a reading that is not finite on {what} (hitch {reply.hitch_angle!r}, "
+                               f"goal {reply.goal_angle!r} rad)")
         if not (abs(reply.hitch_angle) <= MAX_ANGLE and abs(reply.goal_angle) <= MAX_ANGLE):
             # a learner fed one would move its input maps by as much, for good
             return self._abort(f"robot sent angles outside [-pi, pi] on {what} (hitch {reply.hitch_angle!r}, "
@@ -281,6 +290,11 @@ class SerialRig(Rig):
             # the handshake agreed on the cap; a robot that runs past it would have the learner learn from it
             return self._abort(f"robot reported RUNNING at step {reply.step} on {what}, the task's cap is "
                                f"{self.task.config.max_steps} steps")
+        if outcome is Outcome.SUCCESS and reply.step < self._soonest_success:
+            # a stuck goal detector: the learner would learn a success it never drove
+            return self._abort(f"robot reported SUCCESS at step {reply.step} on {what}, sooner than it can cover "
+                               f"the start's {self.task.config.start_distance - self.task.config.goal_radius:g} in "
+                               f"to the goal radius at twice the task's speed (step {self._soonest_success})")
         self._check_bounds(reply, outcome)
         self._aborts_in_a_row = self._silent_in_a_row = 0
         self._ended = outcome.ended

@@ -6,6 +6,7 @@ thread and drives it with ``SerialRig`` through pyserial, exactly as
 """
 
 import json
+import math
 import os
 import re
 import signal
@@ -664,12 +665,12 @@ def _reading(seq, step, hitch=0.1, goal=0.2, status=P.TrialStatus.RUNNING):
     return P.Reading(step, 0, hitch, goal, status).encode(seq)
 
 
-def _one_trial(device, max_steps=20):
+def _one_trial(device, max_steps=20, start_distance=72.0):
     """One trial of a learner through SerialRig: (result, learner, learner before)."""
     from icarl.task import Task, TaskConfig
 
     config = Config.defaults(SYSTEM)
-    config.task = TaskConfig(max_steps=max_steps)
+    config.task = TaskConfig(max_steps=max_steps, start_distance=start_distance)
     task, learner, rng = setup(SYSTEM, SIZE, CASE, config, SEED)
     before = [a.copy() for a in learner.arrays()]
     with SerialRig(Task.for_case(CASE, config.task), device, SerialOptions(timeout=0.2, retries=1)) as rig:
@@ -686,6 +687,14 @@ def test_a_reading_outside_the_angles_range_aborts_and_leaves_the_learner_alone(
     assert result.outcome is Outcome.ABORTED and result.steps == 3
     assert "angles outside [-pi, pi] on steer (hitch 1e+300" in result.message
     assert all(np.array_equal(a, b) for a, b in zip(before[:4], learner.arrays()[:4]))  # the weights
+    # NaN is named as such, with its angles (it was "an unusable reading (status 0)")
+    device, stop = _scripted_robot(20, lambda seq, step: _reading(seq, step, goal=math.nan if step == 3 else 0.1))
+    try:
+        result, _, _ = _one_trial(device)
+    finally:
+        stop()
+    assert result.outcome is Outcome.ABORTED and result.steps == 3
+    assert result.message == "robot sent a reading that is not finite on steer (hitch 0.1, goal nan rad)"
     # pi as float firmware computes it (3.1415927410) is not past pi
     float_pi = float(np.float32(np.pi))
     assert float_pi > np.pi
@@ -718,10 +727,34 @@ def test_a_frame_sent_before_its_request_is_not_taken_for_the_reply():
 
     device, stop = _scripted_robot(20, reading_for)
     try:
-        result, _, _ = _one_trial(device)
+        result, _, _ = _one_trial(device, start_distance=4.0)  # a success from step 2 on can be true
     finally:
         stop()
     assert (result.outcome, result.steps) == (Outcome.SUCCESS, 5)  # not a success at step 1 it never drove
+
+
+def test_a_success_sooner_than_the_robot_can_drive_there_is_not_learned():
+    """A stuck goal detector reports SUCCESS at once: 72 in from a 3 in goal
+    at 0.25 in a step, no success can come before step 276 (138 at twice the
+    speed); it was learned as a success, every trial."""
+    for at in (0, 5, 137):
+        device, stop = _scripted_robot(200, lambda seq, step: _reading(
+            seq, step, status=P.TrialStatus.SUCCESS if step == at else P.TrialStatus.RUNNING))
+        try:
+            result, learner, before = _one_trial(device, max_steps=200)
+        finally:
+            stop()
+        assert result.outcome is Outcome.ABORTED and result.steps == at
+        assert result.message.startswith(f"robot reported SUCCESS at step {at} on {'reset' if at == 0 else 'steer'}, "
+                                         "sooner than it can cover the start's 69 in")
+        assert learner.trial == 0 and all(np.array_equal(a, b) for a, b in zip(before[:4], learner.arrays()[:4]))
+    device, stop = _scripted_robot(200, lambda seq, step: _reading(
+        seq, step, status=P.TrialStatus.SUCCESS if step == 138 else P.TrialStatus.RUNNING))
+    try:
+        result, _, _ = _one_trial(device, max_steps=200)
+    finally:
+        stop()
+    assert (result.outcome, result.steps) == (Outcome.SUCCESS, 138)
 
 
 def test_a_hello_reply_the_host_cannot_read_is_named_not_taken_for_silence():
@@ -872,3 +905,23 @@ def test_a_robot_that_answers_a_fault_at_each_of_its_last_starts_keeps_them_as_a
     assert resumed["outcomes"] == want["outcomes"] and resumed["lengths"] == want["lengths"]
     a, b = np.load(tmp_path / "run" / "learner.npz"), np.load(tmp_path / "want" / "learner.npz")
     assert all(np.array_equal(a[k], b[k]) for k in a.files if k != "meta")
+
+
+def test_a_port_where_nothing_answers_says_what_to_check():
+    """Nothing answers on the pty: the port, the robot's power, or a robot
+    still placing the start of a run stopped a moment ago, whose HELLO
+    replies come only after it."""
+    import tty
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    port = os.ttyname(slave)
+    try:
+        with pytest.raises(UserError) as err:
+            serial_rig(port, timeout=0.05, retries=1, reset_timeout=4.0)
+    finally:
+        os.close(master)
+        os.close(slave)
+    message = str(err.value)
+    assert message.startswith(f"no robot answers on {port} (no HELLO reply after 2 tries of 0.05 s")
+    assert message.endswith("answers once it is placed (up to reset_timeout, 4 s): wait, then rerun")
