@@ -453,7 +453,10 @@ def _not_a_device(port: str) -> str | None:
 
 
 def _reason(err: Exception) -> str:
-    text = str(err)
+    if len(err.args) == 2 and isinstance(err.args[0], int) and isinstance(err.args[1], str):
+        text = err.args[1]  # termios.error's (errno, text) shows as "(5, 'Input/output error')"
+    else:
+        text = str(err)
     if "could not exclusively lock" in text.lower() or "resource temporarily unavailable" in text.lower():
         return "device is busy (another program has it open)"
     if "No such file" in text:

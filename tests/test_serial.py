@@ -925,3 +925,14 @@ def test_a_port_where_nothing_answers_says_what_to_check():
     message = str(err.value)
     assert message.startswith(f"no robot answers on {port} (no HELLO reply after 2 tries of 0.05 s")
     assert message.endswith("answers once it is placed (up to reset_timeout, 4 s): wait, then rerun")
+
+
+def test_a_link_error_of_termios_reads_as_its_text():
+    """A pty closed by the robot's side fails tcdrain with termios.error,
+    whose str() is "(5, 'Input/output error')"."""
+    import termios
+
+    from hardware.serial_rig import _reason
+
+    assert _reason(termios.error(5, "Input/output error")) == "Input/output error"
+    assert _reason(OSError(5, "Input/output error")) == "Input/output error"
