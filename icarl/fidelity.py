@@ -144,12 +144,13 @@ def compare(a: np.ndarray, b: np.ndarray, period: float, hitch_tol: float, posit
         "position_rmse_in": float(np.sqrt(np.mean(pos_err**2))),
         "max_position_error_in": float(pos_err.max()),
         "max_hitch_error_deg": float(hitch_err.max()),
-        "divergence_time_s": float(np.argmax(out) * period) if out.any() else None,
+        # (rounded to the ns: 106 periods of 0.05 s are 5.300000000000001 s in floats)
+        "divergence_time_s": round(float(np.argmax(out) * period), 9) if out.any() else None,
         "max_lateral_slip_in_s": float(np.abs(b[:n, 4]).max()),
         # The error over time, one value per control period from step 0.
         "position_error_in": np.round(pos_err, 5).tolist(),
         "hitch_error_deg": np.round(hitch_err, 5).tolist(),
-        "duration_s": float((n - 1) * period),
+        "duration_s": round(float((n - 1) * period), 9),
         # Steps each trace ran (reference, compared) before its jackknife or the
         # sequence's end: the comparison stops at the shorter.
         "steps_run": [int(a[-1, 0]), int(b[-1, 0])],

@@ -367,6 +367,7 @@ def render(args: RenderArgs) -> list[TrialResult]:
                         results.append(run_trial(rig, learner, task, task.sample_initial(rng), on_step=on_step))
                         for _ in range(hold_frames(args.fps)):
                             writer.write(frame[0])
+                            bar.update()  # (the count is of the video's frames)
                     except KeyboardInterrupt:
                         if not results:  # nothing filmed whole: no video
                             raise

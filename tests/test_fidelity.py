@@ -38,6 +38,8 @@ def test_writes_every_maneuver_and_the_figure(report):
             assert {"hitch_rms_deg", "position_rmse_in", "max_position_error_in", "divergence_time_s"} <= set(metrics)
             series = metrics["position_error_in"]
             assert len(series) == round(metrics["duration_s"] / 0.05) + 1 and series[0] < 1e-6
+            # times as written: 5.3 s, not 5.300000000000001
+            assert metrics["duration_s"] == float(f"{metrics['duration_s']:.6f}")
             assert max(series) == pytest.approx(metrics["max_position_error_in"], abs=1e-4)
     assert (out / "fidelity.png").stat().st_size > 10_000
 

@@ -41,9 +41,12 @@ def decode(path: Path) -> list[np.ndarray]:
     return frames
 
 
-def test_video_has_one_frame_per_step_and_frames_change(run_dir: Path, tmp_path: Path) -> None:
+def test_video_has_one_frame_per_step_and_frames_change(run_dir: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "ep.mp4"
     results = render(RenderArgs(run=run_dir, out=out, episodes=2, seed=5, width=320, height=240))
+    progress = capsys.readouterr().err  # its last count is the video's frames, held ones too
+    assert progress.rstrip().split("\r")[-1].startswith(
+        f"episode 2/2: {sum(r.steps + 1 for r in results) + 2 * hold_frames(20.0)} frames")
     # the same episodes, replayed independently with the frozen saved learner
     learner = Learner.load(run_dir / "learner.npz")
     learner.learning = False
