@@ -264,6 +264,11 @@ def _record(args: CalibrateArgs) -> list[str]:
     path = args.out / RECORD
     mine = _settings(args)
     earlier: list[str] = []
+    if not path.exists() and any((args.out / "sweeps").glob("*/cells/*.npz")):
+        # (the record is written before any sweep: it was removed) Taking this
+        # calibration's settings for it would lock out the one the cells are of.
+        raise UserError(f"{args.out} holds a calibration's sweeps but no {RECORD}, which says what they are of: "
+                        "restore it, or give another --out")
     if path.exists():
         try:
             data = read_json_object(path)

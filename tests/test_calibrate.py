@@ -182,6 +182,25 @@ def test_a_calibration_stopped_before_any_cell_does_not_hold_its_out(tmp_path):
     assert record["systems"] == ["baseline"] and record["settings"]["runs"] == 2
 
 
+def test_sweeps_with_cells_but_no_record_are_refused_and_left_as_they_are(tmp_path, capsys):
+    """The record removed: a calibration of other settings wrote its own
+    record before its sweeps refused it, and the one the cells were of was
+    then refused as of other settings."""
+    from icarl.cli import main
+
+    flags = ["calibrate", "--systems", "baseline", "--sizes", "2", "--candidates", "1", "--confirm-runs", "2",
+             "--trials", "10", "--workers", "1", "--out", str(tmp_path), "--no-progress"]
+    assert main([*flags, "--runs", "2"]) == 0
+    (tmp_path / cal.RECORD).unlink()
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    capsys.readouterr()
+    assert main([*flags, "--runs", "3"]) == 2
+    assert capsys.readouterr().err == (f"icarl calibrate: error: {tmp_path} holds a calibration's sweeps but no "
+                                       "calibrate.json, which says what they are of: restore it, or give another "
+                                       "--out\n")
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+
+
 def test_more_to_confirm_than_candidates_confirms_each_and_records_that(tmp_path):
     args = CalibrateArgs(systems=["baseline"], sizes=[2], candidates=2, runs=1, confirm=5, confirm_runs=1,
                          trials=5, workers=1, out=tmp_path, progress=False)
