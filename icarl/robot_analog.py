@@ -225,8 +225,13 @@ def robot_analog(args: AnalogArgs) -> dict:
     refuse_others_output(check_lookup(args.out), "robot-analog")
     output_dir(args.out)
     successes = run_all(args)
+    # what the learner read: the MuJoCo rig's noise model as configured, none on the kinematic rig,
+    # and a real robot's own sensors (unknown here)
+    noise = (Config.load(args.config, SYSTEMS[0]).mujoco.noise.enabled if args.rig == "mujoco"
+             else False if args.rig == "kinematic" else None)
     report = {"case": 1, "size": args.size, "runs": args.runs, "trials": args.trials, "block": args.block,
-              "seed": args.seed, "alpha": args.alpha, "rig": args.rig, **block_stats(successes, args.block, args.alpha),
+              "seed": args.seed, "alpha": args.alpha, "rig": args.rig, "sensor_noise": noise,
+              **block_stats(successes, args.block, args.alpha),
               "successes": {s: [[None if math.isnan(v) else int(v) for v in run] for run in a]
                             for s, a in successes.items()}}
     with report_lock(args.out, ("robot_analog.json", "robot_analog.png")):  # the runs hold the locks, not --out

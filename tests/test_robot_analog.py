@@ -128,6 +128,7 @@ def test_short_experiment_runs_and_resumes(tmp_path, capsys):
     assert np.array(first["successes"]["indexed"]).shape == (2, 10)
     summary = tmp_path / "indexed" / "run-1" / "summary.json"
     assert json.loads(summary.read_text())["rig"] == "mujoco"
+    assert first["sensor_noise"] is True  # the default config's; the report says so, not only each run's config
     stamp = summary.stat().st_mtime_ns
     assert robot_analog(args)["successes"] == first["successes"]  # reused, not rerun
     assert summary.stat().st_mtime_ns == stamp
@@ -179,6 +180,10 @@ def kinematic_out(tmp_path_factory):
     assert main([*KINEMATIC, "--out", str(out)]) == 0
     return out
 
+
+
+def test_the_report_says_whether_the_learner_read_noise(kinematic_out):
+    assert json.loads((kinematic_out / "robot_analog.json").read_text())["sensor_noise"] is False
 
 
 @pytest.mark.parametrize("edit,problem", [
