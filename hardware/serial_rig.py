@@ -158,8 +158,8 @@ class SerialRig(Rig):
         self._aborts_in_a_row = 0
         self._silent_in_a_row = 0  # of those, the ones the robot did not answer
         tc = task.config
-        self._soonest_success = math.floor((tc.start_distance - tc.goal_radius)
-                                           / (2.0 * abs(tc.speed) * tc.control_period))
+        reach = 2.0 * abs(tc.speed) * tc.control_period  # the most a step can cover, with a margin
+        self._soonest_success = math.floor((tc.start_distance - tc.goal_radius) / reach) if reach > 0 else 0
         self._ended = True
         self.last_frame: P.Frame | None = None
         """The last reply frame accepted (for soak checks)."""
