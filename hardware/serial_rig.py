@@ -156,7 +156,7 @@ class SerialRig(Rig):
         self._seq = 0
         self._step = 0
         self._aborts_in_a_row = 0
-        self._silent_in_a_row = 0  # of those, the ones the robot did not answer
+        self._unplaceable_in_a_row = 0  # of those, RESETs answered with POSITIONING_FAILED
         tc = task.config
         reach = 2.0 * abs(tc.speed) * tc.control_period  # the most a step can cover, with a margin
         self._soonest_success = math.floor((tc.start_distance - tc.goal_radius) / reach) if reach > 0 else 0
@@ -270,10 +270,11 @@ class SerialRig(Rig):
     def _observe(self, reply: P.Message | None, what: str) -> Observation:
         if reply is None:
             return self._abort(f"no valid reply to {what} after {self.options.retries + 1} tries "
-                               f"(timeout {self._timeout_for(what)} s; {self._rejections()})", silent=True)
+                               f"(timeout {self._timeout_for(what)} s; {self._rejections()})")
         if isinstance(reply, P.Status):
             return self._abort(f"robot reported {_name(P.TrialStatus, reply.status)} "
-                               f"with fault {_name(P.FaultCode, reply.fault)} on {what}")
+                               f"with fault {_name(P.FaultCode, reply.fault)} on {what}",
+                               unplaceable=what == "reset" and reply.fault == P.FaultCode.POSITIONING_FAILED)
         if reply.step != self._step:
             return self._abort(f"robot reported step {reply.step} on {what}, expected {self._step}")
         if reply.status not in _STATUS_OUTCOME:
@@ -290,13 +291,14 @@ class SerialRig(Rig):
             # the handshake agreed on the cap; a robot that runs past it would have the learner learn from it
             return self._abort(f"robot reported RUNNING at step {reply.step} on {what}, the task's cap is "
                                f"{self.task.config.max_steps} steps")
-        if outcome is Outcome.SUCCESS and reply.step < self._soonest_success:
-            # a stuck goal detector: the learner would learn a success it never drove
-            return self._abort(f"robot reported SUCCESS at step {reply.step} on {what}, sooner than it can cover "
-                               f"the start's {self.task.config.start_distance - self.task.config.goal_radius:g} in "
-                               f"to the goal radius at twice the task's speed (step {self._soonest_success})")
+        if outcome is Outcome.SUCCESS and reply.step < self._soonest_success and not self.options.self_position:
+            # a stuck goal detector: the learner would learn a success it never drove (a robot
+            # that places itself may start nearer: protocol section 2)
+            return self._abort(f"robot reported SUCCESS at step {reply.step} on {what}: from the start, "
+                               f"{self.task.config.start_distance - self.task.config.goal_radius:g} in outside "
+                               f"the goal radius, even twice the task's speed needs {self._soonest_success} steps")
         self._check_bounds(reply, outcome)
-        self._aborts_in_a_row = self._silent_in_a_row = 0
+        self._aborts_in_a_row = self._unplaceable_in_a_row = 0
         self._ended = outcome.ended
         return Observation(reply.hitch_angle, reply.goal_angle, reply.step, outcome)
 
@@ -323,24 +325,26 @@ class SerialRig(Rig):
                 f"against this task's case {t.case.number} bounds (hitch +-{math.degrees(t.hitch_limit):g} deg, "
                 f"goal {goal_bound}): is the robot set up for another case?")
 
-    def _abort(self, message: str, silent: bool = False) -> Observation:
-        """Abort the trial; ``silent``: for want of a reply. ``abort_limit``
-        aborts in a row lose the robot. If it answered each of them (a
-        fault, a bad reading), they were trials it could not run, not an
-        outage: they stay aborted trials of the run rather than being run
-        again on resume (a robot that cannot place some starts would meet
-        the same starts on every resume, and never get past them)."""
+    def _abort(self, message: str, unplaceable: bool = False) -> Observation:
+        """Abort the trial; ``unplaceable``: a RESET answered with
+        POSITIONING_FAILED. ``abort_limit`` aborts in a row lose the robot,
+        and the trials aborted before the one under way are that outage, run
+        again on resume; unless the robot could place none of their starts:
+        then they were starts it cannot place, not an outage, and stay
+        aborted trials of the run (run again, the same starts would meet a
+        robot that cannot place them on every resume)."""
         self.stats.aborted_trials += 1
         self._aborts_in_a_row += 1
-        self._silent_in_a_row += silent
+        self._unplaceable_in_a_row += unplaceable
         self._ended = True
         if self._aborts_in_a_row >= self.options.abort_limit:
-            answered = self._silent_in_a_row == 0
-            hint = ("; it answered each (kept as aborted trials): raise abort_limit for a robot that cannot "
-                    "run some starts" if answered else "")
+            keep = self._unplaceable_in_a_row == self._aborts_in_a_row
+            hint = (f"; it could place none of these starts: the {self._aborts_in_a_row - 1} before this one stay "
+                    "aborted trials (raise abort_limit for a robot that cannot place some starts)"
+                    if keep and self._aborts_in_a_row > 1 else "")
             raise RigDisconnected(f"robot on {self.port_name} lost: {self._aborts_in_a_row} trials in a row "
                                   f"aborted (abort_limit {self.options.abort_limit}), last: {message}{hint}",
-                                  replay=not answered)
+                                  replay=not keep)
         return Observation(math.nan, math.nan, self._step, Outcome.ABORTED, message)
 
     def _timeout_for(self, what: str) -> float:

@@ -150,7 +150,7 @@ class RigDisconnected(Exception):
     learner and the finished trials so that the same command resumes it.
     ``replay``: the trials aborted just before it were the outage that lost
     the rig, and are run again on resume; ``False`` keeps them as aborted
-    trials of the run (a robot that answered each with a fault)."""
+    trials of the run (starts a robot could not place)."""
 
     def __init__(self, message: str, *, replay: bool = True) -> None:
         super().__init__(message)

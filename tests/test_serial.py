@@ -473,15 +473,16 @@ def test_a_robot_that_answers_after_aborting_a_trial_is_alive():
 
 class FaultingProxy:
     """A pty between the host and an emulator that answers the RESETs
-    numbered in ``faulted`` (1-based) itself, with STATUS(FAULT,
-    POSITIONING_FAILED), and passes every other frame through: a robot that
-    fails to position itself for those trials and is otherwise healthy."""
+    numbered in ``faulted`` (1-based) itself, with STATUS(FAULT, ``fault``:
+    POSITIONING_FAILED by default), and passes every other frame through: a
+    robot that fails to position itself for those trials and is otherwise
+    healthy."""
 
-    def __init__(self, device: str, faulted) -> None:
+    def __init__(self, device: str, faulted, fault: P.FaultCode = P.FaultCode.POSITIONING_FAILED) -> None:
         import threading
         import tty
 
-        self.faulted, self.resets = set(faulted), 0
+        self.faulted, self.resets, self.fault = set(faulted), 0, fault
         self.master, self._slave = os.openpty()
         tty.setraw(self._slave)
         self.device = os.ttyname(self._slave)
@@ -507,8 +508,7 @@ class FaultingProxy:
                     if frame.type == P.MessageType.RESET:
                         self.resets += 1
                         if self.resets in self.faulted:
-                            os.write(self.master, P.Status(P.TrialStatus.FAULT, P.FaultCode.POSITIONING_FAILED,
-                                                           0).encode(frame.seq))
+                            os.write(self.master, P.Status(P.TrialStatus.FAULT, self.fault, 0).encode(frame.seq))
                             continue
                     os.write(self._upstream, P.encode_frame(frame.seq, frame.type, frame.payload))
 
@@ -665,7 +665,7 @@ def _reading(seq, step, hitch=0.1, goal=0.2, status=P.TrialStatus.RUNNING):
     return P.Reading(step, 0, hitch, goal, status).encode(seq)
 
 
-def _one_trial(device, max_steps=20, start_distance=72.0):
+def _one_trial(device, max_steps=20, start_distance=72.0, self_position=False):
     """One trial of a learner through SerialRig: (result, learner, learner before)."""
     from icarl.task import Task, TaskConfig
 
@@ -673,7 +673,8 @@ def _one_trial(device, max_steps=20, start_distance=72.0):
     config.task = TaskConfig(max_steps=max_steps, start_distance=start_distance)
     task, learner, rng = setup(SYSTEM, SIZE, CASE, config, SEED)
     before = [a.copy() for a in learner.arrays()]
-    with SerialRig(Task.for_case(CASE, config.task), device, SerialOptions(timeout=0.2, retries=1)) as rig:
+    options = SerialOptions(timeout=0.2, retries=1, self_position=self_position)
+    with SerialRig(Task.for_case(CASE, config.task), device, options) as rig:
         return run_trial(rig, learner, task, task.sample_initial(rng)), learner, before
 
 
@@ -745,8 +746,9 @@ def test_a_success_sooner_than_the_robot_can_drive_there_is_not_learned():
         finally:
             stop()
         assert result.outcome is Outcome.ABORTED and result.steps == at
-        assert result.message.startswith(f"robot reported SUCCESS at step {at} on {'reset' if at == 0 else 'steer'}, "
-                                         "sooner than it can cover the start's 69 in")
+        assert result.message == (f"robot reported SUCCESS at step {at} on {'reset' if at == 0 else 'steer'}: "
+                                  "from the start, 69 in outside the goal radius, even twice the task's speed "
+                                  "needs 138 steps")
         assert learner.trial == 0 and all(np.array_equal(a, b) for a, b in zip(before[:4], learner.arrays()[:4]))
     device, stop = _scripted_robot(200, lambda seq, step: _reading(
         seq, step, status=P.TrialStatus.SUCCESS if step == 138 else P.TrialStatus.RUNNING))
@@ -755,6 +757,14 @@ def test_a_success_sooner_than_the_robot_can_drive_there_is_not_learned():
     finally:
         stop()
     assert (result.outcome, result.steps) == (Outcome.SUCCESS, 138)
+    # a robot that places itself may start nearer: its early success is its own
+    device, stop = _scripted_robot(200, lambda seq, step: _reading(
+        seq, step, status=P.TrialStatus.SUCCESS if step == 60 else P.TrialStatus.RUNNING))
+    try:
+        result, _, _ = _one_trial(device, max_steps=200, self_position=True)
+    finally:
+        stop()
+    assert (result.outcome, result.steps) == (Outcome.SUCCESS, 60)
 
 
 def test_a_hello_reply_the_host_cannot_read_is_named_not_taken_for_silence():
@@ -873,38 +883,56 @@ def test_a_port_that_does_not_open_leaves_no_directory_behind(tmp_path, capsys):
     assert list(analog.iterdir()) == []
 
 
-def test_a_robot_that_answers_a_fault_at_each_of_its_last_starts_keeps_them_as_aborted_trials(tmp_path):
-    """RESETs 3 to 5 answered with POSITIONING_FAILED, abort_limit 3: the
-    robot is lost, but it answered each, so those were trials it could not
-    run, not an outage. They stay aborted trials (replayed, the same starts
-    would meet a robot that cannot place them on every resume), only the
-    trial under way is run again, and the resumed run is the run of a robot
-    that faulted at RESETs 3 and 4 alone."""
-    trials = 8
+def _lost_to_resets_faulted(tmp_path, fault):
+    """A run of 8 trials whose robot answers RESETs 3 to 5 with ``fault``,
+    abort_limit 3, then the same command against a healthy robot; and the
+    uninterrupted run of a robot that answers RESETs 3 and 4 so. Returns
+    that run's summary, the error, and the resumed run's summary."""
     link = tmp_path / "robot"
 
     def args(out: str) -> TrainArgs:
-        return TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=trials, seed=SEED, progress=False,
+        return TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=8, seed=SEED, progress=False,
                          rig=f"serial:{link}?abort_limit=3", out=tmp_path / out)
 
-    with emulator() as em, FaultingProxy(em.device, [3, 4]) as proxy:
+    with emulator() as em, FaultingProxy(em.device, [3, 4], fault) as proxy:
         link.symlink_to(proxy.device)
-        want = train(args("want"))
+        faulted_twice = train(args("want"))
     link.unlink()
-    with emulator() as em, FaultingProxy(em.device, [3, 4, 5]) as proxy:
+    with emulator() as em, FaultingProxy(em.device, [3, 4, 5], fault) as proxy:
         link.symlink_to(proxy.device)
         with pytest.raises(UserError, match=r"3 trials in a row aborted \(abort_limit 3\)") as err:
             train(args("run"))
     link.unlink()
-    assert "it answered each (kept as aborted trials): raise abort_limit" in str(err.value)
-    assert "run again" not in str(err.value) and "4 finished trials and the learner saved" in str(err.value)
     with emulator() as em:
         em.emulator.link(link)
         resumed = train(args("run"))
+    return faulted_twice, str(err.value), resumed
+
+
+def test_starts_a_robot_cannot_place_stay_aborted_trials_when_it_is_lost(tmp_path):
+    """RESETs 3 to 5 answered with POSITIONING_FAILED: the robot is lost,
+    but those were starts it cannot place, not an outage. Trials 2 and 3
+    stay aborted (replayed, the same starts would meet a robot that cannot
+    place them on every resume), the one under way runs again, and the
+    resumed run is that of a robot that could not place starts 3 and 4."""
+    want, err, resumed = _lost_to_resets_faulted(tmp_path, P.FaultCode.POSITIONING_FAILED)
+    assert "could place none of these starts: the 2 before this one stay aborted trials (raise abort_limit" in err
+    assert "run again" not in err and "4 finished trials and the learner saved" in err
     assert want["outcomes"][2:4] == ["aborted", "aborted"]
     assert resumed["outcomes"] == want["outcomes"] and resumed["lengths"] == want["lengths"]
     a, b = np.load(tmp_path / "run" / "learner.npz"), np.load(tmp_path / "want" / "learner.npz")
     assert all(np.array_equal(a[k], b[k]) for k in a.files if k != "meta")
+
+
+def test_a_robot_that_faults_at_every_reset_is_an_outage_run_again(tmp_path):
+    """MOTOR faults at RESETs 3 to 5 (an e-stop pressed, a flat battery):
+    the aborted trials are the outage and run again on resume, which is
+    then the run of a robot that never faulted."""
+    _, err, resumed = _lost_to_resets_faulted(tmp_path, P.FaultCode.MOTOR)
+    assert "(2 aborted trials before it will be run again)" in err and "could place none" not in err
+    healthy = train(TrainArgs(system=SYSTEM, size=SIZE, case=CASE, trials=8, seed=SEED, progress=False,
+                              out=tmp_path / "kinematic"))
+    assert resumed["outcomes"] == healthy["outcomes"] and resumed["lengths"] == healthy["lengths"]
 
 
 def test_a_port_where_nothing_answers_says_what_to_check():
