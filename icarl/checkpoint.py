@@ -118,7 +118,8 @@ def load(run_dir: Path, identity: dict[str, Any]) -> tuple[Learner, Progress] | 
             earlier = unrecorded(theirs, identity) if theirs else []
             if earlier:
                 done = data.get("trials_done")
-                lost = f" (its {done} finished trials are lost)" if is_count(done) else ""
+                lost = (f" (its {done} finished trial{'' if done == 1 else 's'} {'is' if done == 1 else 'are'} lost)"
+                        if is_count(done) else "")
                 raise ValueError(f"{path} was written by an earlier icarl, which did not record the "
                                  f"{', '.join(earlier)}: it cannot be resumed; delete it{lost}, or choose "
                                  "another --out")

@@ -28,11 +28,14 @@ import dataclasses
 import functools
 import json
 import math
+import numbers
 import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from icarl.errors import ConfigError
 from icarl.task import TaskConfig
@@ -300,8 +303,17 @@ def _check_types(obj: Any, prefix: str) -> None:
         value, where = getattr(obj, f.name), f"{prefix}{f.name}"
         if dataclasses.is_dataclass(value) and not isinstance(value, type):
             _check_types(value, where + ".")
-        else:
+        elif not (hints[f.name] in (int, float) and _numpy_number(value, hints[f.name])):
             _checked(value, hints[f.name], where)
+
+
+def _numpy_number(value: Any, kind: type) -> bool:
+    """A numpy scalar that stands for a field of type ``kind`` (np.int64(4)
+    for an int, np.float32(7) for a float): Python code builds these, a
+    TOML file never does."""
+    if isinstance(value, (bool, np.bool_)) or type(value).__module__ != "numpy":
+        return False
+    return isinstance(value, numbers.Integral if kind is int else numbers.Real)
 
 
 def learner_problems(lc: LearnerConfig) -> list[str]:

@@ -65,14 +65,16 @@ class KinematicRig(Rig):
             raise RuntimeError("step() after the trial ended; call reset() first" if self.goal is not None
                                else "step() before the first reset(); call reset() first")
         self._steps += 1
-        if not math.isfinite(steering_angle):
-            self._outcome = Outcome.ABORTED
-            return Observation(math.nan, math.nan, self._steps, Outcome.ABORTED,
-                               f"steering angle is not finite: {steering_angle}")
         limit = self._steering_limit
+        if not -limit <= steering_angle <= limit:  # (NaN fails it too) the learner's +-limit never do
+            if not math.isfinite(steering_angle):
+                self._outcome = Outcome.ABORTED
+                return Observation(math.nan, math.nan, self._steps, Outcome.ABORTED,
+                                   f"steering angle is not finite: {steering_angle}")
+            steering_angle = limit if steering_angle > 0 else -limit
         tc, kc = self.task.config, self.config
         kinematics.drive(
-            self.state, min(max(float(steering_angle), -limit), limit), tc.speed, tc.control_period,
+            self.state, float(steering_angle), tc.speed, tc.control_period,
             kc.wheelbase, kc.trailer_length, kc.substeps,
         )
         return self._observe()

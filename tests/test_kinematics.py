@@ -220,6 +220,11 @@ def test_a_kinematic_config_built_in_python_is_checked_as_a_file_would_be():
                         (KinematicConfig(substeps=2.5), "'kinematic.substeps' must be int")):
         with pytest.raises(ConfigError, match=key):
             KinematicRig(Task.for_case(1), config)
+    # numpy's numbers are numbers (a script's np.int64 sub-period count), its bools are not
+    rig = KinematicRig(Task.for_case(1), KinematicConfig(substeps=np.int64(4), wheelbase=np.float32(7.0)))
+    assert rig.reset(InitialConditions(0.0, 0.0)).outcome is Outcome.RUNNING
+    with pytest.raises(ConfigError, match="'kinematic.substeps' must be int"):
+        KinematicRig(Task.for_case(1), KinematicConfig(substeps=np.bool_(True)))
 
 
 def test_substeps_config_changes_nothing_visible():

@@ -64,7 +64,8 @@ def test_a_cell_is_summed_up_over_each_runs_last_50_trials_with_a_95_percent_t_i
 
 
 def test_integer_outcome_codes_count_as_their_members():
-    """``run_fast`` returns int8 codes: they are not the members, but count as them."""
+    """``run_fast`` returns integer codes (int64), not the members:
+    they count as the members."""
     members = [Outcome.SUCCESS, Outcome.FAILURE, Outcome.ABORTED, Outcome.SUCCESS]
     codes = np.array([int(o) for o in members], dtype=np.int8)
     np.testing.assert_array_equal(completed_successes(codes), completed_successes(members))

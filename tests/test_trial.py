@@ -74,14 +74,29 @@ def test_a_trial_that_raises_is_dropped_and_the_learner_goes_on_as_after_an_abor
     assert np.all(np.isfinite(learner.w_hitch)) and np.all(np.isfinite(learner.log))
 
 
+class AbortsAt(Faulty):
+    """Reports its first trial aborted at step ``fault_at``, as a rig should."""
+
+    def step(self, steering_angle: float) -> Observation:
+        obs = KinematicRig.step(self, steering_angle)
+        if obs.step == self.fault_at and not self.faulted:
+            self.faulted = True
+            self._outcome = Outcome.ABORTED
+            return Observation(math.nan, math.nan, obs.step, Outcome.ABORTED, "sensor fault")
+        return obs
+
+
 def test_a_nan_reading_never_reaches_the_weights():
     """One NaN reading in trial 0 (refused), then 60 trials: every input
     weight stays finite, and the run is the run of a rig that aborted that
     trial."""
     faulty, learner = _trials(lambda *a, **k: Faulty(*a, fault_at=10, nan=True, **k), 60)
-    assert isinstance(faulty[0], ValueError)
+    aborting, reference = _trials(lambda *a, **k: AbortsAt(*a, fault_at=10, **k), 60)
+    assert isinstance(faulty[0], ValueError) and aborting[0].outcome is Outcome.ABORTED
+    assert [(r.outcome, r.steps) for r in faulty[1:]] == [(r.outcome, r.steps) for r in aborting[1:]]
     assert np.all(np.isfinite(learner.w_hitch)) and np.all(np.isfinite(learner.w_goal))
-    assert learner.trial == 59
+    assert all(np.array_equal(a, b) for a, b in zip(learner.arrays(), reference.arrays()))
+    assert learner.trial == reference.trial == 59
 
 
 def test_the_learner_takes_readings_as_one_value_arrays_and_refuses_others():
