@@ -68,7 +68,10 @@ class Budget:
     system: str
     size: int
     number: str
-    log_every: int
+    log_every: int | None
+    """Every how many states the state log keeps one (``None``: no log, the baseline)."""
+    log_length: int | None
+    """Entries of the state log (``None``: no log, the baseline)."""
     input_weights_bytes: int
     output_weights_bytes: int
     eligibilities_bytes: int
@@ -139,7 +142,9 @@ def budget(system: str, size: int, config: Config, number: str = "float64") -> B
         eligibility_stamps_bytes=learner.e_time.nbytes if number == "float64" else learner.e_time.size * 2,
         state_log_bytes=log_values * item,
     )
-    return Budget(system=system, size=size, number=number, log_every=lc.log_every, **parts,
+    logged = system != "baseline"  # (which keeps no state log)
+    return Budget(system=system, size=size, number=number, log_every=lc.log_every if logged else None,
+                  log_length=lc.log_length if logged else None, **parts,
                   total_bytes=sum(parts.values()), classify_ops_per_step=int(classify),
                   partition_ops_per_trial=int(partition), cooperation_ops_per_trial=int(cooperation),
                   output_update_ops_per_trial=2 * output_values)

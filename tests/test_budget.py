@@ -56,6 +56,10 @@ def test_cli_markdown_and_json(capsys):
     assert main(["budget", "--sizes", "8", "--systems", "indexed", "--embedded", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert rows[0]["state_log_bytes"] == 200 * 2 * 4 and rows[0]["number"] == "float32"
+    assert (rows[0]["log_every"], rows[0]["log_length"]) == (5, 200)
+    assert main(["budget", "--sizes", "8", "--systems", "baseline", "--embedded", "--json"]) == 0
+    [row] = json.loads(capsys.readouterr().out)  # the baseline keeps no log: it said every 5th state
+    assert (row["log_every"], row["log_length"], row["state_log_bytes"]) == (None, None, 0)
     assert main(["budget", "--systems", "nope"]) == 2
     assert "unknown system 'nope'" in capsys.readouterr().err
 
