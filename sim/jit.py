@@ -6,6 +6,8 @@ run old equations. The cache therefore lives in a folder named by a hash of
 every module of the ``sim`` and ``icarl`` packages: any edit compiles afresh.
 Set ``NUMBA_CACHE_DIR`` to move it: the hash-named folder then goes inside
 that one (a bare NUMBA_CACHE_DIR would bring the stale callers back).
+Where it cannot be written, the temporary folder holds it
+(:func:`_cache_folder`).
 """
 
 from __future__ import annotations
@@ -13,6 +15,9 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import stat
+import sys
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -33,14 +38,71 @@ def _source_hash(root: Path = _ROOT) -> str:
     return digest.hexdigest()[:16]
 
 
-if "NUMBA_CACHE_DIR" in os.environ:
-    _BASE = Path(os.environ["NUMBA_CACHE_DIR"]) / "icarl-testbed"
-else:
-    _BASE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "icarl-testbed" / "numba"
-numba.config.CACHE_DIR = str(_BASE / _source_hash())
+def _writable(folder: Path) -> str | None:
+    """Why numba could not keep its cache in ``folder`` (made if missing), or
+    ``None``: it needs to write there, even to load what is cached."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as err:
+        return err.strerror or str(err)
+    return None
+
+
+def _cache_folder() -> Path | None:
+    """The cache folder: ``$NUMBA_CACHE_DIR/icarl-testbed/<hash>`` or the
+    user's cache (``$XDG_CACHE_HOME`` or ``~/.cache``); where that cannot be
+    written (a read-only or missing home, an unwritable NUMBA_CACHE_DIR),
+    a private one in the temporary folder, with a line on standard error;
+    ``None`` (no disk cache: each process compiles, seconds) where neither
+    can be. numba would otherwise refuse every kernel as its module is
+    imported, ``icarl --help`` included."""
+    name = _source_hash()
+    if os.environ.get("NUMBA_CACHE_DIR"):  # (numba too takes an empty one for none)
+        wanted = Path(os.environ["NUMBA_CACHE_DIR"]) / "icarl-testbed" / name
+    elif os.environ.get("XDG_CACHE_HOME"):
+        wanted = Path(os.environ["XDG_CACHE_HOME"]) / "icarl-testbed" / "numba" / name
+    else:
+        home = os.path.expanduser("~")  # ("~" itself when there is no home at all)
+        wanted = Path(home) / ".cache" / "icarl-testbed" / "numba" / name if home != "~" else None
+    problem = "no home folder" if wanted is None else _writable(wanted)
+    if problem is None:
+        return wanted
+    where = "a home folder" if wanted is None else wanted
+    fallback = _private_temporary_folder()
+    if fallback is not None and _writable(fallback / name) is None:
+        print(f"icarl: cannot keep numba's kernel cache in {where} ({problem}); using {fallback / name} "
+              "(set NUMBA_CACHE_DIR to choose)", file=sys.stderr)
+        return fallback / name
+    print(f"icarl: cannot keep numba's kernel cache in {where} ({problem}), nor in the temporary folder: "
+          "compiling without one, seconds at each start (set NUMBA_CACHE_DIR to a folder that can be "
+          "written)", file=sys.stderr)
+    return None
+
+
+def _private_temporary_folder() -> Path | None:
+    """``<tmp>/icarl-testbed-<uid>``, made for this user alone, or ``None``
+    if it is another's or others may write it: numba loads what it finds
+    there, and a shared temporary folder is anyone's to fill."""
+    folder = Path(tempfile.gettempdir()) / f"icarl-testbed-{os.getuid()}"
+    try:
+        folder.mkdir(mode=0o700, exist_ok=True)
+        info = os.lstat(folder)
+    except OSError:
+        return None
+    if not stat.S_ISDIR(info.st_mode) or info.st_uid != os.getuid() or info.st_mode & 0o022:
+        return None
+    return folder
+
+
+_FOLDER = _cache_folder()
+_CACHE = _FOLDER is not None
+if _CACHE:
+    numba.config.CACHE_DIR = str(_FOLDER)
 
 # Before any kernel of this process is compiled: no index file yet.
-_COLD = not any(Path(numba.config.CACHE_DIR).rglob("*.nbi"))
+_COLD = not _CACHE or not any(_FOLDER.rglob("*.nbi"))
 
 
 def cache_is_cold() -> bool:
@@ -53,8 +115,9 @@ def cache_is_cold() -> bool:
 @contextlib.contextmanager
 def compiling() -> Iterator[None]:
     """Around a first call of the kernels: numba writes its cache then, and
-    a write that fails (a full disk, a read-only home) names no file. Such
-    an ``OSError`` is raised again naming the cache folder."""
+    a write that fails (a full disk; an unwritable folder is found before,
+    :func:`_cache_folder`) names no file. Such an ``OSError`` is raised
+    again naming the cache folder."""
     try:
         yield
     except OSError as err:
@@ -64,17 +127,17 @@ def compiling() -> Iterator[None]:
                                  "set NUMBA_CACHE_DIR to put it elsewhere)") from None
 
 
-kernel = njit(cache=True)
+kernel = njit(cache=_CACHE)
 """Decorator for every compiled kernel of the project."""
 
-step_kernel = njit(cache=True, _nrt=False)
+step_kernel = njit(cache=_CACHE, _nrt=False)
 """For the small kernels that run every time step and allocate nothing.
 Compiled without numba's reference counting: with it, passing the learner's
 arrays costs each call about 50-75 ns of atomic increments and decrements,
 three times the arithmetic (measured with a loop of ``icarl.learner.act``:
 85 ns with, 20 ns without)."""
 
-inline_step_kernel = njit(cache=True, _nrt=False, inline="always")
+inline_step_kernel = njit(cache=_CACHE, _nrt=False, inline="always")
 """A :data:`step_kernel` that numba inlines into every compiled caller, for
 the per-step kernels that take many arguments (``icarl.learner.act`` takes the
 learner's 23 constants and ten arrays, which a call must move every step),

@@ -534,3 +534,32 @@ def test_a_directory_of_another_commands_output_is_refused(tmp_path, capsys, com
                    f"icarl {command[0]}: give another --out, or move {marker} out of it if that output was "
                    "left there\n")
     assert sorted(p.name for p in out.iterdir()) == [marker.split("/")[0]]  # nothing written beside it
+
+
+def test_a_kernel_cache_that_cannot_be_written_is_moved_or_done_without(tmp_path):
+    """numba refused every kernel as its module was imported (a traceback,
+    `--help` too) when its cache folder could not be written: a read-only
+    or missing home, an unwritable NUMBA_CACHE_DIR. The cache now goes to a
+    private temporary folder, or, where that cannot be had either, the
+    kernels compile each run; each says so in one line."""
+    blocked = tmp_path / "a-file"
+    blocked.write_text("")
+    (tmp_path / "tmp").mkdir()
+    command = [sys.executable, "-m", "icarl.cli", "budget", "--sizes", "2", "--systems", "baseline"]
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(blocked), "TMPDIR": str(tmp_path / "tmp")}
+    moved = subprocess.run(command, capture_output=True, text=True, env=env)
+    assert moved.returncode == 0 and "| baseline | 2 |" in moved.stdout, moved.stderr
+    private = tmp_path / "tmp" / f"icarl-testbed-{os.getuid()}"
+    [line] = moved.stderr.splitlines()
+    assert line.startswith(f"icarl: cannot keep numba's kernel cache in {blocked}/icarl-testbed/")
+    assert f"(Not a directory); using {private}/" in line and any(private.rglob("*.nbi"))
+    # a temporary folder of that name that others may write is not used: numba loads what it holds
+    shutil.rmtree(private)
+    private.mkdir(mode=0o777)
+    private.chmod(0o777)
+    none = subprocess.run(command, capture_output=True, text=True, env=env)
+    assert none.returncode == 0 and "| baseline | 2 |" in none.stdout, none.stderr
+    [line] = none.stderr.splitlines()
+    assert line.endswith("nor in the temporary folder: compiling without one, seconds at each start "
+                         "(set NUMBA_CACHE_DIR to a folder that can be written)")
+    assert not any(private.rglob("*.nbi"))
