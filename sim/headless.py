@@ -14,7 +14,7 @@ def require_mujoco(rendering: bool = False) -> None:
     backend ``MUJOCO_GL`` names as they load; call it before the first
     ``import mujoco`` or dm_control. A backend either cannot use (an unknown
     name, or one MuJoCo takes and dm_control does not, such as ``EGL``;
-    osmesa without libOSMesa, egl without libEGL) fails deep inside that
+    egl without libEGL) fails deep inside that
     import, with a traceback; here it is a :class:`~icarl.errors.UserError`
     that names the variable (``rendering``: for a command that must render,
     whose advice is not to turn rendering off)."""
