@@ -20,6 +20,7 @@ def _models_from_checkout() -> None:
     module = importlib.util.module_from_spec(spec)
     sys.modules["sim.models"] = module
     spec.loader.exec_module(module)
+    globals()["models"] = module  # as importing a subpackage binds it: `import sim.models; sim.models.path`
 
 
 _models_from_checkout()

@@ -174,3 +174,14 @@ def test_an_installed_wheel_finds_the_model_outside_the_checkout(tmp_path):
     out = subprocess.run([sys.executable, "-I", "-c", f"import sys; sys.path.insert(0, {str(site)!r}); {probe}"],
                          cwd=tmp_path, check=True, capture_output=True, text=True).stdout.strip()
     assert Path(out).resolve() == (site / "sim" / "models" / "truck_trailer.xml").resolve()
+
+
+def test_the_packaged_model_is_reached_by_its_dotted_name_from_a_checkout():
+    """A checkout loads ``models/`` as ``sim.models`` (an install puts it
+    there); ``import sim.models`` then gave a module that ``sim.models`` did
+    not name."""
+    code = "import sim.models; print(sim.models.path('truck_trailer.xml'))"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parent.parent)
+    assert done.returncode == 0, done.stderr
+    assert Path(done.stdout.strip()).is_file() and done.stdout.strip().endswith("truck_trailer.xml")
