@@ -43,3 +43,19 @@ def killed_mid_write(path) -> None:
             "    os.kill(os.getpid(), signal.SIGKILL)\n")
     r = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True)
     assert r.returncode == -9, r.stderr
+
+
+def source_copy(tmp_path: Path) -> Path:
+    """The distribution's sources, copied to ``tmp_path / "src"`` to build
+    from: a build in the checkout leaves ``build/`` there, whose stale
+    modules (one since deleted) a later wheel would carry."""
+    import shutil
+
+    root = Path(__file__).resolve().parent.parent
+    src = tmp_path / "src"
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy2(root / name, src / name)
+    for name in ("icarl", "sim", "hardware", "models"):
+        shutil.copytree(root / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+    return src

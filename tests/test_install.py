@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from cli_helpers import source_copy
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -12,7 +14,7 @@ def test_installed_packages_import_and_run_from_elsewhere(tmp_path):
     target = tmp_path / "site"
     subprocess.run(
         [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
-         "--target", str(target), str(ROOT)],
+         "--target", str(target), str(source_copy(tmp_path))],
         check=True, capture_output=True, text=True,
     )
     elsewhere = tmp_path / "elsewhere"

@@ -21,6 +21,8 @@ from icarl.robot import InitialConditions
 from sim.truck_physics import (METRE_PER_INCH, REQUIRED, ModelError, TruckPhysics, load_model, missing_names,
                                packaged_model)
 
+from cli_helpers import source_copy
+
 ROOT = Path(__file__).resolve().parent.parent
 XML = ROOT / "models" / "truck_trailer.xml"
 
@@ -164,7 +166,7 @@ def test_an_installed_wheel_finds_the_model_outside_the_checkout(tmp_path):
     wheel_dir, site = tmp_path / "wheel", tmp_path / "site"
     env = dict(os.environ)
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q",
-                    "-w", str(wheel_dir), str(ROOT)], check=True, env=env, capture_output=True)
+                    "-w", str(wheel_dir), str(source_copy(tmp_path))], check=True, env=env, capture_output=True)
     (wheel,) = wheel_dir.glob("*.whl")
     assert "sim/models/truck_trailer.xml" in zipfile.ZipFile(wheel).namelist()
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(wheel)],
