@@ -59,6 +59,9 @@ def _cache_folder() -> Path | None:
     can be. numba would otherwise refuse every kernel as its module is
     imported, ``icarl --help`` included."""
     name = _source_hash()
+    chosen = os.environ.get(_CHOSEN, "")
+    if chosen.startswith(name + ":"):  # a process of these sources, such as the run's recording writer
+        return Path(chosen[len(name) + 1:]) if chosen[len(name) + 1:] else None
     if os.environ.get("NUMBA_CACHE_DIR"):  # (numba too takes an empty one for none)
         wanted = Path(os.environ["NUMBA_CACHE_DIR"]) / "icarl-testbed" / name
     elif os.environ.get("XDG_CACHE_HOME"):
@@ -74,11 +77,19 @@ def _cache_folder() -> Path | None:
     if fallback is not None and _writable(fallback / name) is None:
         print(f"icarl: cannot keep numba's kernel cache in {where} ({problem}); using {fallback / name} "
               "(set NUMBA_CACHE_DIR to choose)", file=sys.stderr)
+        os.environ[_CHOSEN] = f"{name}:{fallback / name}"
         return fallback / name
     print(f"icarl: cannot keep numba's kernel cache in {where} ({problem}), nor in the temporary folder: "
           "compiling without one, seconds at each start (set NUMBA_CACHE_DIR to a folder that can be "
           "written)", file=sys.stderr)
+    os.environ[_CHOSEN] = f"{name}:"
     return None
+
+
+_CHOSEN = "ICARL_KERNEL_CACHE_CHOSEN"
+"""Where :func:`_cache_folder` moved the cache, as ``<hash>:<folder>``
+(no folder: none), for the processes this one starts: they take it, and
+say nothing more, if they run the same sources."""
 
 
 def _private_temporary_folder() -> Path | None:

@@ -553,6 +553,12 @@ def test_a_kernel_cache_that_cannot_be_written_is_moved_or_done_without(tmp_path
     [line] = moved.stderr.splitlines()
     assert line.startswith(f"icarl: cannot keep numba's kernel cache in {blocked}/icarl-testbed/")
     assert f"(Not a directory); using {private}/" in line and any(private.rglob("*.nbi"))
+    # said once: the recording's writer, a process of its own, takes the run's choice
+    recorded = subprocess.run([sys.executable, "-m", "icarl.cli", "train", "--trials", "2", "--no-progress",
+                               "--out", str(tmp_path / "run"), "--record", str(tmp_path / "run.rrd")],
+                              capture_output=True, text=True, env=env)
+    assert recorded.returncode == 0, recorded.stderr
+    assert recorded.stderr.count("cannot keep numba's kernel cache") == 1, recorded.stderr
     # a temporary folder of that name that others may write is not used: numba loads what it holds
     shutil.rmtree(private)
     private.mkdir(mode=0o777)
