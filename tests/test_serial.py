@@ -964,3 +964,23 @@ def test_a_link_error_of_termios_reads_as_its_text():
 
     assert _reason(termios.error(5, "Input/output error")) == "Input/output error"
     assert _reason(OSError(5, "Input/output error")) == "Input/output error"
+
+
+def test_the_emulator_does_what_the_protocol_doc_says_where_firmware_could_differ():
+    """docs/hardware-protocol.md, section 4: a HELLO leaves a running trial
+    running; a frame of a robot-to-host TYPE is BAD_REQUEST and ends it; a
+    STOP is answered IDLE with the step."""
+    from icarl.robot import InitialConditions
+
+    with emulator() as em, serial_rig(em.device, timeout=0.5) as rig:
+        assert rig.reset(InitialConditions(0.0, 0.0)).outcome is Outcome.RUNNING
+        assert isinstance(rig._request(P.Hello(P.VERSION), (P.HelloReply,), 0.5), P.HelloReply)
+        obs = rig.step(0.0)
+        assert (obs.outcome, obs.step) == (Outcome.RUNNING, 1)  # the trial went on
+        reply = rig._request(P.Pong(1, 2), (P.Status,), 0.5)
+        assert (reply.status, reply.fault) == (P.TrialStatus.FAULT, P.FaultCode.BAD_REQUEST)
+        obs = rig.step(0.0)
+        assert obs.outcome is Outcome.ABORTED and "NO_TRIAL" in obs.message  # it ended the trial
+        assert rig.reset(InitialConditions(0.0, 0.0)).outcome is Outcome.RUNNING
+        rig.step(0.0)
+        assert rig._request(P.Stop(), (P.Status,), 0.5) == P.Status(P.TrialStatus.IDLE, P.FaultCode.NONE, 1)
