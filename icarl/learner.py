@@ -238,8 +238,7 @@ class Learner:
         if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or not MIN_SIZE <= size <= MAX_SIZE:
             raise ConfigError(f"size must be a whole number in {MIN_SIZE}..{MAX_SIZE}, got {size!r}")
         bounds = tuple(input_bounds)
-        if len(bounds) != 2 or not all(isinstance(b, (int, float, np.integer, np.floating)) and not isinstance(b, bool)
-                                       and 0 < b < math.inf for b in bounds):
+        if not _are_bounds(bounds):
             raise ConfigError(f"input_bounds must be two positive finite numbers (radians), got {input_bounds!r}")
         check(config.learner, "learner.")
         self.system = system
@@ -444,10 +443,15 @@ class Learner:
         return learner
 
 
+def _are_bounds(values: tuple | list) -> bool:
+    """Whether ``values`` are input bounds: two positive finite numbers."""
+    return len(values) == 2 and all(isinstance(b, (int, float, np.integer, np.floating)) and not isinstance(b, bool)
+                                    and 0 < b < math.inf for b in values)
+
+
 def _bounds(value: object) -> tuple[float, float]:
-    """Input bounds read from a file: two positive finite numbers."""
-    if (not isinstance(value, list) or len(value) != 2
-            or not all(isinstance(b, (int, float)) and not isinstance(b, bool) and 0 < b < math.inf for b in value)):
+    """Input bounds read from a file (:func:`_are_bounds`)."""
+    if not isinstance(value, list) or not _are_bounds(value):
         raise ValueError(f"its input_bounds are {value!r}, not two positive numbers")
     return float(value[0]), float(value[1])
 
