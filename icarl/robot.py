@@ -144,6 +144,13 @@ def wrap_angle(angle: float) -> float:
     return float(wrap(angle))
 
 
+def step_refused(placed: bool) -> RuntimeError:
+    """The error of a :meth:`Rig.step` the contract refuses: after the trial
+    ended, or (``placed`` false) before the rig's first reset."""
+    return RuntimeError("step() after the trial ended; call reset() first" if placed
+                        else "step() before the first reset(); call reset() first")
+
+
 class RigDisconnected(Exception):
     """The rig cannot go on (a serial link lost, a robot that no longer
     answers). Unlike an aborted trial this ends the run: the trainer saves the

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from icarl.robot import InitialConditions, Observation, Outcome, Pose, Rig
+from icarl.robot import InitialConditions, Observation, Outcome, Pose, Rig, step_refused
 from icarl.task import Task
 from sim import kinematics
 
@@ -62,8 +62,7 @@ class KinematicRig(Rig):
         task's +-steering angle as the MuJoCo rig's servo clips it; one that
         is not finite aborts the trial, as on the MuJoCo rig."""
         if self._outcome.ended:
-            raise RuntimeError("step() after the trial ended; call reset() first" if self.goal is not None
-                               else "step() before the first reset(); call reset() first")
+            raise step_refused(self.goal is not None)
         self._steps += 1
         limit = self._steering_limit
         if not -limit <= steering_angle <= limit:  # (NaN fails it too) the learner's +-limit never do

@@ -25,7 +25,7 @@ import numpy as np
 
 from dm_control.rl import control
 
-from icarl.robot import InitialConditions, Observation, Outcome, Pose, Rig
+from icarl.robot import InitialConditions, Observation, Outcome, Pose, Rig, step_refused
 from icarl.task import Task
 from sim.mujoco_config import MujocoConfig
 from sim.sensor_noise import SensorNoise
@@ -71,8 +71,7 @@ class MujocoRig(Rig):
     def step(self, steering_angle: float) -> Observation:
         self._check_open()
         if self._outcome.ended:
-            raise RuntimeError("step() after the trial ended; call reset() first" if self._placed
-                               else "step() before the first reset(); call reset() first")
+            raise step_refused(self._placed)
         self._steps += 1
         if not math.isfinite(steering_angle):
             return self._abort(f"steering angle is not finite: {steering_angle}")
