@@ -59,9 +59,9 @@ def _cache_folder() -> Path | None:
     can be. numba would otherwise refuse every kernel as its module is
     imported, ``icarl --help`` included."""
     name = _source_hash()
-    chosen = os.environ.get(_CHOSEN, "")
-    if chosen.startswith(name + ":"):  # a process of these sources, such as the run's recording writer
-        return Path(chosen[len(name) + 1:]) if chosen[len(name) + 1:] else None
+    inherited, _, folder = os.environ.get(_CHOSEN, "").partition(":")
+    if inherited == name:  # a process of these sources, such as the run's recording writer
+        return Path(folder) if folder else None
     if os.environ.get("NUMBA_CACHE_DIR"):  # (numba too takes an empty one for none)
         wanted = Path(os.environ["NUMBA_CACHE_DIR"]) / "icarl-testbed" / name
     elif os.environ.get("XDG_CACHE_HOME"):
