@@ -611,20 +611,14 @@ def test_a_checkpoint_file_that_may_not_be_read_is_not_called_corrupt(tmp_path, 
             "--out", str(a.run_dir()), "--no-progress"]
     path = a.run_dir() / checkpoint.PROGRESS
     slot = a.run_dir() / json.loads(path.read_text())["learner_file"]
-    kept = slot.read_bytes()
-    slot.unlink()
-    slot.mkdir()
-    assert main(argv) == 2
-    assert capsys.readouterr().err == f"icarl train: error: cannot read {slot}: Is a directory\n"
-    slot.rmdir()
-    slot.write_bytes(kept)
-    text = path.read_text()
-    path.unlink()
-    path.mkdir()
-    assert main(argv) == 2
-    assert capsys.readouterr().err == f"icarl train: error: cannot read {path}: Is a directory\n"
-    path.rmdir()
-    path.write_text(text)
+    for file in (slot, path):
+        kept = file.read_bytes()
+        file.unlink()
+        file.mkdir()
+        assert main(argv) == 2
+        assert capsys.readouterr().err == f"icarl train: error: cannot read {file}: Is a directory\n"
+        file.rmdir()
+        file.write_bytes(kept)
     assert main(argv) == 0  # the run goes on from its checkpoint
 
 
