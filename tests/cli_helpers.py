@@ -59,3 +59,19 @@ def source_copy(tmp_path: Path) -> Path:
     for name in ("icarl", "sim", "hardware", "models"):
         shutil.copytree(root / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
     return src
+
+
+def ctrl_c_in_trial(monkeypatch, trial: int) -> None:
+    """Patch ``icarl train``'s trial loop so that its ``trial``-th call of
+    ``run_trial`` (1-based) is a Ctrl-C before the trial starts."""
+    import icarl.train
+
+    real, calls = icarl.train.run_trial, []
+
+    def run_trial(*args, **kwargs):
+        calls.append(None)
+        if len(calls) == trial:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(icarl.train, "run_trial", run_trial)

@@ -17,7 +17,7 @@ from icarl.errors import UserError
 from icarl.run import setup
 from icarl.train import TrainArgs, run_identity, train
 from icarl.trial import run_trial
-from cli_helpers import killed_mid_write
+from cli_helpers import ctrl_c_in_trial, killed_mid_write
 from sim.kinematic import KinematicRig
 
 
@@ -520,22 +520,14 @@ def test_ctrl_c_again_while_the_checkpoint_is_written_still_saves_it(tmp_path, m
     # held the checkpoint of trial 50. It now finishes, then the run stops.
     import signal
 
-    import icarl.train
-
-    real_run_trial, real_save, calls = icarl.train.run_trial, checkpoint.save, []
-
-    def run_trial(*args, **kwargs):
-        calls.append(None)
-        if len(calls) == 55:
-            raise KeyboardInterrupt
-        return real_run_trial(*args, **kwargs)
+    real_save = checkpoint.save
 
     def save(out, identity, learner, progress):
         if len(progress.outcomes) == 54:
             os.kill(os.getpid(), signal.SIGINT)
         real_save(out, identity, learner, progress)
 
-    monkeypatch.setattr(icarl.train, "run_trial", run_trial)
+    ctrl_c_in_trial(monkeypatch, 55)
     monkeypatch.setattr(checkpoint, "save", save)
     out = tmp_path / "run"
     assert main(["train", "--trials", "100", "--out", str(out), "--no-progress"]) == 130
@@ -623,17 +615,7 @@ def test_a_checkpoint_file_that_may_not_be_read_is_not_called_corrupt(tmp_path, 
 
 
 def test_a_stop_after_one_trial_says_trial_not_trials(tmp_path, monkeypatch, capsys):
-    import icarl.train
-
-    real_run_trial, calls = icarl.train.run_trial, []
-
-    def run_trial(*args, **kwargs):
-        calls.append(None)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return real_run_trial(*args, **kwargs)
-
-    monkeypatch.setattr(icarl.train, "run_trial", run_trial)
+    ctrl_c_in_trial(monkeypatch, 2)
     out = tmp_path / "run"
     assert main(["train", "--trials", "10", "--out", str(out), "--no-progress"]) == 130
     assert capsys.readouterr().err == (f"icarl train: interrupted: 1 finished trial and the learner saved in "

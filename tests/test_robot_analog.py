@@ -11,7 +11,7 @@ import pytest
 
 from icarl.cli import main
 from icarl.robot_analog import AnalogArgs, block_stats, draw, robot_analog
-from cli_helpers import one_line_error
+from cli_helpers import ctrl_c_in_trial, one_line_error
 
 
 def test_block_stats_is_the_two_sample_t_test():
@@ -77,22 +77,13 @@ def test_an_unfinished_run_of_another_experiment_is_found_before_any_training(ki
                                                                              monkeypatch):
     """A checkpoint left in --out by another experiment (other trials) is
     reported before the runs ahead of it in the order are trained."""
-    import icarl.train
     from icarl.train import TrainArgs, train
 
     out = Path(shutil.copytree(kinematic_out, tmp_path / "out"))
     shutil.rmtree(out / "baseline")
     run = out / "indexed" / "run-1"
     shutil.rmtree(run)
-    real, calls = icarl.train.run_trial, []
-
-    def run_trial(*args, **kwargs):
-        calls.append(None)
-        if len(calls) == 60:
-            raise KeyboardInterrupt
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(icarl.train, "run_trial", run_trial)
+    ctrl_c_in_trial(monkeypatch, 60)
     with pytest.raises(KeyboardInterrupt):  # stopped after its checkpoint of 50 trials
         train(TrainArgs(system="indexed", trials=100, seed=1, rig="kinematic", out=run, progress=False))
     monkeypatch.undo()
