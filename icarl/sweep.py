@@ -32,7 +32,7 @@ from tqdm import tqdm
 from icarl import NUMERICS
 from icarl.config import MAX_STEPS, Config, validate
 from icarl.errors import USERS_ERRNOS, MachineError, UserError
-from icarl.fast import run_fast
+from icarl.fast import run_fast_many
 from icarl.interrupts import STOPS, ctrl_c_deferred
 from icarl.io import (atomic_path, is_count, locked_output_dir, read_json_object, read_npz,
                       remove_stale_temporaries, write_json)
@@ -41,8 +41,11 @@ from icarl.metrics import ULTIMATE_WINDOW
 from icarl.robot import Outcome
 from icarl.run import setup
 
-RUNS_PER_JOB = 5
-"""Runs handed to a worker at a time: small enough to balance two cores."""
+RUNS_PER_JOB = 50
+"""Runs handed to a worker at a time, which it runs in lockstep
+(``icarl.fast.run_fast_many``): enough to keep its lanes busy until the
+last runs drain them, few enough to balance two cores (two jobs a cell of
+100 runs)."""
 JOBS_AHEAD = 4
 """Jobs per worker submitted to the pool ahead of their results."""
 MAX_RUNS = 100_000
@@ -147,17 +150,26 @@ def run_seed(seed: int, cell: Cell, run: int) -> np.random.SeedSequence:
     return np.random.SeedSequence([seed, cell.case, SYSTEM_CODES[cell.system], cell.size, run])
 
 
+def run_many(cell: Cell, config: Config, trials: int, seed: int, runs: range) -> tuple[np.ndarray, np.ndarray]:
+    """Runs of a cell on the compiled fast path, in lockstep: (successes,
+    lengths), shape (runs, trials). Each run's are those it has alone."""
+    made = [setup(cell.system, cell.size, cell.case, config, run_seed(seed, cell, run)) for run in runs]
+    task = made[0][0]
+    initials = np.stack([task.sample_initials(initial_rng, trials) for _, _, initial_rng in made])
+    outcomes, lengths = run_fast_many([learner for _, learner, _ in made], task, initials, config.kinematic)
+    return (outcomes == Outcome.SUCCESS).astype(np.uint8), lengths.astype(np.int16)
+
+
 def run_one(cell: Cell, config: Config, trials: int, seed: int, run: int) -> tuple[np.ndarray, np.ndarray]:
     """One run on the compiled fast path: (successes, lengths) per trial."""
-    task, learner, initial_rng = setup(cell.system, cell.size, cell.case, config, run_seed(seed, cell, run))
-    outcomes, lengths = run_fast(learner, task, task.sample_initials(initial_rng, trials), config.kinematic)
-    return (outcomes == Outcome.SUCCESS).astype(np.uint8), lengths.astype(np.int16)
+    successes, lengths = run_many(cell, config, trials, seed, range(run, run + 1))
+    return successes[0], lengths[0]
 
 
 def _job(args: tuple) -> tuple[Cell, int, np.ndarray, np.ndarray]:
     cell, config, trials, seed, first, count = args
-    results = [run_one(cell, config, trials, seed, run) for run in range(first, first + count)]
-    return cell, first, np.stack([r[0] for r in results]), np.stack([r[1] for r in results])
+    successes, lengths = run_many(cell, config, trials, seed, range(first, first + count))
+    return cell, first, successes, lengths
 
 
 def warm_up(say: bool = False) -> None:

@@ -158,5 +158,21 @@ inlined, even from the body of one that is, and ``act``'s call of
 ``select`` moved the 23 constants onto the stack at every step (the baseline's
 ``run_fast`` step went from 124-127 to 84-88 ns, bit for bit the same).
 Inlining pays most in a caller compiled without reference counting too
-(``icarl.fast.run_trials``): in one with it, the inlined body's arrays are
+(``icarl.fast.run_lanes``): in one with it, the inlined body's arrays are
 counted."""
+
+rig_kernel = njit(cache=_CACHE, _nrt=False, error_model="numpy")
+"""For the rig's equations (``sim.kinematics``): a :data:`step_kernel` with
+numpy's error model, so a float division by zero gives inf or NaN, as the
+hardware does, rather than raising. Under Python's model every division
+carries a test and a branch to raise ``ZeroDivisionError``, and LLVM does not
+vectorize a loop with such a branch: the loops over lanes of the fast path
+(``sim.kinematics.step_lanes``) need none. No division of the equations can
+be by zero on finite states, so the two models give the same numbers."""
+
+inline_rig_kernel = njit(cache=_CACHE, _nrt=False, error_model="numpy", inline="always")
+"""A :data:`rig_kernel` that numba inlines into every compiled caller: the
+rig's equations as functions of numbers, which the one-rig kernels and the
+loops over lanes call (see :data:`inline_step_kernel`). Inlined, a body takes
+the caller's error model, so a caller's division test stays out of a loop
+over lanes only if that loop is a :data:`rig_kernel`."""

@@ -33,7 +33,7 @@ once per run (:func:`steering_geometry`) and then each period is two fixed
 rotations of (cos th0, sin th0) and one fixed 2 x 2 product for q, with no
 trigonometric call (the step-by-step rig, :func:`drive`, recomputes the map
 of its steering angle every period); sensing (:func:`sense`) takes two
-arctangents and a square root. ``substeps`` splits a period into equal
+arctangents (:func:`arctan2`) and a square root. ``substeps`` splits a period into equal
 sub-periods of the same exact maps, which changes only the rounding:
 ``tests/test_kinematics.py`` asserts that one and 256 sub-periods agree
 within 1e-8 in and 1e-9 rad after 1000 bang-bang periods, and checks the
@@ -45,6 +45,17 @@ State vector (:data:`STATE_SIZE` entries)::
 
 The carried cosines and sines follow th0 by rotation and drift from it by
 rounding only; q is rescaled to unit length every sub-period.
+
+**One implementation, one rig or many.** The equations are functions of
+numbers (:func:`sub_period`, :func:`readings`, :func:`placement`), inlined
+into the kernels that take one state vector (:func:`advance`, :func:`sense`,
+:func:`place`: the step-by-step rig and the learner's trial loop) and into
+:func:`step_lanes`, which moves many rigs a period at once with their state
+vectors as the columns of one array. Its loop has no branch and no call
+(the arctangent is :func:`arctan2`, arithmetic only), so LLVM runs it four
+lanes to an AVX2 instruction; the numbers are those of the one-rig kernels,
+bit for bit (``tests/test_kinematics.py``), since vector and scalar
+arithmetic round alike.
 """
 
 from __future__ import annotations
@@ -52,15 +63,28 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from sim.jit import step_kernel
+from sim.jit import inline_rig_kernel, rig_kernel
 
 STATE_SIZE = 7
 """Entries of the state vector (see the module docstring)."""
 TWO_PI = 2.0 * math.pi
 _INV_TWO_PI = 1.0 / TWO_PI
+# pi, pi/2 and pi/4 as a double plus the double nearest the rest, so that
+# pi - a comes out as (rest - a) + double, rounded near the true value.
+_PI_REST = 1.2246467991473532e-16
+_HALF_PI, _HALF_PI_REST = 0.5 * math.pi, 0.5 * _PI_REST
+_QUARTER_PI, _QUARTER_PI_REST = 0.25 * math.pi, 0.25 * _PI_REST
+_TAN_PI_8 = math.tan(math.pi / 8.0)
+# atan(t) = t + t s P(s), s = t^2, for |t| <= tan(pi / 8): P by mpmath's
+# chebyfit of degree 10 in s, 7e-18 relative error before rounding (the
+# coefficients as doubles), so the rounding of the arithmetic sets the error.
+_A0, _A1, _A2, _A3, _A4, _A5 = (-0.3333333333333333, 0.1999999999999552, -0.14285714284666542,
+                                0.11111111015256361, -0.09090904578123903, 0.07692183190826087)
+_A6, _A7, _A8, _A9, _A10 = (-0.06664511447381948, 0.0585814891280221, -0.0508544973794026,
+                            0.03923165829558719, -0.01917688711906226)
 
 
-@step_kernel
+@inline_rig_kernel
 def wrap(angle: float) -> float:
     """Wrap to (-pi, pi]: pi stays pi and -pi becomes pi. Checked for angles
     up to 1e6 rad in size (400,000 random ones), and ulp by ulp around the
@@ -71,14 +95,49 @@ def wrap(angle: float) -> float:
     wrapped = math.pi - (shifted - TWO_PI * math.floor(shifted * _INV_TWO_PI))
     # Rounding can land a few ulps outside (angles near an odd multiple of
     # pi, or hundreds of radians): fold those back in.
-    if wrapped > math.pi:
-        wrapped -= TWO_PI
-    if wrapped <= -math.pi:
-        wrapped = math.pi
-    return wrapped
+    wrapped = wrapped - TWO_PI if wrapped > math.pi else wrapped
+    return math.pi if wrapped <= -math.pi else wrapped
 
 
-@step_kernel
+@inline_rig_kernel
+def arctan2(y: float, x: float) -> float:
+    """The angle of (x, y) in [-pi, pi], as ``math.atan2`` gives it, by
+    arithmetic alone, so that a loop over lanes of it vectorizes (the C
+    library's is a call, taken one lane at a time). Within 2 ulp of the C
+    library's over a million random points and at the axes, the diagonals
+    and the reduction's seams, with its signs of zero and of pi
+    (``tests/test_kinematics.py``); NaN in gives NaN. The reduction: to the
+    first octant by |y| <= |x| (swapping gives pi/2 - angle), then past
+    tan(pi/8) by atan(a) = pi/4 + atan((a - 1) / (a + 1)), both in one
+    division, then the polynomial."""
+    ay, ax = abs(y), abs(x)
+    swap = ay > ax
+    low = ax if swap else ay
+    high = ay if swap else ax
+    far = low > _TAN_PI_8 * high
+    num = low - high if far else low
+    den = low + high if far else high
+    t = num / (1.0 if den == 0.0 else den)  # (0, 0): 0, as atan2
+    s = t * t
+    p = _A10
+    p = p * s + _A9
+    p = p * s + _A8
+    p = p * s + _A7
+    p = p * s + _A6
+    p = p * s + _A5
+    p = p * s + _A4
+    p = p * s + _A3
+    p = p * s + _A2
+    p = p * s + _A1
+    p = p * s + _A0
+    angle = t + t * (s * p)
+    angle = (angle + _QUARTER_PI_REST) + _QUARTER_PI if far else angle
+    angle = (_HALF_PI_REST - angle) + _HALF_PI if swap else angle
+    angle = (_PI_REST - angle) + math.pi if math.copysign(1.0, x) < 0.0 else angle
+    return math.copysign(angle, y)
+
+
+@rig_kernel
 def steering_geometry(
     steering_angle: float, speed: float, period: float, wheelbase: float, trailer_length: float, substeps: int
 ) -> tuple[float, float, float, float, float, float, float, float]:
@@ -111,30 +170,39 @@ def steering_geometry(
             c - 0.5 * b * s, 0.5 * a * s, -0.5 * a * s, c + 0.5 * b * s)
 
 
-@step_kernel
+@inline_rig_kernel
+def sub_period(
+    x: float, y: float, th0: float, c0: float, s0: float, q1: float, q2: float,
+    geometry: tuple[float, float, float, float, float, float, float, float],
+) -> tuple[float, float, float, float, float, float, float]:
+    """The state vector's entries after one sub-period of the map
+    ``geometry`` (:func:`steering_geometry`)."""
+    dth0, chord, cos_half, sin_half, e11, e12, e21, e22 = geometry
+    c_mid = c0 * cos_half - s0 * sin_half
+    s_mid = s0 * cos_half + c0 * sin_half
+    x += chord * c_mid
+    y += chord * s_mid
+    th0 += dth0
+    c0 = c_mid * cos_half - s_mid * sin_half
+    s0 = s_mid * cos_half + c_mid * sin_half
+    q1, q2 = e11 * q1 + e12 * q2, e21 * q1 + e22 * q2
+    scale = 1.0 / math.sqrt(q1 * q1 + q2 * q2)
+    return x, y, th0, c0, s0, q1 * scale, q2 * scale
+
+
+@rig_kernel
 def advance(
     state: np.ndarray, geometry: tuple[float, float, float, float, float, float, float, float], substeps: int
 ) -> None:
     """Move ``state`` in place through one control period, steering held at
     the angle whose :func:`steering_geometry` is ``geometry``."""
-    dth0, chord, cos_half, sin_half, e11, e12, e21, e22 = geometry
     x, y, th0, c0, s0, q1, q2 = state[0], state[1], state[2], state[3], state[4], state[5], state[6]
     for _ in range(substeps):
-        c_mid = c0 * cos_half - s0 * sin_half
-        s_mid = s0 * cos_half + c0 * sin_half
-        x += chord * c_mid
-        y += chord * s_mid
-        th0 += dth0
-        c0 = c_mid * cos_half - s_mid * sin_half
-        s0 = s_mid * cos_half + c_mid * sin_half
-        q1, q2 = e11 * q1 + e12 * q2, e21 * q1 + e22 * q2
-        scale = 1.0 / math.sqrt(q1 * q1 + q2 * q2)
-        q1 *= scale
-        q2 *= scale
+        x, y, th0, c0, s0, q1, q2 = sub_period(x, y, th0, c0, s0, q1, q2, geometry)
     state[0], state[1], state[2], state[3], state[4], state[5], state[6] = x, y, th0, c0, s0, q1, q2
 
 
-@step_kernel
+@rig_kernel
 def drive(
     state: np.ndarray,
     steering_angle: float,
@@ -149,29 +217,41 @@ def drive(
     advance(state, steering_geometry(steering_angle, speed, period, wheelbase, trailer_length, substeps), substeps)
 
 
-@step_kernel
+@inline_rig_kernel
+def hitch_of(q1: float, q2: float) -> float:
+    """The hitch angle psi = th0 - th1 from (sin(psi / 2), cos(psi / 2)),
+    wrapped to (-pi, pi]."""
+    return wrap(2.0 * arctan2(q1, q2))
+
+
+@rig_kernel
 def hitch(state: np.ndarray) -> float:
-    """The hitch angle psi = th0 - th1, wrapped to (-pi, pi]."""
-    return wrap(2.0 * math.atan2(state[5], state[6]))
+    """The hitch angle psi = th0 - th1 of a state, wrapped to (-pi, pi]."""
+    return hitch_of(state[5], state[6])
 
 
-@step_kernel
-def trailer_heading(state: np.ndarray) -> tuple[float, float]:
-    """cos and sin of the trailer heading th1 = th0 - psi, from the carried
-    cos th0, sin th0 and the double-angle forms of cos psi, sin psi."""
-    c0, s0, q1, q2 = state[3], state[4], state[5], state[6]
+@inline_rig_kernel
+def trailer_heading_of(c0: float, s0: float, q1: float, q2: float) -> tuple[float, float]:
+    """cos and sin of the trailer heading th1 = th0 - psi, from cos th0,
+    sin th0 and the double-angle forms of cos psi, sin psi."""
     c_psi, s_psi = q2 * q2 - q1 * q1, 2.0 * q1 * q2
     return c0 * c_psi + s0 * s_psi, s0 * c_psi - c0 * s_psi
 
 
-@step_kernel
+@rig_kernel
+def trailer_heading(state: np.ndarray) -> tuple[float, float]:
+    """cos and sin of a state's trailer heading (:func:`trailer_heading_of`)."""
+    return trailer_heading_of(state[3], state[4], state[5], state[6])
+
+
+@rig_kernel
 def trailer_point(state: np.ndarray, trailer_length: float) -> tuple[float, float]:
     """The trailer reference point: the trailer axle midpoint."""
     c1, s1 = trailer_heading(state)
     return state[0] - trailer_length * c1, state[1] - trailer_length * s1
 
 
-@step_kernel
+@rig_kernel
 def pose(state: np.ndarray, trailer_length: float) -> tuple[float, float, float, float, float, float]:
     """The ground truth of a state in one call: hitch point (x, y), truck
     heading th0, trailer heading th1 = th0 - psi (both unwrapped) and the
@@ -180,34 +260,115 @@ def pose(state: np.ndarray, trailer_length: float) -> tuple[float, float, float,
     return state[0], state[1], state[2], state[2] - hitch(state), rx, ry
 
 
-@step_kernel
-def sense(
-    state: np.ndarray, goal_x: float, goal_y: float, trailer_length: float
+@inline_rig_kernel
+def readings(
+    x: float, y: float, c0: float, s0: float, q1: float, q2: float,
+    goal_x: float, goal_y: float, trailer_length: float,
 ) -> tuple[float, float, float]:
-    """True (hitch_angle, goal_angle, goal_distance) of a state.
+    """True (hitch_angle, goal_angle, goal_distance) of the state vector's
+    entries (its th0 is not needed).
 
     The goal angle is the bearing of the goal from the trailer reference
     point, measured from the trailer's backing direction (th1 + pi): the
     angle from (-cos th1, -sin th1) to the goal, by one arctangent of its
     cross and dot products, in (-pi, pi]."""
-    c1, s1 = trailer_heading(state)
-    dx = goal_x - (state[0] - trailer_length * c1)
-    dy = goal_y - (state[1] - trailer_length * s1)
-    goal_angle = math.atan2(s1 * dx - c1 * dy, -(c1 * dx + s1 * dy))
-    if goal_angle == -math.pi:  # atan2's -0.0 side: keep wrap's (-pi, pi]
-        goal_angle = math.pi
-    return hitch(state), goal_angle, math.sqrt(dx * dx + dy * dy)
+    c1, s1 = trailer_heading_of(c0, s0, q1, q2)
+    dx = goal_x - (x - trailer_length * c1)
+    dy = goal_y - (y - trailer_length * s1)
+    goal_angle = arctan2(s1 * dx - c1 * dy, -(c1 * dx + s1 * dy))
+    goal_angle = math.pi if goal_angle == -math.pi else goal_angle  # a -0.0 cross product: keep (-pi, pi]
+    return hitch_of(q1, q2), goal_angle, math.sqrt(dx * dx + dy * dy)
 
 
-@step_kernel
+@rig_kernel
+def sense(
+    state: np.ndarray, goal_x: float, goal_y: float, trailer_length: float
+) -> tuple[float, float, float]:
+    """True (hitch_angle, goal_angle, goal_distance) of a state (:func:`readings`)."""
+    return readings(state[0], state[1], state[3], state[4], state[5], state[6], goal_x, goal_y, trailer_length)
+
+
+@inline_rig_kernel
+def steered(
+    left_turn: bool,
+    left: tuple[float, float, float, float, float, float, float, float],
+    right: tuple[float, float, float, float, float, float, float, float],
+) -> tuple[float, float, float, float, float, float, float, float]:
+    """``left`` where ``left_turn``, else ``right``, entry by entry (a
+    choice of numbers, which vectorizes, not of tuples)."""
+    return (left[0] if left_turn else right[0], left[1] if left_turn else right[1],
+            left[2] if left_turn else right[2], left[3] if left_turn else right[3],
+            left[4] if left_turn else right[4], left[5] if left_turn else right[5],
+            left[6] if left_turn else right[6], left[7] if left_turn else right[7])
+
+
+@rig_kernel
+def step_lanes(
+    lanes: np.ndarray,
+    steering: np.ndarray,
+    count: int,
+    left: tuple[float, float, float, float, float, float, float, float],
+    right: tuple[float, float, float, float, float, float, float, float],
+    substeps: int,
+    goals: np.ndarray,
+    trailer_length: float,
+    sensed: np.ndarray,
+) -> None:
+    """One control period of the first ``count`` rigs of many at once, then
+    their readings.
+
+    Lane i's state vector is the column ``lanes[:, i]`` (shape
+    (STATE_SIZE, n)); it steers by the map ``left`` where ``steering[i] >
+    0`` and ``right`` elsewhere (bang-bang: :func:`steering_geometry` of
+    +angle and -angle), with its goal at ``goals[:, i]`` (x, y), and its
+    (hitch_angle, goal_angle, goal_distance) go to ``sensed[:, i]``: what
+    :func:`advance` then :func:`sense` give, bit for bit."""
+    for _ in range(substeps - 1):
+        for i in range(count):
+            x, y, th0, c0, s0, q1, q2 = sub_period(
+                lanes[0, i], lanes[1, i], lanes[2, i], lanes[3, i], lanes[4, i], lanes[5, i], lanes[6, i],
+                steered(steering[i] > 0.0, left, right))
+            lanes[0, i], lanes[1, i], lanes[2, i], lanes[3, i] = x, y, th0, c0
+            lanes[4, i], lanes[5, i], lanes[6, i] = s0, q1, q2
+    for i in range(count):
+        x, y, th0, c0, s0, q1, q2 = sub_period(
+            lanes[0, i], lanes[1, i], lanes[2, i], lanes[3, i], lanes[4, i], lanes[5, i], lanes[6, i],
+            steered(steering[i] > 0.0, left, right))
+        lanes[0, i], lanes[1, i], lanes[2, i], lanes[3, i] = x, y, th0, c0
+        lanes[4, i], lanes[5, i], lanes[6, i] = s0, q1, q2
+        sensed[0, i], sensed[1, i], sensed[2, i] = readings(x, y, c0, s0, q1, q2, goals[0, i], goals[1, i],
+                                                            trailer_length)
+
+
+@inline_rig_kernel
+def pose_state(
+    x: float, y: float, th0: float, hitch_angle: float
+) -> tuple[float, float, float, float, float, float, float]:
+    """The state vector's entries of a pose: hitch point (x, y), truck
+    heading, hitch angle."""
+    return x, y, th0, math.cos(th0), math.sin(th0), math.sin(0.5 * hitch_angle), math.cos(0.5 * hitch_angle)
+
+
+@rig_kernel
 def set_pose(state: np.ndarray, x: float, y: float, th0: float, hitch_angle: float) -> None:
     """Fill ``state`` from a pose: hitch point (x, y), truck heading, hitch angle."""
-    state[0], state[1], state[2] = x, y, th0
-    state[3], state[4] = math.cos(th0), math.sin(th0)
-    state[5], state[6] = math.sin(0.5 * hitch_angle), math.cos(0.5 * hitch_angle)
+    state[0], state[1], state[2], state[3], state[4], state[5], state[6] = pose_state(x, y, th0, hitch_angle)
 
 
-@step_kernel
+@inline_rig_kernel
+def placement(
+    hitch_angle: float, goal_angle: float, start_distance: float, trailer_length: float
+) -> tuple[tuple[float, float, float, float, float, float, float], float, float]:
+    """A trial's start: the state vector's entries with the trailer reference
+    point at the origin, trailer heading 0 (so it backs toward -x) and the
+    truck at the given hitch angle, and the goal placed ``start_distance``
+    away at the given goal angle."""
+    direction = math.pi + goal_angle
+    return (pose_state(trailer_length, 0.0, hitch_angle, hitch_angle),
+            start_distance * math.cos(direction), start_distance * math.sin(direction))
+
+
+@rig_kernel
 def place(
     state: np.ndarray,
     hitch_angle: float,
@@ -215,9 +376,7 @@ def place(
     start_distance: float,
     trailer_length: float,
 ) -> tuple[float, float]:
-    """Set up a trial: trailer reference point at the origin, trailer heading
-    0 (so it backs toward -x), truck at the given hitch angle, and return the
-    goal placed ``start_distance`` away at the given goal angle."""
-    set_pose(state, trailer_length, 0.0, hitch_angle, hitch_angle)
-    direction = math.pi + goal_angle
-    return start_distance * math.cos(direction), start_distance * math.sin(direction)
+    """Set up a trial in ``state`` (:func:`placement`) and return the goal."""
+    entries, goal_x, goal_y = placement(hitch_angle, goal_angle, start_distance, trailer_length)
+    state[0], state[1], state[2], state[3], state[4], state[5], state[6] = entries
+    return goal_x, goal_y

@@ -76,3 +76,49 @@ def test_fast_path_refuses_initials_and_a_kinematic_config_it_would_misread():
     with pytest.raises(ConfigError, match="kinematic lengths"):
         run_fast(learner, task, initials, KinematicConfig(trailer_length=0.0))
     assert learner.trial == 0
+
+
+@pytest.mark.parametrize("system,case,substeps", [("direct", 1, 1), ("indexed", 2, 1), ("baseline", 2, 3)])
+def test_runs_in_lockstep_are_each_run_alone(system, case, substeps):
+    """More runs than lanes: lanes take the next run as theirs end, and the
+    last busy lane moves into one whose run ends with none left; trials end
+    at different steps in every lane. No run's numbers may depend on that."""
+    from icarl.fast import LANES, run_fast_many
+    from sim.kinematic import KinematicConfig
+
+    config = Config.defaults(system)
+    kinematic = KinematicConfig(substeps=substeps)
+    runs, trials = LANES + 7, 25
+    made = [setup(system, 4, case, config, seed) for seed in range(runs)]
+    initials = np.stack([task.sample_initials(rng, trials) for task, _, rng in made])
+    learners = [learner for _, learner, _ in made]
+    outcomes, lengths = run_fast_many(learners, made[0][0], initials, kinematic)
+    assert outcomes.shape == lengths.shape == (runs, trials)
+    assert len(set(lengths[:, -1].tolist())) > 1  # the runs' last trials end at different steps
+    for seed in range(runs):
+        task, alone, _ = setup(system, 4, case, config, seed)
+        alone_outcomes, alone_lengths = run_fast(alone, task, initials[seed], kinematic)
+        assert outcomes[seed].tolist() == alone_outcomes.tolist()
+        assert lengths[seed].tolist() == alone_lengths.tolist()
+        assert learners[seed].trial == alone.trial == trials
+        for x, y in zip(learners[seed].arrays(), alone.arrays()):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_runs_in_lockstep_refuse_learners_or_initials_that_do_not_match():
+    from icarl.fast import run_fast_many
+
+    config = Config.defaults("indexed")
+    task, a, rng = setup("indexed", 5, 1, config, 2)
+    _, b, _ = setup("indexed", 6, 1, config, 3)
+    initials = np.stack([task.sample_initials(rng, 3)] * 2)
+    with pytest.raises(ValueError, match="share their system, size"):
+        run_fast_many([a, b], task, initials)
+    _, b, _ = setup("indexed", 5, 1, config, 3)
+    with pytest.raises(ValueError, match="initials hold 1 runs for 2 learners"):
+        run_fast_many([a, b], task, initials[:1])
+    with pytest.raises(ValueError, match=r"shape \(runs, n, 2\), not shape \(3, 2\)"):
+        run_fast_many([a, b], task, initials[0])
+    assert a.trial == b.trial == 0
+    outcomes, lengths = run_fast_many([], task, np.zeros((0, 3, 2)))
+    assert outcomes.shape == lengths.shape == (0, 3)

@@ -243,3 +243,55 @@ def test_a_goal_dead_behind_reads_plus_pi_even_from_a_negative_zero():
     # flip from +1 to -1 and select another neuron.
     state = np.array([11.0, 0.0, -0.0, 1.0, -0.0, 0.0, 1.0])
     assert kinematics.sense(state, 72.0, 0.0, 11.0)[1] == math.pi
+
+
+def _ulps(got: np.ndarray, want: np.ndarray) -> np.ndarray:
+    return np.abs(got - want) / np.spacing(np.maximum(np.abs(want), np.finfo(float).tiny))
+
+
+def test_the_arithmetic_arctangent_is_within_two_ulp_of_the_c_library():
+    rng = np.random.default_rng(0)
+    y, x = rng.standard_normal(200_000), rng.standard_normal(200_000)
+    wide = 10.0 ** rng.uniform(-30, 30, (2, 200_000))
+    t8 = math.tan(math.pi / 8)
+    seams = np.array([t8, np.nextafter(t8, 0), np.nextafter(t8, 1), 1.0, np.nextafter(1.0, 0), 1e-300, 0.0])
+    ys = np.concatenate([y, y * wide[0], seams, -seams, seams, -seams, np.ones(7), -np.ones(7)])
+    xs = np.concatenate([x, x * wide[1], np.ones(7), np.ones(7), -np.ones(7), -np.ones(7), seams, -seams])
+    got = np.array([kinematics.arctan2(a, b) for a, b in zip(ys.tolist(), xs.tolist())])
+    want = np.array([math.atan2(a, b) for a, b in zip(ys.tolist(), xs.tolist())])
+    assert _ulps(got, want).max() <= 2.0
+    assert np.mean(got == want) > 0.7  # (not a looser bound that happens to hold)
+    for a, b in ((0.0, 1.0), (-0.0, 1.0), (0.0, -1.0), (-0.0, -1.0), (0.0, 0.0), (-0.0, 0.0), (0.0, -0.0),
+                 (-0.0, -0.0), (1.0, 0.0), (-1.0, 0.0), (1.0, 1.0), (-1.0, -1.0)):
+        got_one, want_one = kinematics.arctan2(a, b), math.atan2(a, b)
+        assert got_one == want_one and math.copysign(1.0, got_one) == math.copysign(1.0, want_one), (a, b)
+    assert math.isnan(kinematics.arctan2(math.nan, 1.0)) and math.isnan(kinematics.arctan2(1.0, math.nan))
+
+
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_rigs_in_lanes_are_each_rig_alone_bit_for_bit(substeps):
+    """``step_lanes`` (vectorized) against ``advance`` then ``sense`` (one
+    rig): the same numbers, and lanes past ``count`` untouched."""
+    from icarl.fast import bang_bang_maps, task_values
+
+    task = Task.for_case(2)
+    left, right = bang_bang_maps(task_values(task, KinematicConfig()), substeps)
+    rng = np.random.default_rng(1)
+    width, count = 37, 35
+    lanes, goals = np.zeros((kinematics.STATE_SIZE, width)), np.zeros((2, width))
+    for i in range(width):
+        state = np.zeros(kinematics.STATE_SIZE)
+        goals[:, i] = kinematics.place(state, rng.uniform(-1.5, 1.5), rng.uniform(-3.1, 3.1), 72.0, L1)
+        lanes[:, i] = state
+    singles = [lanes[:, i].copy() for i in range(width)]
+    sensed = np.zeros((3, width))
+    for _ in range(200):
+        steering = rng.choice([-0.7, 0.7], width)
+        kinematics.step_lanes(lanes, steering, count, left, right, substeps, goals, L1, sensed)
+        for i in range(count):
+            kinematics.advance(singles[i], left if steering[i] > 0 else right, substeps)
+            np.testing.assert_array_equal(lanes[:, i], singles[i])
+            assert tuple(sensed[:, i]) == kinematics.sense(singles[i], goals[0, i], goals[1, i], L1)
+    for i in range(count, width):
+        np.testing.assert_array_equal(lanes[:, i], singles[i])
+        assert not sensed[:, i].any()

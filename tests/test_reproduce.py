@@ -753,13 +753,13 @@ def test_a_sweep_killed_outright_takes_its_workers_with_it_and_resumes(tmp_path)
 
 
 def test_no_more_workers_than_jobs_are_started():
-    """``--workers 64`` for two jobs of five runs forked 64 processes."""
+    """``--workers 64`` for two jobs forked 64 processes."""
     import multiprocessing
 
-    from icarl.sweep import run_cells
+    from icarl.sweep import RUNS_PER_JOB, run_cells
 
     pool_sizes = []
-    run_cells([Cell(1, "baseline", 2)], Settings(10, 10, 0, {"baseline": Config.defaults("baseline")}), 64,
+    run_cells([Cell(1, "baseline", 2)], Settings(RUNS_PER_JOB + 1, 10, 0, {"baseline": Config.defaults("baseline")}), 64,
               lambda result: pool_sizes.append(len(multiprocessing.active_children())), progress=False)
     assert pool_sizes == [2]
 
@@ -787,11 +787,13 @@ def test_the_sweep_benchmark_runs_and_prints_each_of_its_figures():
     from pathlib import Path
 
     script = Path(__file__).resolve().parent.parent / "scripts" / "bench_reproduce.py"
-    r = subprocess.run([sys.executable, str(script), "--trials", "20", "--slice-runs", "1", "--workers", "1"],
+    r = subprocess.run([sys.executable, str(script), "--trials", "20", "--runs", "3", "--slice-runs", "1",
+                        "--workers", "1"],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
-    for start in ("fast path:", "interface path:", "ratio:", "where a fast-path step goes", "math.atan2",
+    for start in ("fast path:", "interface path:", "ratio:", "where a fast-path step goes",
+                  "arctangent in compiled code",
                   "passing the learner's 23 constants", "slice:", "projected full default sweep"):
         assert sum(line.startswith(start) for line in lines) == 1, (start, r.stdout)
     parts = [line for line in lines if "size 8" in line and "rig and sensing" in line]
