@@ -204,7 +204,10 @@ def run_fast_many(
         return outcomes, lengths
     for learner in learners:
         learner.check_cache()
-    stacked = [np.stack(arrays) for arrays in zip(*(learner.kernel_arrays()[:-1] for learner in learners))]
+    if len(learners) == 1:  # (views: the kernel writes the learner's own arrays)
+        stacked = [array[None] for array in learners[0].kernel_arrays()[:-1]]
+    else:
+        stacked = [np.stack(arrays) for arrays in zip(*(learner.kernel_arrays()[:-1] for learner in learners))]
     width = min(LANES, runs)
     run_lanes(
         learners[0].params, *stacked, learners[0].powers,
@@ -213,8 +216,9 @@ def run_fast_many(
         np.zeros(width, dtype=np.int64), np.zeros(width, dtype=np.int64), np.zeros(width, dtype=np.int64),
     )
     for r, learner in enumerate(learners):
-        for mine, trained in zip(learner.kernel_arrays(), stacked):
-            mine[...] = trained[r]
+        if len(learners) > 1:
+            for mine, trained in zip(learner.kernel_arrays(), stacked):
+                mine[...] = trained[r]
         learner.trial += n
         learner.after_learning()
     return outcomes, lengths
