@@ -44,7 +44,7 @@ def bang_bang_maps(
 LANES = 32
 """The most runs moved in lockstep. LLVM runs the rig's loop over lanes
 (``sim.kinematics.step_lanes``) four lanes to an AVX2 instruction, but a
-loop of few lanes as scalar code (8 lanes stepped no faster than one rig
+loop of few lanes as scalar code (8 lanes stepped little faster than one rig
 alone). Whole runs at size 8 were fastest with 32 lanes of 16, 32 and 64
 (with 64, the lanes' learners fit the cache less well)."""
 
@@ -139,9 +139,8 @@ def run_lanes(
                 lane_run[i] = r
             entries, goal_x, goal_y = kinematics.placement(
                 initials[r, k, 0], initials[r, k, 1], start_distance, trailer_length)
-            x, y, th0, c0, s0, q1, q2 = entries
-            lanes[0, i], lanes[1, i], lanes[2, i], lanes[3, i] = x, y, th0, c0
-            lanes[4, i], lanes[5, i], lanes[6, i] = s0, q1, q2
+            kinematics.set_lane(lanes, i, entries)
+            x, y, _, c0, s0, q1, q2 = entries
             goals[0, i], goals[1, i] = goal_x, goal_y
             sensed[0, i], sensed[1, i], sensed[2, i] = kinematics.readings(
                 x, y, c0, s0, q1, q2, goal_x, goal_y, trailer_length)

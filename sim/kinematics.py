@@ -325,19 +325,34 @@ def step_lanes(
     :func:`advance` then :func:`sense` give, bit for bit."""
     for _ in range(substeps - 1):
         for i in range(count):
-            x, y, th0, c0, s0, q1, q2 = sub_period(
-                lanes[0, i], lanes[1, i], lanes[2, i], lanes[3, i], lanes[4, i], lanes[5, i], lanes[6, i],
-                steered(steering[i] > 0.0, left, right))
-            lanes[0, i], lanes[1, i], lanes[2, i], lanes[3, i] = x, y, th0, c0
-            lanes[4, i], lanes[5, i], lanes[6, i] = s0, q1, q2
+            _lane_sub_period(lanes, i, steering[i] > 0.0, left, right)
     for i in range(count):
-        x, y, th0, c0, s0, q1, q2 = sub_period(
-            lanes[0, i], lanes[1, i], lanes[2, i], lanes[3, i], lanes[4, i], lanes[5, i], lanes[6, i],
-            steered(steering[i] > 0.0, left, right))
-        lanes[0, i], lanes[1, i], lanes[2, i], lanes[3, i] = x, y, th0, c0
-        lanes[4, i], lanes[5, i], lanes[6, i] = s0, q1, q2
+        x, y, _, c0, s0, q1, q2 = _lane_sub_period(lanes, i, steering[i] > 0.0, left, right)
         sensed[0, i], sensed[1, i], sensed[2, i] = readings(x, y, c0, s0, q1, q2, goals[0, i], goals[1, i],
                                                             trailer_length)
+
+
+@inline_rig_kernel
+def set_lane(lanes: np.ndarray, i: int, entries: tuple[float, float, float, float, float, float, float]) -> None:
+    """Put a state vector's entries in lane i, the column ``lanes[:, i]``."""
+    x, y, th0, c0, s0, q1, q2 = entries
+    lanes[0, i], lanes[1, i], lanes[2, i], lanes[3, i] = x, y, th0, c0
+    lanes[4, i], lanes[5, i], lanes[6, i] = s0, q1, q2
+
+
+@inline_rig_kernel
+def _lane_sub_period(
+    lanes: np.ndarray,
+    i: int,
+    left_turn: bool,
+    left: tuple[float, float, float, float, float, float, float, float],
+    right: tuple[float, float, float, float, float, float, float, float],
+) -> tuple[float, float, float, float, float, float, float]:
+    """Move lane i through one sub-period; return its new entries."""
+    entries = sub_period(lanes[0, i], lanes[1, i], lanes[2, i], lanes[3, i], lanes[4, i], lanes[5, i],
+                         lanes[6, i], steered(left_turn, left, right))
+    set_lane(lanes, i, entries)
+    return entries
 
 
 @inline_rig_kernel
