@@ -90,10 +90,11 @@ def run_lanes(
     into it, so that the busy lanes are always the first. Every period, each
     busy lane's learner judges, acts or learns and starts the next trial,
     one lane after the other; then ``kinematics.step_lanes`` moves the busy
-    lanes' rigs at once. A run meets exactly
-    the kernels, in the order, that one run alone would: which lane it has,
-    and the runs beside it, change none of its numbers. The other arrays are
-    scratch, one column or entry per lane. Compiled without numba's
+    lanes' rigs at once. A run meets exactly the kernels, in the order, that
+    one run alone would: which lane it has, and the runs beside it, change
+    none of its numbers. The other arrays are scratch, one column or entry
+    per lane (a lane moved into another is served before the rigs move, so
+    its steering is set anew). Compiled without numba's
     reference counting, like every kernel it calls, so that ``act`` inlines
     into this loop with no per-step bookkeeping."""
     goal_radius, hitch_limit, goal_limit = values[0], values[1], values[2]

@@ -33,11 +33,11 @@ once per run (:func:`steering_geometry`) and then each period is two fixed
 rotations of (cos th0, sin th0) and one fixed 2 x 2 product for q, with no
 trigonometric call (the step-by-step rig, :func:`drive`, recomputes the map
 of its steering angle every period); sensing (:func:`sense`) takes two
-arctangents (:func:`arctan2`) and a square root. ``substeps`` splits a period into equal
-sub-periods of the same exact maps, which changes only the rounding:
-``tests/test_kinematics.py`` asserts that one and 256 sub-periods agree
-within 1e-8 in and 1e-9 rad after 1000 bang-bang periods, and checks the
-maps against fine RK4 on the equations above within 1e-10.
+arctangents (:func:`arctan2`) and a square root. ``substeps`` splits a
+period into equal sub-periods of the same exact maps, which changes only
+the rounding: ``tests/test_kinematics.py`` asserts that one and 256
+sub-periods agree within 1e-8 in and 1e-9 rad after 1000 bang-bang periods,
+and checks the maps against fine RK4 on the equations above within 1e-10.
 
 State vector (:data:`STATE_SIZE` entries)::
 
@@ -104,8 +104,9 @@ def arctan2(y: float, x: float) -> float:
     """The angle of (x, y) in [-pi, pi], as ``math.atan2`` gives it, by
     arithmetic alone, so that a loop over lanes of it vectorizes (the C
     library's is a call, taken one lane at a time). Within 2 ulp of the C
-    library's over a million random points and at the axes, the diagonals
-    and the reduction's seams, with its signs of zero and of pi
+    library's at 400,000 random points of two spreads of scale, and at the
+    axes, the diagonals and the reduction's seams, with its signs of zero and
+    of pi
     (``tests/test_kinematics.py``); NaN in gives NaN. The reduction: to the
     first octant by |y| <= |x| (swapping gives pi/2 - angle), then past
     tan(pi/8) by atan(a) = pi/4 + atan((a - 1) / (a + 1)), both in one
