@@ -190,10 +190,13 @@ def run_fast_many(
                                       "shape (runs, n, 2)")
     if initials.shape[0] != len(learners):
         raise ValueError(f"initials hold {initials.shape[0]} runs for {len(learners)} learners")
+    if len({id(learner) for learner in learners}) != len(learners):
+        raise ValueError("run_fast_many's learners must be distinct: one learner given twice would train twice")
     for learner in learners:
         if not learner.learning or learner.t != 0:
             raise ValueError("run_fast needs a learner between trials (t = 0) that is learning")
-        if learner.params != learners[0].params:
+        if learner.params != learners[0].params or any(
+                mine.shape != first.shape for mine, first in zip(learner.kernel_arrays(), learners[0].kernel_arrays())):
             raise ValueError("run_fast_many's learners must share their system, size, bounds and config")
     kc = kinematic or KinematicConfig()
     check(kc, "kinematic.")

@@ -338,14 +338,15 @@ class Learner:
         it was last checked against. :func:`learn` clears it when it moves
         them; this catches anything else that changes them between trials (a
         script rounding them to a compact format, a test setting them).
-        Called at the start of every trial (:meth:`act` at step 0,
-        ``icarl.fast.run_fast``): change the weights between trials only."""
+        Called at the start of every trial (:meth:`act` at step 0) and of
+        every call of ``icarl.fast.run_fast_many``: change the weights
+        between trials only."""
         if self.counts.shape[0] and not np.array_equal(self.w_grid, self._cache_weights):
             network.clear_cache(self.counts)
             self._cache_weights[...] = self.w_grid
 
     def after_learning(self) -> None:
-        """After :func:`learn` has run (here, or in ``icarl.fast.run_fast``):
+        """After :func:`learn` has run (here, or in ``icarl.fast.run_fast_many``):
         it cleared the winner cache if it moved the weights, so the cache now
         stands for the weights as they are, and :meth:`check_cache` must
         compare with those. (Compared with the weights of an earlier check,

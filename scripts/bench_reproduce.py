@@ -18,7 +18,7 @@ Prints:
 3. the projected time of the full default sweep (100 runs per cell) on this
    machine, scaled from that slice.
 
-    python scripts/bench_reproduce.py [--trials 500] [--runs 20] [--slice-runs 20] [--workers N]
+    python scripts/bench_reproduce.py [--trials 500] [--runs 50] [--slice-runs 50] [--workers N]
 """
 
 from __future__ import annotations
@@ -153,9 +153,10 @@ def per_core_rates(trials: int, runs: int) -> tuple[float, float, dict]:
             task, learner, rng = setup(system, 8, case, config, 1)
             rig = KinematicRig(task, config.kinematic)
             t = time.process_time()
-            steps = sum(run_trial(rig, learner, task, task.sample_initial(rng)).steps for _ in range(trials))
+            each_steps = [run_trial(rig, learner, task, task.sample_initial(rng)).steps for _ in range(trials)]
             slow = time.process_time() - t
-            if steps != lengths[0].sum():
+            steps = sum(each_steps)
+            if each_steps != lengths[0].tolist():
                 raise SystemExit(f"{system} case {case}: the paths disagree ({steps} vs {lengths[0].sum()} steps)")
             fast_time, slow_time = fast_time + fast, slow_time + slow
             fast_total, slow_total = fast_total + lengths.sum(), slow_total + steps
@@ -206,9 +207,11 @@ def step_parts(trials: int, runs: int) -> dict[tuple[str, int], tuple[float, flo
                 raise SystemExit(f"{system} case {case}: the recorded trials are not the fast path's")
             values, steps = task_values(task, config.kinematic), int(fast_lengths.sum())
             lanes, goals = np.zeros((kinematics.STATE_SIZE, LANES)), np.zeros((2, LANES))
+            state = np.zeros(kinematics.STATE_SIZE)
             for i in range(LANES):
-                goals[:, i] = kinematics.place(lanes[:, i].copy(), *check_initials[0, i % trials],
+                goals[:, i] = kinematics.place(state, *check_initials[0, i % trials],
                                                task.config.start_distance, config.kinematic.trailer_length)
+                lanes[:, i] = state
             periods = max(1, steps // LANES)
             best = best_seconds({
                 "whole": lambda r: run_fast_many(batches[r][1], batches[r][0], batches[r][2], config.kinematic),

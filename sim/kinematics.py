@@ -29,7 +29,7 @@ angle.
   constant matrix exp(h M) (closed form, since M^2 = (b^2 - a^2) / 4 I).
 
 Bang-bang steering takes two values, so the fast path computes their maps
-once per run (:func:`steering_geometry`) and then each period is two fixed
+once per call, for all its runs (:func:`steering_geometry`), and then each period is two fixed
 rotations of (cos th0, sin th0) and one fixed 2 x 2 product for q, with no
 trigonometric call (the step-by-step rig, :func:`drive`, recomputes the map
 of its steering angle every period); sensing (:func:`sense`) takes two
@@ -103,7 +103,10 @@ def wrap(angle: float) -> float:
 def arctan2(y: float, x: float) -> float:
     """The angle of (x, y) in [-pi, pi], as ``math.atan2`` gives it, by
     arithmetic alone, so that a loop over lanes of it vectorizes (the C
-    library's is a call, taken one lane at a time). Within 2 ulp of the C
+    library's is a call, taken one lane at a time). For finite x and y
+    below about 1e307 in size (beyond, ``low + high`` overflows; two
+    infinities give NaN, not a multiple of pi/4): the rig's readings are
+    far inside. Within 2 ulp of the C
     library's at 400,000 random points of two spreads of scale, and at the
     axes, the diagonals and the reduction's seams, with its signs of zero and
     of pi
@@ -134,7 +137,9 @@ def arctan2(y: float, x: float) -> float:
     angle = t + t * (s * p)
     angle = (angle + _QUARTER_PI_REST) + _QUARTER_PI if far else angle
     angle = (_HALF_PI_REST - angle) + _HALF_PI if swap else angle
-    angle = (_PI_REST - angle) + math.pi if math.copysign(1.0, x) < 0.0 else angle
+    # (x = -0.0 with y != 0 is on the y axis: pi/2 exactly, not pi - pi/2)
+    behind = (math.copysign(1.0, x) < 0.0) & ((ax != 0.0) | (ay == 0.0))  # (no branch: & and |)
+    angle = (_PI_REST - angle) + math.pi if behind else angle
     return math.copysign(angle, y)
 
 

@@ -1,5 +1,7 @@
 """The compiled fast path and the step-by-step interface path agree exactly."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -78,31 +80,48 @@ def test_fast_path_refuses_initials_and_a_kinematic_config_it_would_misread():
     assert learner.trial == 0
 
 
-@pytest.mark.parametrize("system,case,substeps", [("direct", 1, 1), ("indexed", 2, 1), ("baseline", 2, 3)])
-def test_runs_in_lockstep_are_each_run_alone(system, case, substeps):
+@pytest.mark.parametrize("system,size,case,substeps", [("direct", 6, 1, 1), ("indexed", 4, 2, 1),
+                                                     ("baseline", 4, 2, 3)])
+def test_runs_in_lockstep_are_each_run_alone(system, size, case, substeps):
     """More runs than lanes: lanes take the next run as theirs end, and the
     last busy lane moves into one whose run ends with none left; trials end
-    at different steps in every lane. No run's numbers may depend on that."""
+    at different steps in every lane, some at step 0 (a start past the
+    hitch limit), one run at step 0 in every trial; the learners come in
+    at different trials (their schedules' T), and direct ICARL at size 6
+    has a winner cache per run. No run's numbers may depend on any of it."""
     from icarl.fast import LANES, run_fast_many
     from sim.kinematic import KinematicConfig
 
     config = Config.defaults(system)
     kinematic = KinematicConfig(substeps=substeps)
     runs, trials = LANES + 7, 25
-    made = [setup(system, 4, case, config, seed) for seed in range(runs)]
-    initials = np.stack([task.sample_initials(rng, trials) for task, _, rng in made])
-    learners = [learner for _, learner, _ in made]
-    outcomes, lengths = run_fast_many(learners, made[0][0], initials, kinematic)
+
+    def made() -> tuple:
+        out = [setup(system, size, case, config, seed) for seed in range(runs)]
+        for seed, (task, learner, rng) in enumerate(out):  # seed % 3 trials before: T differs by run
+            run_fast(learner, task, task.sample_initials(rng, seed % 3), kinematic)
+        return out
+
+    together, alone = made(), made()
+    task = together[0][0]
+    initials = np.stack([task.sample_initials(rng, trials) for _, _, rng in together])
+    initials[0, :, 0] = 2.0 * task.hitch_limit  # run 0: every trial fails at step 0
+    initials[1:, ::7, 0] = -2.0 * task.hitch_limit
+    learners = [learner for _, learner, _ in together]
+    outcomes, lengths = run_fast_many(learners, task, initials, kinematic)
     assert outcomes.shape == lengths.shape == (runs, trials)
+    assert not lengths[0].any() and not lengths[1:, ::7].any() and lengths[1:, 1:7].all()
     assert len(set(lengths[:, -1].tolist())) > 1  # the runs' last trials end at different steps
-    for seed in range(runs):
-        task, alone, _ = setup(system, 4, case, config, seed)
-        alone_outcomes, alone_lengths = run_fast(alone, task, initials[seed], kinematic)
+    if system == "direct":
+        assert learners[1].counts.shape[0] > 0  # (a winner cache is in play)
+    for seed, (_, learner, _) in enumerate(alone):
+        alone_outcomes, alone_lengths = run_fast(learner, task, initials[seed], kinematic)
         assert outcomes[seed].tolist() == alone_outcomes.tolist()
         assert lengths[seed].tolist() == alone_lengths.tolist()
-        assert learners[seed].trial == alone.trial == trials
-        for x, y in zip(learners[seed].arrays(), alone.arrays()):
+        assert learners[seed].trial == learner.trial == seed % 3 + trials
+        for x, y in zip(learners[seed].arrays(), learner.arrays()):
             np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(learners[seed].counts, learner.counts)
 
 
 def test_runs_in_lockstep_refuse_learners_or_initials_that_do_not_match():
@@ -113,6 +132,12 @@ def test_runs_in_lockstep_refuse_learners_or_initials_that_do_not_match():
     _, b, _ = setup("indexed", 6, 1, config, 3)
     initials = np.stack([task.sample_initials(rng, 3)] * 2)
     with pytest.raises(ValueError, match="share their system, size"):
+        run_fast_many([a, b], task, initials)
+    with pytest.raises(ValueError, match="one learner given twice"):
+        run_fast_many([a, a], task, initials)
+    shorter_log = dataclasses.replace(config, learner=dataclasses.replace(config.learner, log_length=50))
+    _, b, _ = setup("indexed", 5, 1, shorter_log, 3)
+    with pytest.raises(ValueError, match="share their system, size"):  # (a log of another length)
         run_fast_many([a, b], task, initials)
     _, b, _ = setup("indexed", 5, 1, config, 3)
     with pytest.raises(ValueError, match="initials hold 1 runs for 2 learners"):

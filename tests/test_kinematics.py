@@ -262,7 +262,7 @@ def test_the_arithmetic_arctangent_is_within_two_ulp_of_the_c_library():
     assert _ulps(got, want).max() <= 2.0
     assert np.mean(got == want) > 0.7  # (not a looser bound that happens to hold)
     for a, b in ((0.0, 1.0), (-0.0, 1.0), (0.0, -1.0), (-0.0, -1.0), (0.0, 0.0), (-0.0, 0.0), (0.0, -0.0),
-                 (-0.0, -0.0), (1.0, 0.0), (-1.0, 0.0), (1.0, 1.0), (-1.0, -1.0)):
+                 (-0.0, -0.0), (1.0, 0.0), (-1.0, 0.0), (1.0, -0.0), (-1.0, -0.0), (1.0, 1.0), (-1.0, -1.0)):
         got_one, want_one = kinematics.arctan2(a, b), math.atan2(a, b)
         assert got_one == want_one and math.copysign(1.0, got_one) == math.copysign(1.0, want_one), (a, b)
     assert math.isnan(kinematics.arctan2(math.nan, 1.0)) and math.isnan(kinematics.arctan2(1.0, math.nan))

@@ -646,8 +646,10 @@ def test_ctrl_c_is_the_sweeps_to_handle_not_its_workers(tmp_path):
     """Ctrl-C reaches every process of the terminal's group: a worker that
     took it would die with a traceback (and its job with it); workers ignore
     it and the sweep, which stops them itself, reports one line."""
-    args = ["--cases", "1", "--systems", "direct", "--sizes", "8", "--runs", "10", "--trials", "1500",
-            "--workers", "2", "--no-progress"]
+    from icarl.sweep import RUNS_PER_JOB
+
+    args = ["--cases", "1", "--systems", "direct", "--sizes", "8", "--runs", str(RUNS_PER_JOB + 10),
+            "--trials", "1500", "--workers", "2", "--no-progress"]  # (two jobs, one a worker)
     proc = _sweep_with_workers([*args, "--out", str(tmp_path / "a")])
     try:
         for worker in _children(proc.pid):
