@@ -214,7 +214,8 @@ def run_fast_many(
     width = min(LANES, runs)
     run_lanes(
         learners[0].params, *stacked, learners[0].powers,
-        np.array([learner.trial for learner in learners], dtype=np.int64), initials, task_values(task, kc), task.config.max_steps, kc.substeps, outcomes, lengths,
+        np.array([learner.trial for learner in learners], dtype=np.int64), initials, task_values(task, kc),
+        task.config.max_steps, kc.substeps, outcomes, lengths,
         np.zeros((kinematics.STATE_SIZE, width)), np.zeros(width), np.zeros((2, width)), np.zeros((3, width)),
         np.zeros(width, dtype=np.int64), np.zeros(width, dtype=np.int64), np.zeros(width, dtype=np.int64),
     )

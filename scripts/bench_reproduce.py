@@ -58,40 +58,27 @@ def warm_up_interface() -> None:
 class Recorder:
     """What :func:`icarl.learner.learn` reads and changes (of the winner
     cache, only the counts, which it clears), copied just before each
-    trial's learning (``Learner.end_trial`` of the interface path), and
-    each step's steering (``KinematicRig.step``): the learning is then timed
-    apart from the steps, and the rig apart from the learner."""
+    trial's learning (``Learner.end_trial`` of the interface path): the
+    learning is then timed apart from the steps."""
 
     ARRAYS = ("w_hitch", "w_goal", "w_grid", "v", "e", "e_time", "log", "counts")
 
-    def __init__(self, learner, rig: KinematicRig) -> None:
+    def __init__(self, learner) -> None:
         self.copies: list[tuple[np.ndarray, ...]] = []
         self.steps: list[int] = []
         self.successes: list[bool] = []
-        self.steer_left: list[list[bool]] = [[]]
-        end_trial, step = learner.end_trial, rig.step
+        end_trial = learner.end_trial
 
         def copying_end_trial(success: bool) -> None:
             self.copies.append(tuple(getattr(learner, name).copy() for name in self.ARRAYS))
             self.steps.append(learner.t)
             self.successes.append(bool(success))
-            self.steer_left.append([])
             end_trial(success)
 
-        def recording_step(steering_angle: float):
-            self.steer_left[-1].append(steering_angle > 0.0)
-            return step(steering_angle)
-
-        learner.end_trial, rig.step = copying_end_trial, recording_step
+        learner.end_trial = copying_end_trial
 
     def stacked(self) -> tuple[np.ndarray, ...]:
         return tuple(np.stack([c[i] for c in self.copies]) for i in range(len(self.ARRAYS)))
-
-    def steering(self) -> np.ndarray:
-        out = np.zeros((len(self.steps), max(self.steps) + 1), dtype=np.bool_)
-        for k, steps in enumerate(self.steer_left[:-1]):
-            out[k, :len(steps)] = steps
-        return out
 
 
 @kernel
@@ -129,7 +116,8 @@ def _batch(system: str, case: int, trials: int, runs: int):
     config = Config.defaults(system)
     made = [setup(system, 8, case, config, seed) for seed in range(1, runs + 1)]
     task = made[0][0]
-    return task, [learner for _, learner, _ in made], np.stack([task.sample_initials(rng, trials) for _, _, rng in made])
+    initials = np.stack([task.sample_initials(rng, trials) for _, _, rng in made])
+    return task, [learner for _, learner, _ in made], initials
 
 
 def per_core_rates(trials: int, runs: int) -> tuple[float, float, dict]:
@@ -196,7 +184,7 @@ def step_parts(trials: int, runs: int) -> dict[tuple[str, int], tuple[float, flo
 
             task, learner, initial_rng = setup(system, 8, case, config, 1)
             rig = KinematicRig(task, config.kinematic)
-            recorder = Recorder(learner, rig)
+            recorder = Recorder(learner)
             for _ in range(trials):
                 run_trial(rig, learner, task, task.sample_initial(initial_rng))
             arrays, stacked = learner.kernel_arrays(), recorder.stacked()
