@@ -221,7 +221,7 @@ def run_fast_many(
     )
     for r, learner in enumerate(learners):
         if len(learners) > 1:
-            for mine, trained in zip(learner.kernel_arrays(), stacked):
+            for mine, trained in zip(learner.kernel_arrays()[:-1], stacked, strict=True):
                 mine[...] = trained[r]
         learner.trial += n
         learner.after_learning()

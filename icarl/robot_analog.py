@@ -169,9 +169,9 @@ def block_stats(successes: dict[str, np.ndarray], block: int, alpha: float) -> d
 
 def figure(path: Path, report: dict) -> None:
     """Write the figure of ``report`` (:func:`draw`) as a PNG at ``path``."""
+    fig = draw(report)  # (first: it chooses the Agg backend before pyplot is imported)
     import matplotlib.pyplot as plt
 
-    fig = draw(report)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=100)
     plt.close(fig)
